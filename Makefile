@@ -1,0 +1,31 @@
+# Set-up and the two everyday commands. Every target creates .venv if it is missing.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed-stamp
+OUT     ?= out/zandvoort-45
+
+.PHONY: run test test-slow lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	OMP_NUM_THREADS=1 $(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+## run: the main job (creates .venv, installs, runs it)
+run: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/racesim lap solve --track zandvoort --energy 0.06 --ds 10
+
+## test: the default test run (slow checks excluded)
+test: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+## test-slow: only the slow checks
+test-slow: $(STAMP)
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -q -m slow
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+clean:
+	rm -rf $(VENV) out

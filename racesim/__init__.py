@@ -1,0 +1,1 @@
+"""The race: SimPy simulator, scenarios, charging, logs, tournaments, replay, advice."""

@@ -1,0 +1,1 @@
+"""The decisions: strategy interface, the single-car optimum zeta, heuristics, PPO policies."""

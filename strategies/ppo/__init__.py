@@ -1,0 +1,1 @@
+"""PPO policies trained against an opponent pool."""
