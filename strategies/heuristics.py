@@ -1,0 +1,233 @@
+"""Hand-written race-craft strategies, from the paper's discussion of its learned policies.
+
+Each is a registered :class:`~strategies.base.Strategy` whose parameters are constructor
+keyword arguments with defaults. They decide from the :class:`Observation` alone (plus
+what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier), never from
+another car's hidden state, and always return a valid :class:`Decision`: a leader's budget
+inside the race's bounds and never planned below the reserve, finite targets and deltas.
+
+Pitting works through ζ's rule (the race pits a car whose energy is below
+``ref_pit_threshold + pit_threshold_delta`` and charges ``ref_charge + charge_delta``), so a
+heuristic that wants another stop expresses it as deltas from ζ's reference.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from lapmodel.errors import InputError
+from strategies.base import Decision, Observation, register
+
+if TYPE_CHECKING:
+    from lapmodel.frontier import Frontier
+    from strategies.base import CarInfo, RaceInfo
+
+_FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold (or fail) for sure
+
+
+class _RaceCraft:
+    """What every heuristic shares: the race's limits and the safe-budget rule."""
+
+    name = "heuristic"
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
+        """Remember the race's limits; ``rng`` is the only source of randomness."""
+        self._lo, self._hi = (float(b) for b in race.energy_bounds)
+        self._reserve = float(race.battery_reserve)
+        self._horizon = float(race.interaction_horizon_s)
+        self._frontier: Frontier = race.frontier
+        self._laps = int(race.laps)
+        self._rng = rng
+
+    def _following(self, obs: Observation) -> bool:
+        """Whether the car ahead is close enough for the lap to be a pair's lap."""
+        return obs.gap_ahead is not None and obs.gap_ahead <= self._horizon
+
+    def _decision(self, obs: Observation, energy: float | None = None,
+                  gap_target: float | None = None, pit_threshold_delta: float = 0.0,
+                  charge_delta: float = 0.0) -> Decision:
+        """A Decision with the budget made safe: inside the bounds, above the reserve."""
+        if energy is not None:
+            pits = obs.energy < obs.ref_pit_threshold + pit_threshold_delta
+            charge = max(0.0, obs.ref_charge + charge_delta) if pits else 0.0
+            usable = min(1.0, obs.energy + charge) - self._reserve
+            energy = max(self._lo, min(float(energy), self._hi, usable))
+        return Decision(energy=energy, gap_target=gap_target,
+                        pit_threshold_delta=float(pit_threshold_delta),
+                        charge_delta=float(charge_delta))
+
+
+def _check(name: str, field: str, value: float, ok: bool) -> None:
+    if not (ok and math.isfinite(value)):
+        raise InputError(f"strategy {name}: {field}: out of range, got {value!r}")
+
+
+@register("draft")
+class DraftStrategy(_RaceCraft):
+    """Sit in the slipstream at a fixed gap, then attack in the last laps.
+
+    The paper's winning agent A saves energy "through sustained slipstreaming, while
+    maintaining a time gap of approximately half a second" (Sec. V-B). As a follower within
+    the interaction horizon this strategy steers the gap towards ``gap_hold``; in the last
+    ``attack_laps`` laps it asks for a gap change below ``-gap`` (a pass by
+    ``attack_margin_s``). Behind but out of the tow it spends a little more than ζ to catch
+    up; in front it drives ζ's budget. Pitting follows ζ.
+
+    Args:
+        gap_hold: gap to hold behind the car ahead, seconds (0.5: the paper's agent A).
+        max_close_s: largest gap change asked for in one lap while holding, seconds.
+        attack_laps: laps from the end at which the attack starts.
+        attack_margin_s: how far ahead the attack aims to cross the line, seconds.
+        attack_jitter_laps: the attack starts up to this many laps earlier, drawn once per
+            race from the rng (0: deterministic), so that rivals cannot learn the lap.
+        catch_up_s: lap time to gain on ζ's pace per lap when out of the tow, seconds.
+    """
+
+    name = "draft"
+
+    def __init__(self, gap_hold: float = 0.5, max_close_s: float = 0.5, attack_laps: int = 2,
+                 attack_margin_s: float = 0.3, attack_jitter_laps: int = 0,
+                 catch_up_s: float = 0.3) -> None:
+        _check(self.name, "gap_hold", gap_hold, gap_hold >= 0)
+        _check(self.name, "max_close_s", max_close_s, max_close_s > 0)
+        _check(self.name, "attack_laps", attack_laps, attack_laps >= 0)
+        _check(self.name, "attack_margin_s", attack_margin_s, attack_margin_s >= 0)
+        _check(self.name, "attack_jitter_laps", attack_jitter_laps, attack_jitter_laps >= 0)
+        _check(self.name, "catch_up_s", catch_up_s, catch_up_s >= 0)
+        self.gap_hold = float(gap_hold)
+        self.max_close_s = float(max_close_s)
+        self.attack_laps = int(attack_laps)
+        self.attack_margin_s = float(attack_margin_s)
+        self.attack_jitter_laps = int(attack_jitter_laps)
+        self.catch_up_s = float(catch_up_s)
+        self._attack_from = self.attack_laps
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
+        """Draw this race's attack lap."""
+        super().reset(car, race, rng)
+        jitter = int(rng.integers(0, self.attack_jitter_laps + 1)) if self.attack_jitter_laps else 0
+        self._attack_from = self.attack_laps + jitter
+
+    def gap_target(self, gap: float, laps_remaining: int) -> float:
+        """The intended change of the gap over the lap, seconds (negative closes up)."""
+        if laps_remaining <= self._attack_from:
+            return -(gap + self.attack_margin_s)
+        return min(self.max_close_s, max(-self.max_close_s, self.gap_hold - gap))
+
+    def decide(self, obs: Observation) -> Decision:
+        """Hold the tow, attack late, catch up when out of it, else ζ."""
+        if self._following(obs):
+            return self._decision(obs, gap_target=self.gap_target(obs.gap_ahead, obs.laps_remaining))
+        if obs.gap_ahead is not None:  # behind, out of the tow: close in on it
+            t_zeta = self._frontier.lap_time(obs.ref_energy)
+            faster = self._frontier.budget_for_time(t_zeta - self.catch_up_s)
+            return self._decision(obs, energy=max(faster, obs.ref_energy))
+        return self._decision(obs, energy=obs.ref_energy)
+
+
+@register("push-early")
+class PushEarlyStrategy(_RaceCraft):
+    """As leader, spend a large budget in the opening laps to deny the draft, then ζ.
+
+    The paper's agent B pushes "aggressively ... during the opening laps": higher speeds
+    cut what a follower saves in the slipstream, and a follower that drops back to save
+    energy loses the tow altogether (Sec. V-B). As a follower, and after ``push_laps``,
+    it drives ζ's budget; pitting follows ζ (which re-plans for the energy spent).
+
+    Args:
+        push_laps: how many opening laps to push.
+        push_energy: budget while pushing, fraction of capacity (None: the race's upper
+            leader bound).
+    """
+
+    name = "push-early"
+
+    def __init__(self, push_laps: int = 5, push_energy: float | None = None) -> None:
+        _check(self.name, "push_laps", push_laps, push_laps >= 0)
+        if push_energy is not None:
+            _check(self.name, "push_energy", push_energy, 0 < push_energy <= 1)
+        self.push_laps = int(push_laps)
+        self.push_energy = push_energy
+
+    def decide(self, obs: Observation) -> Decision:
+        """Push while leading in the opening laps, else ζ's budget."""
+        if obs.lap < self.push_laps and not self._following(obs):
+            push = self._hi if self.push_energy is None else self.push_energy
+            return self._decision(obs, energy=max(push, obs.ref_energy))
+        return self._decision(obs, energy=obs.ref_energy)
+
+
+@register("early-pit")
+class EarlyPitStrategy(_RaceCraft):
+    """Make the stop as early as it can be the only one, below the taper, to break the tow.
+
+    The paper's agent B "enter[s] the pit lane as early as possible to break the
+    slipstream": it waits until the rest of the race can be finished from a post-charge
+    level of 78.1 %, below the 80 % taper knee, so its stop is short (Sec. V-B). This
+    strategy pits at the first lap start where ``post_charge_soc`` covers the laps left at
+    ζ's current budget plus the reserve, and charges exactly to ``post_charge_soc``. Its
+    budgets, and any later stop, follow ζ.
+
+    Args:
+        post_charge_soc: SoC to charge to at the early stop (0.781: the paper's agent B).
+        max_stops: early stops to make this way; after them it follows ζ.
+    """
+
+    name = "early-pit"
+
+    def __init__(self, post_charge_soc: float = 0.781, max_stops: int = 1) -> None:
+        _check(self.name, "post_charge_soc", post_charge_soc, 0 < post_charge_soc <= 1)
+        _check(self.name, "max_stops", max_stops, max_stops >= 0)
+        self.post_charge_soc = float(post_charge_soc)
+        self.max_stops = int(max_stops)
+
+    def wants_stop(self, obs: Observation) -> bool:
+        """Whether this lap start is the earliest one-stop-to-the-flag moment."""
+        if obs.pit_stops >= self.max_stops or obs.energy >= self.post_charge_soc:
+            return False
+        needed = obs.laps_remaining * obs.ref_energy + self._reserve
+        return needed <= self.post_charge_soc
+
+    def decide(self, obs: Observation) -> Decision:
+        """Force the early stop when it is due, else ζ."""
+        if not self.wants_stop(obs):
+            return self._decision(obs, energy=obs.ref_energy)
+        pit_delta = max(0.0, obs.energy - obs.ref_pit_threshold + _FORCE)
+        charge_delta = (self.post_charge_soc - obs.energy) - obs.ref_charge
+        return self._decision(obs, energy=obs.ref_energy, pit_threshold_delta=pit_delta,
+                              charge_delta=charge_delta)
+
+
+@register("constant")
+class ConstantStrategy(_RaceCraft):
+    """Drive one fixed budget every lap; pit when the next lap would break the reserve.
+
+    The naive baseline a race engineer compares against: constant pace, a stop only
+    when needed, and then enough charge to reach the flag at that pace (capped at full).
+
+    Args:
+        energy: the budget of every lap, fraction of capacity (clamped to the race's
+            leader bounds).
+        margin: extra SoC kept above the reserve when deciding to stop and when charging.
+    """
+
+    name = "constant"
+
+    def __init__(self, energy: float = 0.06, margin: float = 0.0) -> None:
+        _check(self.name, "energy", energy, 0 < energy <= 1)
+        _check(self.name, "margin", margin, 0 <= margin < 1)
+        self.energy = float(energy)
+        self.margin = float(margin)
+
+    def decide(self, obs: Observation) -> Decision:
+        """The fixed budget; pit and charge as the constant pace needs."""
+        budget = max(self._lo, min(self.energy, self._hi))
+        threshold = budget + self._reserve + self.margin
+        want = min(1.0, obs.laps_remaining * budget + self._reserve + self.margin)
+        charge = max(0.0, want - obs.energy)
+        return self._decision(obs, energy=budget,
+                              pit_threshold_delta=threshold - obs.ref_pit_threshold,
+                              charge_delta=charge - obs.ref_charge)
