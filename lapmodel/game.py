@@ -1,0 +1,258 @@
+"""Two-player Nash equilibria of coupled NLPs: stacked KKT, iterated best response, checks.
+
+A :class:`Game` holds two players' problems. Player i chooses ``x_i`` and solves
+
+    min f_i(x_i, x_-i)   s.t.   lbg_i <= g_i(x_i, x_-i) <= ubg_i,   lbx_i <= x_i <= ubx_i,
+
+with the rival's ``x_-i`` fixed. A Nash equilibrium is a pair where neither can improve by
+itself. :class:`NashSolver` finds one in two ways:
+
+* ``kkt``: both players' KKT conditions (stationarity of each Lagrangian in the player's
+  own variables, its constraints, and sign-split multipliers whose complementarity is
+  relaxed after Scholtes, ``lambda_k * slack_k <= tau``) stacked into one NLP for IPOPT,
+  solved along a homotopy ``tau -> 0`` with warm starts. This is the method of
+  de Vries et al. sec. III-A (after Fieni et al.).
+* ``ibr``: iterated best response (Gauss-Seidel): each player's own NLP, built once with
+  the rival's variables as parameters, re-solved against the other's latest solution
+  until the largest scaled change is below a tolerance.
+
+Relaxed complementarity admits spurious stationary points and several equilibria may
+exist, so every result is *verified* (:mod:`lapmodel.nash_check`): its KKT residual and
+its Nash gap, the largest objective improvement either player finds by re-solving its
+own problem with the rival fixed from several starts. A solve that does not converge
+raises :class:`~lapmodel.errors.SolveError` and never becomes a result.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from lapmodel.errors import InputError, SolveError
+from lapmodel.nash_check import BestResponder, PlayerPoint, Verification, verify
+
+
+@dataclass(frozen=True, eq=False)
+class Player:
+    """One player's problem; ``f`` and ``g`` may use the rival's symbols and ``Game.p``.
+
+    Attributes:
+        name: label used in messages ("A", "B").
+        x: own decision vector (SX column).
+        f: objective (scalar SX).
+        g: constraints (SX column, may be empty).
+        lbx, ubx: bounds on ``x``.
+        lbg, ubg: bounds on ``g`` (equal entries are equalities).
+        x0: the player's start, e.g. its single-player solution.
+        objective_scale: converts an objective difference into reporting units
+            (seconds of lap time for the racing game: ``w_pos``).
+        x_scale: typical magnitude of each variable, for convergence tests and
+            perturbations (ones by default).
+    """
+
+    name: str
+    x: ca.SX
+    f: ca.SX
+    g: ca.SX
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    x0: np.ndarray
+    objective_scale: float = 1.0
+    x_scale: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n, m = self.x.numel(), self.g.numel()
+        for label, arr, size in (("lbx", self.lbx, n), ("ubx", self.ubx, n), ("x0", self.x0, n),
+                                 ("lbg", self.lbg, m), ("ubg", self.ubg, m)):
+            a = np.asarray(arr, dtype=float).ravel()
+            if a.size != size:
+                raise InputError(f"player {self.name}: {label}: expected {size} entries, got {a.size}")
+            object.__setattr__(self, label, a)
+        scale = np.ones(n) if self.x_scale is None else np.asarray(self.x_scale, float).ravel()
+        if scale.size != n or np.any(scale <= 0):
+            raise InputError(f"player {self.name}: x_scale: need {n} positive entries")
+        object.__setattr__(self, "x_scale", scale)
+
+
+@dataclass(frozen=True, eq=False)
+class Game:
+    """Two players and the numeric values of their shared parameters ``p``."""
+
+    players: tuple[Player, Player]
+    p: ca.SX = field(default_factory=lambda: ca.SX(0, 1))
+    p_value: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def rival(self, i: int) -> Player:
+        """The other player of player ``i``."""
+        return self.players[1 - i]
+
+
+@dataclass(frozen=True)
+class NashOptions:
+    """How the equilibrium is sought and checked.
+
+    Attributes:
+        max_rounds: best-response rounds before ``ibr`` gives up.
+        tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
+        damping: step toward each best response (1 = plain Gauss-Seidel).
+        taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
+        ipopt_tol: IPOPT ``tol`` of every solve.
+        max_iter: IPOPT iteration limit of one solve.
+        nash_tol: largest Nash gap (objective_scale units) a verified equilibrium may have.
+        perturbation: size of the perturbed verification start, in x_scale units.
+        seed: seed of that perturbation.
+        print_level: IPOPT print level (0 silent).
+    """
+
+    max_rounds: int = 30
+    tol: float = 1e-4
+    damping: float = 1.0
+    taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+    ipopt_tol: float = 1e-8
+    max_iter: int = 3000
+    nash_tol: float = 1e-2
+    perturbation: float = 0.05
+    seed: int = 0
+    print_level: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.damping <= 1.0:
+            raise InputError(f"nash options: damping: must be in (0, 1], got {self.damping!r}")
+        if self.max_rounds < 1:
+            raise InputError(f"nash options: max_rounds: must be >= 1, got {self.max_rounds!r}")
+        if not self.taus or any(t <= 0 for t in self.taus):
+            raise InputError(f"nash options: taus: must be positive, got {self.taus!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class GameSolution:
+    """A verified (or visibly unverified) equilibrium of a :class:`Game`.
+
+    Attributes:
+        method: "ibr" or "kkt".
+        points: each player's solution with its multipliers and objective.
+        status: "solved" when verified (Nash gap <= ``nash_tol``), else "unverified".
+        iterations: IPOPT iterations of the method (verification not included).
+        rounds: best-response rounds (ibr) or homotopy steps (kkt).
+        solve_time_s: wall time of the method.
+        verification: KKT residual, Nash gap and the restarts that measured it.
+        history: the largest scaled change after each round (ibr) or the tau of each step.
+    """
+
+    method: str
+    points: tuple[PlayerPoint, PlayerPoint]
+    status: str
+    iterations: int
+    rounds: int
+    solve_time_s: float
+    verification: Verification
+    history: tuple[float, ...] = ()
+
+    @property
+    def x(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both players' decision vectors."""
+        return self.points[0].x, self.points[1].x
+
+    @property
+    def nash_gap(self) -> float:
+        """Largest improvement a player found alone (objective_scale units)."""
+        return self.verification.nash_gap
+
+    @property
+    def kkt_residual(self) -> float:
+        """Largest KKT violation of either player at the equilibrium."""
+        return self.verification.kkt_residual
+
+
+class NashSolver:
+    """Builds each player's best-response NLP and the stacked KKT NLP once; solves many times.
+
+    >>> # see tests/test_game.py for toy games with known equilibria
+    """
+
+    def __init__(self, game: Game, options: NashOptions | None = None) -> None:
+        self.game = game
+        self.options = options or NashOptions()
+        self.responders = tuple(BestResponder(game, i, self.options) for i in range(2))
+        self._kkt = None
+
+    def solve(self, method: str, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
+        """Find and verify an equilibrium with ``method`` ("ibr" or "kkt").
+
+        Raises:
+            InputError: an unknown method.
+            SolveError: the method did not converge.
+        """
+        if method == "ibr":
+            return self.solve_ibr(init)
+        if method == "kkt":
+            return self.solve_kkt(init)
+        raise InputError(f"method: must be 'ibr' or 'kkt', got {method!r}")
+
+    def _finish(self, method: str, points: tuple[PlayerPoint, PlayerPoint], iterations: int,
+                rounds: int, elapsed: float, history: tuple[float, ...]) -> GameSolution:
+        check = verify(self.game, self.responders, points, self.options)
+        status = "solved" if check.verified else "unverified"
+        return GameSolution(method, points, status, iterations, rounds, elapsed, check, history)
+
+    def solve_ibr(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
+        """Iterated best response (Gauss-Seidel, optionally damped) from ``init`` or x0."""
+        opts, start = self.options, time.perf_counter()
+        pts = list(init) if init is not None else [
+            PlayerPoint(pl.x0, None, None, float("nan")) for pl in self.game.players]
+        iterations, history = 0, []
+        for rnd in range(1, opts.max_rounds + 1):
+            change = 0.0
+            for i in range(2):
+                br = self.responders[i].solve(pts[1 - i].x, pts[i], warm=pts[i].lam_g is not None)
+                iterations += br.iterations
+                if not br.success:
+                    raise SolveError(f"ibr: best response of player {self.game.players[i].name} "
+                                     f"failed in round {rnd}", br.status, iterations)
+                x_new = pts[i].x + opts.damping * (br.point.x - pts[i].x)
+                scale = self.game.players[i].x_scale
+                change = max(change, float(np.max(np.abs(x_new - pts[i].x) / scale)))
+                pts[i] = PlayerPoint(x_new, br.point.lam_g, br.point.lam_x, br.point.f)
+            history.append(change)
+            if change < opts.tol:
+                return self._finish("ibr", (pts[0], pts[1]), iterations, rnd,
+                                    time.perf_counter() - start, tuple(history))
+        raise SolveError(f"ibr: no convergence in {opts.max_rounds} rounds "
+                         f"(last change {history[-1]:.3g} > tol {opts.tol:g})",
+                         "max_rounds", iterations)
+
+    def solve_kkt(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
+        """Stacked-KKT NLP along the Scholtes homotopy.
+
+        Without ``init`` it starts from one Jacobi best-response step from both x0 (each
+        player's best answer to the rival's single-player solution), which also provides
+        multipliers for the coupling constraints.
+        """
+        from lapmodel.nash_kkt import StackedKKT  # noqa: PLC0415 (built only when used)
+
+        opts, start = self.options, time.perf_counter()
+        iterations = 0
+        if init is None:
+            first = []
+            for i in range(2):
+                rival_x0 = self.game.rival(i).x0
+                br = self.responders[i].solve(rival_x0, PlayerPoint(self.game.players[i].x0,
+                                                                    None, None, float("nan")),
+                                              warm=False)
+                iterations += br.iterations
+                if not br.success:
+                    raise SolveError(f"kkt: initial best response of player "
+                                     f"{self.game.players[i].name} failed", br.status, iterations)
+                first.append(br.point)
+            init = (first[0], first[1])
+        if self._kkt is None:
+            self._kkt = StackedKKT(self.game, self.options)
+        points, iters, steps = self._kkt.solve(init)
+        iterations += iters
+        return self._finish("kkt", points, iterations, steps, time.perf_counter() - start,
+                            tuple(opts.taus))
