@@ -162,43 +162,54 @@ class PushEarlyStrategy(_RaceCraft):
 
 @register("early-pit")
 class EarlyPitStrategy(_RaceCraft):
-    """Make the stop as early as it can be the only one, below the taper, to break the tow.
+    """Pit earlier than ζ, below the taper, to break the tow.
 
     The paper's agent B "enter[s] the pit lane as early as possible to break the
     slipstream": it waits until the rest of the race can be finished from a post-charge
     level of 78.1 %, below the 80 % taper knee, so its stop is short (Sec. V-B). This
-    strategy pits at the first lap start where ``post_charge_soc`` covers the laps left at
-    ζ's current budget plus the reserve, and charges exactly to ``post_charge_soc``. Its
-    budgets, and any later stop, follow ζ.
+    strategy stops (a) at the first lap start where the energy left does not reach the flag
+    at ζ's current budget but ``post_charge_soc`` would, charging exactly to
+    ``post_charge_soc`` (once per race), and otherwise (b) whenever the SoC is below ζ's
+    threshold plus ``threshold_delta``, with ζ's charge at that (higher) SoC: ζ's target,
+    so a smaller charge. Budgets follow ζ, which re-plans after every stop.
 
     Args:
-        post_charge_soc: SoC to charge to at the early stop (0.781: the paper's agent B).
-        max_stops: early stops to make this way; after them it follows ζ.
+        post_charge_soc: SoC to charge to at the one-stop-to-the-flag stop (0.781: the
+            paper's agent B).
+        threshold_delta: how much higher than ζ's threshold the other stops come, fraction
+            of capacity (0.06: about one lap of energy earlier).
     """
 
     name = "early-pit"
 
-    def __init__(self, post_charge_soc: float = 0.781, max_stops: int = 1) -> None:
+    def __init__(self, post_charge_soc: float = 0.781, threshold_delta: float = 0.06) -> None:
         _check(self.name, "post_charge_soc", post_charge_soc, 0 < post_charge_soc <= 1)
-        _check(self.name, "max_stops", max_stops, max_stops >= 0)
+        _check(self.name, "threshold_delta", threshold_delta, 0 <= threshold_delta < 1)
         self.post_charge_soc = float(post_charge_soc)
-        self.max_stops = int(max_stops)
+        self.threshold_delta = float(threshold_delta)
+        self._asked_at_stops: int | None = None
 
-    def wants_stop(self, obs: Observation) -> bool:
-        """Whether this lap start is the earliest one-stop-to-the-flag moment."""
-        if obs.pit_stops >= self.max_stops or obs.energy >= self.post_charge_soc:
-            return False
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
+        """Forget the last race's stop."""
+        super().reset(car, race, rng)
+        self._asked_at_stops = None
+
+    def wants_final_stop(self, obs: Observation) -> bool:
+        """Whether this lap start is the earliest one-stop-to-the-flag moment (rule a)."""
+        if self._asked_at_stops is not None and obs.pit_stops > self._asked_at_stops:
+            return False  # that stop was made
         needed = obs.laps_remaining * obs.ref_energy + self._reserve
-        return needed <= self.post_charge_soc
+        return obs.energy < needed <= self.post_charge_soc
 
     def decide(self, obs: Observation) -> Decision:
-        """Force the early stop when it is due, else ζ."""
-        if not self.wants_stop(obs):
-            return self._decision(obs, energy=obs.ref_energy)
-        pit_delta = max(0.0, obs.energy - obs.ref_pit_threshold + _FORCE)
-        charge_delta = (self.post_charge_soc - obs.energy) - obs.ref_charge
-        return self._decision(obs, energy=obs.ref_energy, pit_threshold_delta=pit_delta,
-                              charge_delta=charge_delta)
+        """The one-stop-to-the-flag stop when it is due, else ζ with an earlier threshold."""
+        if self.wants_final_stop(obs):
+            self._asked_at_stops = obs.pit_stops
+            pit_delta = max(self.threshold_delta, obs.energy - obs.ref_pit_threshold + _FORCE)
+            charge_delta = (self.post_charge_soc - obs.energy) - obs.ref_charge
+            return self._decision(obs, energy=obs.ref_energy, pit_threshold_delta=pit_delta,
+                                  charge_delta=charge_delta)
+        return self._decision(obs, energy=obs.ref_energy, pit_threshold_delta=self.threshold_delta)
 
 
 @register("constant")

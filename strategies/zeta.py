@@ -50,6 +50,9 @@ DEFAULT_SOC_STEP = 0.0005
 _CACHE_SIZE = 8
 _TIE_S = 1e-9  # a pit stop must win by more than this to be taken (ties stay out)
 _SNAP = 1e-7  # grid positions this close to a grid point are that point (float drift)
+# A car whose SoC sits on the cut but, after summing budgets, 1e-15 below it must stay out
+# as the DP assumed; a state within this of the cut is the cut.
+_THRESHOLD_GUARD = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -337,9 +340,10 @@ def _threshold_soc(cut: int, p: np.ndarray, w: np.ndarray, h: float) -> float:
     if cut == 0:
         return 0.0
     d0, d1 = w[cut - 1] - p[cut - 1], w[cut] - p[cut]  # > 0 pit better, <= 0 stay out
+    frac = 1.0
     if math.isfinite(d0) and math.isfinite(d1) and d0 > d1:
-        return (cut - 1 + min(1.0, max(0.0, d0 / (d0 - d1)))) * h
-    return cut * h
+        frac = min(1.0, max(0.0, d0 / (d0 - d1)))
+    return max(0.0, (cut - 1 + frac) * h - _THRESHOLD_GUARD)
 
 
 # ---------------------------------------------------------------------- helpers
