@@ -74,7 +74,7 @@ class DraftStrategy(_RaceCraft):
     the interaction horizon this strategy steers the gap towards ``gap_hold``; in the last
     ``attack_laps`` laps it asks for a gap change below ``-gap`` (a pass by
     ``attack_margin_s``). Behind but out of the tow it spends a little more than ζ to catch
-    up; in front it drives ζ's budget. Pitting follows ζ.
+    up; in front, and on a pit lap, it drives ζ's budget. Pitting follows ζ.
 
     Args:
         gap_hold: gap to hold behind the car ahead, seconds (0.5: the paper's agent A).
@@ -119,6 +119,8 @@ class DraftStrategy(_RaceCraft):
 
     def decide(self, obs: Observation) -> Decision:
         """Hold the tow, attack late, catch up when out of it, else ζ."""
+        if obs.energy < obs.ref_pit_threshold:  # a pit lap is driven alone: ζ's budget
+            return self._decision(obs, energy=obs.ref_energy)
         if self._following(obs):
             return self._decision(obs, gap_target=self.gap_target(obs.gap_ahead, obs.laps_remaining))
         if obs.gap_ahead is not None:  # behind, out of the tow: close in on it

@@ -119,6 +119,13 @@ def test_draft_attacks_in_the_last_laps_and_catches_up_out_of_the_tow():
     assert s.decide(out).energy > out.ref_energy  # behind, beyond the tow: spends more
 
 
+def test_draft_drives_zetas_budget_on_a_pit_lap():
+    obs = observe(0.06, 20, 0.5)
+    assert obs.energy < obs.ref_pit_threshold  # ζ stops now
+    d = made("draft").decide(obs)
+    assert d.energy == obs.ref_energy and d.gap_target is None
+
+
 def test_draft_attack_lap_comes_from_the_seeded_rng():
     laps = [made("draft", seed=seed, attack_laps=2, attack_jitter_laps=5)._attack_from
             for seed in range(20)]

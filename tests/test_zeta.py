@@ -211,3 +211,16 @@ def test_the_zeta_strategy_drives_its_budget_leading_or_following(gap_ahead):
     s = make_strategy("zeta")
     s.reset(None, race_info(FRONTIERS["steep"]), np.random.default_rng(0))
     assert s.decide(_obs(gap_ahead)) == Decision(energy=0.061)
+
+
+def test_a_non_monotone_pit_choice_gets_the_cut_with_the_smallest_worst_loss():
+    from strategies.zeta import _best_cut
+
+    # pointwise: pit, pit, stay, pit (by 0.2 s), stay, stay -> not a threshold
+    w = np.array([np.inf, 50.0, 40.0, 30.2, 20.0, 10.0])
+    p = np.array([60.0, 45.0, 41.0, 30.0, 25.0, 16.0])
+    cut, regret = _best_cut(p, w)
+    assert cut == 2 and regret == pytest.approx(0.2)  # staying out at index 3 costs 0.2 s
+    monotone_cut, zero = _best_cut(p[[0, 1, 2, 4, 5]], w[[0, 1, 2, 4, 5]])
+    assert monotone_cut == 2 and zero == 0.0
+
