@@ -7,12 +7,22 @@ lap and use only the flat-out energy.
 
 from __future__ import annotations
 
+import json
+import os
+import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from lapmodel.errors import InputError
+from lapmodel.errors import ArtifactError, InputError
+from lapmodel.ocp import LapOCP, OCPConfig
+from lapmodel.physics import LAP_CODE_VERSION, physics_hash
+from lapmodel.track import Track, load_track
+from lapmodel.vehicle import VehicleParams, load_vehicle
 
 
 @dataclass(frozen=True)
@@ -92,3 +102,161 @@ class Frontier:
             else:
                 hi = mid
         return hi
+
+
+DEFAULT_BUDGETS: tuple[float, ...] = (0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.09, 0.10, 0.11, 0.12,
+                                      0.14, 0.16, 0.18, 0.20, 0.22, 0.25, 0.28)
+"""Budgets of the shipped frontier: the paper's 3-9 % range and up to flat out; budgets at
+or above the flat-out energy are dropped (the flat-out point closes the table)."""
+
+_SCHEMA = "racesim.frontier/1"
+
+
+def compute_frontier(track: Track, vehicle: VehicleParams, ds: float | None = None,
+                     budgets: Sequence[float] = DEFAULT_BUDGETS,
+                     config: OCPConfig | None = None) -> Frontier:
+    """Solve the free-air lap at each budget: one build, a warm-started sweep.
+
+    The flat-out lap comes from an unconstrained solve (budget 1.0); budgets at or above
+    its energy are dropped and the flat-out point closes the table. ``pit_loss_s`` is the
+    pit road's drive time (``track.pit.drive_time_s()``) minus the flat-out lap's time on
+    the track from ``pit.s_entry`` to ``pit.s_exit``. When ``s_exit < s_entry`` the span
+    wraps through s = 0 (the lap starts between pit entry and exit): it is then the time
+    from ``s_entry`` to the line plus the time from the line to ``s_exit``.
+
+    Args:
+        track: the track grid.
+        vehicle: the car.
+        ds: the grid step asked for when the track was built (checked when given), m.
+        budgets: energy budgets, fractions of capacity, each in (0, 1].
+        config: the OCP's settings (default :class:`OCPConfig()`).
+
+    Raises:
+        InputError: a budget outside (0, 1], or ``ds`` differs from the track's.
+        SolveError: a solve did not converge.
+    """
+    config = config or OCPConfig()
+    if ds is not None and abs(float(ds) - track.ds) > 0.05 * float(ds):
+        raise InputError(f"compute_frontier: ds = {ds!r} but the track was built with ds = {track.ds:.3f}")
+    for b in budgets:
+        if not 0.0 < float(b) <= 1.0:
+            raise InputError(f"compute_frontier: budgets: each must be in (0, 1], got {b!r}")
+    ocp = LapOCP(track, vehicle, config)
+    flat = ocp.solve(1.0)
+    below = sorted({float(b) for b in budgets if float(b) < flat.energy_used - 1e-6}, reverse=True)
+    energies, times, iters = [flat.energy_used], [flat.lap_time_s], [flat.iterations]
+    warm = flat
+    for b in below:  # descending, each warm-started from the previous, larger budget
+        warm = ocp.solve(b, warm=warm)
+        energies.append(b)
+        times.append(warm.lap_time_s)
+        iters.append(warm.iterations)
+    order = np.argsort(energies)
+    pit_loss = track.pit.drive_time_s() - flat.time_between(track.pit.s_entry, track.pit.s_exit)
+    return Frontier(
+        energies=np.asarray(energies)[order], lap_times=np.asarray(times)[order],
+        flat_out_energy=float(flat.energy_used), flat_out_lap_time=float(flat.lap_time_s),
+        pit_loss_s=float(pit_loss),
+        physics_hash=physics_hash(track, vehicle, track.ds, extra={"ocp": config}),
+        meta={"track": track.name, "vehicle": vehicle.name, "ds": track.ds, "code": LAP_CODE_VERSION,
+              "iterations": [int(i) for i in np.asarray(iters)[order]], "solver": "ipopt/mumps",
+              "battery_capacity_kwh": vehicle.battery_capacity_kwh},
+    )
+
+
+def frontier_to_json(frontier: Frontier) -> str:
+    """The frontier as a JSON document (schema ``racesim.frontier/1``)."""
+    doc = {
+        "schema": _SCHEMA, "physics_hash": frontier.physics_hash,
+        "energies": [float(e) for e in frontier.energies], "lap_times_s": [float(t) for t in frontier.lap_times],
+        "flat_out_energy": frontier.flat_out_energy, "flat_out_lap_time_s": frontier.flat_out_lap_time,
+        "pit_loss_s": frontier.pit_loss_s, "meta": frontier.meta,
+    }
+    return json.dumps(doc, indent=1, sort_keys=True) + "\n"
+
+
+def frontier_from_json(text: str, where: str) -> Frontier:
+    """Parse :func:`frontier_to_json`'s output; ``where`` names the file in errors."""
+    try:
+        doc = json.loads(text)
+        if doc.get("schema") != _SCHEMA:
+            raise ArtifactError(f"{where}: schema: expected {_SCHEMA!r}, got {doc.get('schema')!r}")
+        return Frontier(energies=np.asarray(doc["energies"], dtype=float),
+                        lap_times=np.asarray(doc["lap_times_s"], dtype=float),
+                        flat_out_energy=float(doc["flat_out_energy"]),
+                        flat_out_lap_time=float(doc["flat_out_lap_time_s"]),
+                        pit_loss_s=float(doc["pit_loss_s"]), physics_hash=str(doc["physics_hash"]),
+                        meta=dict(doc.get("meta", {})))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ArtifactError):
+            raise
+        raise ArtifactError(f"{where}: not a frontier file ({exc})") from None
+
+
+def save_frontier(frontier: Frontier, path: str | Path) -> Path:
+    """Write the frontier to ``path`` atomically (a temporary file, then a rename)."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(frontier_to_json(frontier))
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def cache_dir() -> Path:
+    """Where computed frontiers are cached: $RACESIM_CACHE_DIR, else $XDG_CACHE_HOME/racesim,
+    else ~/.cache/racesim."""
+    if os.environ.get("RACESIM_CACHE_DIR"):
+        return Path(os.environ["RACESIM_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "racesim"
+
+
+def shipped_frontier_name(track: str, vehicle: str, ds: float) -> str:
+    """File name of a shipped frontier in ``lapmodel/data/frontiers/``."""
+    return f"{track}_{vehicle}_ds{float(ds):g}.json"
+
+
+def load_frontier(track: str | Track = "zandvoort", vehicle: str | VehicleParams = "inmotion",
+                  ds: float = 10.0, *, cache: Path | None = None,
+                  config: OCPConfig | None = None) -> Frontier:
+    """The free-air frontier of ``track`` and ``vehicle`` at grid ``ds``, from a file when one
+    was made with the same physics, else computed (a few seconds) and cached.
+
+    The shipped file (``lapmodel/data/frontiers/``) and the user cache (:func:`cache_dir`)
+    are used only when their physics hash equals the one of the current track, vehicle,
+    ds, OCP settings and code version; otherwise the frontier is rebuilt.
+
+    Args:
+        track: a track name (loaded at ``ds``) or a Track built at ``ds``.
+        vehicle: a car name, a TOML path, or VehicleParams.
+        ds: grid step, m.
+        cache: cache directory (default :func:`cache_dir`).
+        config: the OCP's settings (default :class:`OCPConfig()`).
+    """
+    config = config or OCPConfig()
+    tr = load_track(track, ds) if isinstance(track, str) else track
+    vp = load_vehicle(vehicle) if isinstance(vehicle, str) else vehicle
+    want = physics_hash(tr, vp, tr.ds, extra={"ocp": config})
+    name = shipped_frontier_name(tr.name.lower(), vp.name, ds)
+    shipped = resources.files("lapmodel") / "data" / "frontiers" / name
+    cached = Path(cache or cache_dir()) / f"frontier_{tr.name.lower()}_{vp.name}_ds{float(ds):g}_{want[:16]}.json"
+    for ref, where in ((shipped, f"lapmodel/data/frontiers/{name}"), (cached, str(cached))):
+        if ref.is_file():
+            try:
+                found = frontier_from_json(ref.read_text(encoding="utf-8"), where)
+            except ArtifactError:
+                continue  # an unreadable cache is rebuilt, never used
+            if found.physics_hash == want:
+                return found
+    frontier = compute_frontier(tr, vp, None, config=config)
+    try:
+        save_frontier(frontier, cached)
+    except OSError:
+        pass  # a read-only cache only costs the next run a rebuild
+    return frontier

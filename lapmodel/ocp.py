@@ -75,7 +75,7 @@ class OCPConfig:
     edge_margin: float = 0.0
     brake_force_max: float = 4e4
     control_smoothing: float = 1e-5
-    energy_weight: float = 1e-4
+    energy_weight: float = 1e-3
     tol: float = 1e-8
     max_iter: int = 1000
     print_level: int = 0
