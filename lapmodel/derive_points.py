@@ -115,9 +115,9 @@ def ocp_flat_out_speed(track: Track) -> np.ndarray | None:
     """Speed profile of the OCP's flat-out lap, or None if no lap optimiser is available.
 
     ---- OCP BRANCH ----
-    Uses ``lapmodel.ocp.LapOCP(track, vehicle).solve(budget=1.0)`` (issue 2's single-car lap
-    optimum). Once that lap optimiser is finished, re-derive the shipped points with
-    ``--source ocp`` and replace the provisional ones in the TOML.
+    Uses ``lapmodel.ocp.LapOCP(track, vehicle).solve(1.0)`` (issue 2's single-car lap optimum
+    with an unconstrained budget). The shipped Zandvoort points came from this branch; if the
+    car or the OCP changes much, re-derive them with ``--source ocp`` and replace them.
     """
     try:
         from lapmodel.ocp import LapOCP

@@ -25,7 +25,7 @@ def plot_track(track: Track, out: Path) -> None:
     axes = [fig.add_subplot(grid[i, 1]) for i in range(3)]
     _draw_profiles(axes, track)
     out = Path(out)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out.parent if str(out.parent) else ".")
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out.parent)
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=110)

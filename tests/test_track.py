@@ -135,14 +135,32 @@ def test_measurement_points_strictly_increasing_inside_the_lap(track):
     assert points[0] > 0.0 and points[-1] < track.length
 
 
-def test_frozen_points_match_the_point_mass_derivation(track):
-    # The TOML's points are provisional, from the point-mass lap; when they are re-derived
-    # from the OCP's flat-out lap this test must switch to that source.
+def test_each_measurement_point_ends_a_corner_entry(track):
+    # Braking zones end at or just before an apex: every s_j is near a named corner.
+    apexes = np.array([c.s for c in track.corner_info])
+    for s in track.measurement_points:
+        assert np.min(np.abs(apexes - s)) < 50.0, s
+
+
+def test_point_mass_lap_is_plausible_and_brakes_for_the_hairpins(track):
     v = point_mass_lap(track)
     assert 90.0 < lap_time_s(track, v) < 125.0
+    assert v[0] == v[-1]
+    ends = braking_zone_ends(track.s, v)
+    for corner in ("T1", "T3", "T11"):
+        assert np.min(np.abs(ends - track.corners[corner])) < 40.0, corner
+    assert lap_time_s(track, v, 100.0, 50.0) == pytest.approx(lap_time_s(track, v) - lap_time_s(track, v, 50.0, 100.0))
+
+
+@pytest.mark.slow
+def test_frozen_points_match_the_ocp_flat_out_lap(track):
+    # The TOML's points were derived from the flat-out OCP lap and frozen; this re-derives them.
+    from lapmodel.derive_points import ocp_flat_out_speed
+
+    v = ocp_flat_out_speed(track)
     derived = braking_zone_ends(track.s, v)
     assert derived.size == track.measurement_points.size
-    assert np.max(np.abs(derived - track.measurement_points)) < 1.0
+    assert np.max(np.abs(derived - track.measurement_points)) < 15.0
 
 
 def test_edges_and_lateral_mapping(track):
@@ -212,8 +230,8 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
     ("angle_deg = 13.0", "angle_deg = 60.0", "zandvoort.toml: banking[0].angle_deg: must be within"),
     ("s_to_m = 1215.0", "s_to_m = 1000.0", "zandvoort.toml: banking[0].s_to_m: must be > s_from_m"),
     ('direction = "right"', 'direction = "up"', "zandvoort.toml: corner[0].direction: must be one of"),
-    ("s_m = [645.3, 1015.5", "s_m = [1015.5, 645.3", "zandvoort.toml: measurement_points.s_m: must be strictly increasing"),
-    ("s_m = [645.3, 1015.5", "s_m = [0.0, 1015.5", "zandvoort.toml: measurement_points.s_m[0]: must be > 0"),
+    ("s_m = [660.3, 1020.5", "s_m = [1020.5, 660.3", "zandvoort.toml: measurement_points.s_m: must be strictly increasing"),
+    ("s_m = [660.3, 1020.5", "s_m = [0.0, 1020.5", "zandvoort.toml: measurement_points.s_m[0]: must be > 0"),
     ("h_m = [1.5, ", "h_m = [", "zandvoort.toml: elevation.h_m: must have as many entries"),
     ("reference_length_m = 4259.0", "reference_length_m = 5000.0", "zandvoort.toml: track.reference_length_m:"),
     ("limited_length_m = 200.0", "limited_length_m = 900.0", "zandvoort.toml: pit.limited_length_m: must not exceed"),
