@@ -1,0 +1,148 @@
+"""`racesim run` (one race of a scenario) and `racesim tournament` (strategies against each other)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from lapmodel.errors import InputError
+
+POST_RUN_WRITERS: tuple[str, ...] = ()
+"""``"module:function"`` hooks called after every ``racesim run`` as
+``function(log, scenario, out_dir) -> Path``, e.g. the race plot (issue 7) adds its own here."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add `run` and `tournament` to the racesim command line."""
+    p = sub.add_parser("run", help="run one race of a scenario file")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--out", required=True, help="output directory (laps.parquet, events.parquet, summary.json)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.set_defaults(func=cmd_run)
+
+    t = sub.add_parser("tournament", help="every pair of strategies, both seats, many seeds")
+    t.add_argument("file", help="tournament scenario TOML file (with a [tournament] section)")
+    t.add_argument("--races", type=int, default=None, help="races per pair (default: the file's)")
+    t.add_argument("--workers", type=int, default=1, help="local worker processes")
+    t.add_argument("--out", required=True, help="output directory (tournament.parquet, races.parquet, heatmap.png)")
+    t.add_argument("--json", action="store_true", help="print the result as JSON")
+    t.add_argument("--seed", type=int, default=None, help="override the file's seed")
+    t.set_defaults(func=cmd_tournament)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run the race, write its logs, print the summary."""
+    from racesim.log import write_text
+    from racesim.race import prepare, run_race
+    from racesim.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise InputError(f"--seed: must be >= 0, got {args.seed}")
+        scenario = scenario.with_seed(args.seed)
+    log = run_race(prepare(scenario))
+    out = Path(args.out)
+    files = log.write(out)
+    files.append(write_text(Path(args.scenario).read_text(encoding="utf-8"), out / "scenario.toml"))
+    for hook in POST_RUN_WRITERS:
+        module, _, name = hook.partition(":")
+        files.append(getattr(importlib.import_module(module), name)(log, scenario, out))
+    summary = {**log.summary(), "scenario": str(args.scenario), "seed": scenario.race.seed,
+               "laps": scenario.race.laps, "files": [str(f) for f in files]}
+    if args.json:
+        print(json.dumps(_clean(summary), indent=2))
+    else:
+        _print_run(summary, log.capacities_kwh[0])
+    return 0
+
+
+def cmd_tournament(args: argparse.Namespace) -> int:
+    """Play the tournament with a progress bar, write its outputs, print the matrix."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from racesim.parallel import make_executor
+    from racesim.scenario import load_scenario
+    from racesim.tournament import plan, run_tournament, write_outputs
+
+    scenario = load_scenario(args.file)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    if scenario.tournament is None:
+        raise InputError(f"{args.file}: tournament: missing section ([tournament] strategies = [...])")
+    races = args.races if args.races is not None else scenario.tournament.races
+    total = sum(len(j.seeds) for j in plan(scenario, races))
+    console = Console(stderr=True)
+    with make_executor(args.workers) as ex, Progress(
+            "[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+            TimeRemainingColumn(), console=console, transient=args.json) as progress:
+        task = progress.add_task("races", total=total)
+        result = run_tournament(scenario, races, ex, on_progress=lambda k: progress.advance(task, k))
+    files = write_outputs(result, args.out)
+    result.pop("outcomes")
+    result.update({"races_per_pair": races, "workers": args.workers, "seed": scenario.race.seed,
+                   "files": [str(f) for f in files]})
+    if args.json:
+        print(json.dumps(_clean(result), indent=2))
+    else:
+        _print_matrix(result)
+    return 0
+
+
+def _print_run(summary: dict[str, Any], capacity_kwh: float) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{summary['scenario']} — winner: {summary['winner'] or 'none'}")
+    for col in ("pos", "car", "strategy", "status", "race time", "stops", "charged", "final SoC", "laps"):
+        table.add_column(col, justify="left" if col in ("car", "strategy", "status") else "right")
+    for c in summary["cars"]:
+        t = c["race_time_s"]
+        status = c["status"] if c["status"] == "finished" else f"retired: {c['reason']}"
+        table.add_row(str(c["position"]), c["name"], c["strategy"], status,
+                      "—" if t is None else f"{int(t // 60)}:{t % 60:06.3f}",
+                      str(c["pit_stops"]),
+                      f"{100 * c['energy_charged']:.1f} % ({c['energy_charged_kwh']:.2f} kWh)",
+                      f"{100 * c['final_soc']:.1f} % ({c['final_energy_kwh']:.2f} kWh)",
+                      str(c["laps"]))
+    console = Console()
+    console.print(table)
+    console.print(f"logs: {', '.join(summary['files'])}")
+
+
+def _print_matrix(result: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    names = result["strategies"]
+    table = Table(title=f"win rate, row beats column ({result['races_per_pair']} races per pair, Wilson 95 %)")
+    table.add_column("")
+    for n in names:
+        table.add_column(n, justify="center")
+    table.add_column("2nd starter wins vs itself", justify="right")
+    for i, a in enumerate(names):
+        cells = []
+        for j in range(len(names)):
+            r, (lo, hi) = result["win_rate"][i][j], result["ci95"][i][j]
+            cells.append("—" if i == j else f"{r:.2f} [{lo:.2f}, {hi:.2f}]")
+        s = result["second_starter_win_rate"][a]
+        table.add_row(a, *cells, "—" if math.isnan(s) else f"{s:.2f}")
+    console = Console()
+    console.print(table)
+    console.print(f"outputs: {', '.join(result['files'])}")
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x

@@ -1,0 +1,205 @@
+"""The race log: every lap and event, as pyarrow tables and Parquet files.
+
+The race appends to plain Python lists as it runs (cheap at every car-lap); tables are
+built once at the end. Files are written to a temporary name and renamed, so an
+interrupted run leaves no half-written Parquet, and they carry no timestamps: the same
+scenario and seed give byte-identical files. Schemas: docs/scenarios.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from lapmodel.errors import InputError
+
+if TYPE_CHECKING:
+    from racesim.race import _Car
+
+LAP_SCHEMA = pa.schema([
+    ("car", pa.string()),
+    ("lap", pa.int32()),               # 1-based number of the lap just completed
+    ("start_s", pa.float64()),         # line crossing that started the lap, race clock
+    ("end_s", pa.float64()),
+    ("lap_time_s", pa.float64()),      # pit stop included when pitted
+    ("position", pa.int16()),          # at the end of the lap, 1 = leading
+    ("gap_ahead_s", pa.float64()),     # behind the car ahead at this line; null when leading
+    ("soc_start", pa.float64()),       # fractions of battery capacity
+    ("energy_used", pa.float64()),
+    ("energy_charged", pa.float64()),
+    ("soc_end", pa.float64()),         # = soc_start + energy_charged - energy_used
+    ("budget", pa.float64()),          # the budget driven (after conversion, clipping)
+    ("pitted", pa.bool_()),
+    ("queue_time_s", pa.float64()),
+    ("charge_time_s", pa.float64()),
+    ("interacting", pa.bool_()),       # raced the car ahead (within the horizon), else free air
+    ("leader", pa.string()),           # the car it raced; null in free air
+    ("clamped", pa.bool_()),           # the lap model clamped an input (gap target out of reach)
+    ("budget_clipped", pa.bool_()),    # a free-air budget was clipped to the leader bounds
+    ("decision_energy", pa.float64()),
+    ("decision_gap_target", pa.float64()),
+    ("pit_threshold_delta", pa.float64()),
+    ("charge_delta", pa.float64()),
+])
+
+EVENT_SCHEMA = pa.schema([
+    ("time_s", pa.float64()),
+    ("car", pa.string()),
+    ("kind", pa.string()),             # pit_entry charger_start charger_end pit_exit overtake retired finished
+    ("lap", pa.int32()),               # the lap it happened on (1-based; for retired: laps completed)
+    ("charger_id", pa.int16()),        # charger_start / charger_end only
+    ("other_car", pa.string()),        # overtake: the car passed
+    ("detail", pa.string()),
+])
+
+_LAP_KEYS = LAP_SCHEMA.names
+_EVENT_KEYS = EVENT_SCHEMA.names
+
+
+class RaceLog:
+    """Laps and events of one race, appended as it runs, plus the final classification.
+
+    Args:
+        names: car names in starting order.
+        capacities_kwh: their battery capacities (summaries show kWh beside fractions).
+    """
+
+    def __init__(self, names: Sequence[str], capacities_kwh: Sequence[float]) -> None:
+        self.names = list(names)
+        self.capacities_kwh = list(capacities_kwh)
+        self.laps: dict[str, list] = {k: [] for k in _LAP_KEYS}
+        self.events: dict[str, list] = {k: [] for k in _EVENT_KEYS}
+        self.cars: list[dict[str, Any]] = []
+        self._lap_cols = [self.laps[k] for k in _LAP_KEYS]
+
+    def lap(self, car: _Car, now: float, lap_time: float, position: int, gap: float | None) -> None:
+        """One row of laps.parquet, from the car's state at the line."""
+        d = car.decision
+        row = (car.name, car.laps, car.lap_start, now, lap_time, position, gap, car.soc_start,
+               car.used, car.charged, car.soc, car.budget, car.pitted, car.queue_s, car.charge_s,
+               car.interacting, None if car.leader is None else self.names[car.leader],
+               car.clamped, car.clipped, d.energy, d.gap_target, d.pit_threshold_delta,
+               d.charge_delta)
+        for col, v in zip(self._lap_cols, row):  # noqa: B905 (same length by construction)
+            col.append(v)
+
+    def event(self, time: float, car: int, kind: str, lap: int, charger_id: int | None = None,
+              other: str | None = None, detail: str = "") -> None:
+        """One row of events.parquet."""
+        e = self.events
+        e["time_s"].append(time)
+        e["car"].append(self.names[car])
+        e["kind"].append(kind)
+        e["lap"].append(lap)
+        e["charger_id"].append(charger_id)
+        e["other_car"].append(other)
+        e["detail"].append(detail)
+
+    def finish(self, cars: Sequence[_Car]) -> None:
+        """Classify: finishers by finishing time, then the retired by laps done, then by when."""
+        def key(c: _Car) -> tuple:
+            if c.status == "finished":
+                return (0, c.finish_time, c.index)
+            return (1, -c.laps, c.index)
+
+        ranked = sorted(cars, key=key)
+        self.cars = []
+        for pos, c in enumerate(ranked, start=1):
+            cap = self.capacities_kwh[c.index]
+            self.cars.append({
+                "name": c.name,
+                "strategy": getattr(c.strategy, "name", type(c.strategy).__name__),
+                "position": pos,
+                "race_time_s": c.finish_time if c.status == "finished" else None,
+                "pit_stops": c.pit_stops,
+                "energy_charged": c.charged_total,
+                "energy_charged_kwh": c.charged_total * cap,
+                "final_soc": c.soc,
+                "final_energy_kwh": c.soc * cap,
+                "laps": c.laps,
+                "status": c.status,
+                "reason": c.reason,
+                "start_position": c.index + 1,
+            })
+
+    # ------------------------------------------------------------------ outputs
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary of ``racesim run``: winner and the classified cars."""
+        winner = self.cars[0]["name"] if self.cars and self.cars[0]["status"] == "finished" else None
+        return {"winner": winner, "cars": self.cars}
+
+    def lap_table(self) -> pa.Table:
+        """laps.parquet as a table (schema LAP_SCHEMA)."""
+        return pa.Table.from_pydict(self.laps, schema=LAP_SCHEMA)
+
+    def event_table(self) -> pa.Table:
+        """events.parquet as a table (schema EVENT_SCHEMA), in time order."""
+        table = pa.Table.from_pydict(self.events, schema=EVENT_SCHEMA)
+        # stable: simultaneous events keep the order they happened in
+        return table.take(pc.sort_indices(table, [("time_s", "ascending")]))
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """Write laps.parquet, events.parquet and summary.json into ``out_dir`` atomically."""
+        out = Path(out_dir)
+        paths = [write_parquet(self.lap_table(), out / "laps.parquet"),
+                 write_parquet(self.event_table(), out / "events.parquet")]
+        paths.append(write_text(json.dumps(_jsonable(self.summary()), indent=2) + "\n",
+                                out / "summary.json"))
+        return paths
+
+
+def write_parquet(table: pa.Table, path: str | Path) -> Path:
+    """Write ``table`` to ``path`` through a temporary file in the same directory, then rename."""
+    p = Path(path)
+    _mkdir(p.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+def write_text(text: str, path: str | Path) -> Path:
+    """Write a text file atomically (temporary file, then rename)."""
+    p = Path(path)
+    _mkdir(p.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+def _mkdir(d: Path) -> None:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{d}: cannot create output directory: {exc.strerror or exc}") from None
+
+
+def _jsonable(x: Any) -> Any:
+    """NaN and infinity are not JSON: write them as null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    return x

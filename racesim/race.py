@@ -1,0 +1,402 @@
+"""The race: a SimPy environment in which every car is a process.
+
+A car's generator reads like its race: cross the line, look at the timing screen, decide;
+maybe pit (queue for a charger, charge); drive the lap; cross the line again. ``env.now``,
+in seconds from the moment the first car crossed the line at the rolling start, is the only
+clock.
+
+Laps start and end at the sector divider before the pit lane (the paper's convention), so
+the pit decision is taken at the lap start and a pit lap costs its free-air lap plus the
+pit-lane loss, the queue wait and the exact charge time.
+
+Who races whom: at its lap start a car interacts with the nearest car ahead of it in the
+race that is on track this lap (not pitting), if that car crossed the same line at most the
+interaction horizon earlier; otherwise it drives in free air. A pair is resolved when its
+follower crosses the line — the leader has decided by then — with the lap model:
+``gap_after`` fixes the follower's next crossing relative to its leader's, so a train is
+resolved front to back. A leader at the head of a train takes its lap time from the pair;
+if that differs from the free-air lap it was driving, its process is interrupted with the
+new time (never with the free-air model, whose pair laps are free laps). Cars a lap apart
+do not interact (a limitation; lapping is rare in these races).
+
+Randomness comes only from the seed: a SeedSequence spawns, in this fixed order, one
+generator for the start jitter and then two per car in starting order (lap-time noise,
+the strategy's own).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import simpy
+
+from lapmodel.errors import InputError
+from lapmodel.frontier import Frontier
+from lapmodel.transition import LapModel
+from racesim.charging import ChargeCurve, ChargerBank
+from racesim.log import RaceLog
+from racesim.observe import FrontierInverse, ReferenceFn, TimingBoard, zeta_reference
+from racesim.scenario import Scenario
+from strategies.base import CarInfo, Decision, RaceInfo, Strategy, make_strategy
+
+ENERGY_TOL = 1e-9
+"""Round-off allowed when a plan ends exactly at the reserve (sums of 45 fractions)."""
+
+MIN_FOLLOW_GAP_S = 1e-3
+"""Timing resolution: noise never turns a pair's kept order (gap_after >= 0) into a pass,
+nor a pass into none; the pair stays at least this far apart (a transponder's 1 ms)."""
+
+
+@dataclass(frozen=True)
+class RaceSetup:
+    """Everything a race needs that does not change between seeds: built once per scenario.
+
+    Attributes:
+        scenario: the validated scenario.
+        info: what strategies are told about the race.
+        lap_model: the model of one lap.
+        frontier: the free-air frontier (pit loss, energy inference).
+        curves: each car's charge curve (its battery capacity, the bank's charger).
+        capacities_kwh: each car's battery capacity.
+        reference: ζ's reference, (soc, laps remaining) -> ZetaRef.
+    """
+
+    scenario: Scenario
+    info: RaceInfo
+    lap_model: LapModel
+    frontier: Frontier
+    curves: tuple[ChargeCurve, ...]
+    capacities_kwh: tuple[float, ...]
+    reference: ReferenceFn
+
+
+class _Car:
+    """One car's true state during a race (mutable; never shown to other strategies)."""
+
+    __slots__ = ("index", "name", "strategy", "curve", "soc", "laps", "pit_stops", "charged_total",
+                 "status", "reason", "finish_time", "process", "noise", "on_track", "head",
+                 "lap_start", "lap_end", "budget", "soc_start", "used", "charged", "queue_s",
+                 "charge_s", "pitted", "clamped", "clipped", "interacting", "leader", "decision")
+
+    def __init__(self, index: int, name: str, strategy: Strategy, curve: ChargeCurve, soc: float,
+                 laps: int, pit_stops: int, noise: np.ndarray) -> None:
+        self.index, self.name, self.strategy, self.curve = index, name, strategy, curve
+        self.soc, self.laps, self.pit_stops = soc, laps, pit_stops
+        self.charged_total = 0.0
+        self.status, self.reason = "running", ""
+        self.finish_time = math.nan
+        self.noise = noise
+        self.on_track = False
+        self.head = True
+        self.lap_start = self.lap_end = 0.0
+        self.budget = self.soc_start = self.used = self.charged = 0.0
+        self.queue_s = self.charge_s = 0.0
+        self.pitted = self.clamped = self.clipped = self.interacting = False
+        self.leader: int | None = None
+        self.decision: Decision | None = None
+
+
+class Race:
+    """One race of a scenario with given strategies and seed.
+
+    Args:
+        setup: the scenario's prepared physics and ζ.
+        strategies: one per car, in starting order (fresh or reusable; each is ``reset``).
+        seed: the seed of every random draw (default: the scenario's).
+    """
+
+    def __init__(self, setup: RaceSetup, strategies: Sequence[Strategy], seed: int | None = None) -> None:
+        sc = setup.scenario
+        n = len(sc.cars)
+        if len(strategies) != n:
+            raise ValueError(f"{n} cars need {n} strategies, got {len(strategies)}")
+        self.setup = setup
+        self.laps = sc.race.laps
+        self.env = simpy.Environment()
+        self.bank = ChargerBank(self.env, sc.chargers.count)
+        self.log = RaceLog([c.name for c in sc.cars], setup.capacities_kwh)
+        self._horizon = sc.constants.interaction_horizon_s
+        self._reserve = sc.constants.battery_reserve
+        self._lo, self._hi = sc.constants.energy_min, sc.constants.energy_max
+        self._pit_loss = setup.frontier.pit_loss_s
+        self._model = setup.lap_model
+        seq = np.random.SeedSequence(sc.race.seed if seed is None else int(seed))
+        children = seq.spawn(1 + 2 * n)
+        sigma = sc.noise.lap_time_sigma_s
+        jitter = np.random.Generator(np.random.PCG64(children[0])).normal(0.0, 1.0, n)
+        self.cars: list[_Car] = []
+        for i, (spec, strategy) in enumerate(zip(sc.cars, strategies, strict=True)):
+            noise_rng = np.random.Generator(np.random.PCG64(children[1 + 2 * i]))
+            noise = noise_rng.normal(0.0, sigma, self.laps + 1) if sigma > 0 else np.zeros(self.laps + 1)
+            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise.tolist())
+            strategy.reset(CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
+                           setup.info, np.random.Generator(np.random.PCG64(children[2 + 2 * i])))
+            self.cars.append(car)
+        # Rolling start (physical-parameters.md section 6): cars cross at race speed, each
+        # start_gap_s behind the car ahead plus the seed's jitter, never ahead of it.
+        starts, t = [], 0.0
+        for i, spec in enumerate(sc.cars):
+            if i > 0:
+                t += max(0.0, spec.start_gap_s + sc.noise.start_gap_jitter_s * float(jitter[i]))
+            starts.append(t)
+        self._starts = starts
+        grid = [(i + 1, sc.cars[i + 1].start_gap_s) if i + 1 < n else None for i in range(n)]
+        self.board = TimingBoard(n, self.laps, [c.laps for c in self.cars], [c.soc for c in self.cars],
+                                 FrontierInverse(setup.frontier), setup.curves, self._pit_loss,
+                                 setup.reference, sc.constants.k_pos, grid)
+        for car in self.cars:
+            car.process = self.env.process(self._drive(car))
+
+    # ------------------------------------------------------------------ running
+    def run(self) -> RaceLog:
+        """Run the race to the end; the log holds every lap and event."""
+        self.env.run()
+        self.log.finish(self.cars)
+        return self.log
+
+    # ------------------------------------------------------------------ a car's race
+    def _drive(self, car: _Car):
+        """The car's process: the race as it happens to this car."""
+        env = self.env
+        if self._starts[car.index] > 0.0:
+            yield env.timeout(self._starts[car.index])
+        self._cross_line(car, first=True)
+        while car.laps < self.laps:
+            if not self._begin_lap(car):
+                return
+            if car.pitted:
+                yield from self._pit_stop(car)
+                car.lap_end = env.now + self._lap_noise(car, self._model.free_lap(car.budget)[0])
+            while True:
+                try:
+                    yield env.timeout(car.lap_end - env.now)
+                    break
+                except simpy.Interrupt:  # the pair's lap moved this leader's crossing
+                    continue
+            self._cross_line(car)
+
+    def _pit_stop(self, car: _Car):
+        """Queue for a charger (FIFO), charge exactly along the curve, drive out of the pit lane."""
+        env = self.env
+        entry = env.now
+        self.log.event(entry, car.index, "pit_entry", car.laps + 1)
+        with self.bank.request() as req:
+            yield req
+            car.queue_s = env.now - entry
+            target = min(1.0, car.soc_start + car.charged)
+            car.charged = target - car.soc_start
+            car.charge_s = car.curve.time_to_charge(car.soc_start, target)
+            self.log.event(env.now, car.index, "charger_start", car.laps + 1, req.charger_id,
+                           detail=f"soc {car.soc_start:.4f} -> {target:.4f}")
+            yield env.timeout(car.charge_s)
+            self.log.event(env.now, car.index, "charger_end", car.laps + 1, req.charger_id)
+        yield env.timeout(self._pit_loss)
+        self.log.event(env.now, car.index, "pit_exit", car.laps + 1)
+
+    def _lap_noise(self, car: _Car, lap_time: float) -> float:
+        return lap_time + car.noise[car.laps]
+
+    # ------------------------------------------------------------------ the line
+    def _cross_line(self, car: _Car, first: bool = False) -> None:
+        now = self.env.now
+        car.on_track = False
+        if not first:
+            car.laps += 1
+        position, gap, _ = self.board.cross(car.index, car.laps, now)
+        if first:
+            return
+        lap_time = now - car.lap_start
+        car.soc = car.soc_start + car.charged - car.used  # energy balance of the lap
+        car.charged_total += car.charged
+        if car.pitted:
+            car.pit_stops += 1
+        self.board.lap_done(car.index, lap_time, car.queue_s, car.charge_s, car.pitted)
+        self.log.lap(car, now, lap_time, position, gap)
+        self._log_overtakes(car, now)
+        if car.laps >= self.laps:
+            car.status, car.finish_time = "finished", now
+            self.log.event(now, car.index, "finished", car.laps, detail=f"position {position}")
+
+    def _log_overtakes(self, car: _Car, now: float) -> None:
+        """Cars that crossed the previous line ahead of this one and have not crossed this one."""
+        board, k = self.board, car.laps
+        before = board.crossings[k - 1]
+        mine = before.index(car.index)
+        if mine == 0:
+            return
+        done = set(board.crossings[k])
+        for other in before[:mine]:
+            if other not in done and not board.out[other]:
+                self.log.event(now, car.index, "overtake", k, other=self.cars[other].name,
+                               detail="in the pit lane" if self.cars[other].pitted else "on track")
+
+    # ------------------------------------------------------------------ a lap start
+    def _begin_lap(self, car: _Car) -> bool:
+        """Observe, decide, resolve the lap; False when the car retires here."""
+        now = self.env.now
+        board, k = self.board, car.laps
+        order = board.crossings[k]
+        me = len(order) - 1
+        ahead = next((o for o in reversed(order[:me]) if not board.out[o]), None)
+        gap_ahead = None if ahead is None else now - board.times[ahead][k]
+        position = 1 + sum(1 for o in order[:me] if not board.out[o])
+        obs = board.observation(car.index, k, car.soc, gap_ahead, ahead, position)
+        try:
+            d = car.strategy.decide(obs)
+        except Exception as exc:  # a strategy's bug retires its car, never the race
+            return self._retire(car, f"strategy raised {type(exc).__name__}: {exc}")
+        problem = _invalid(d)
+        if problem:
+            return self._retire(car, f"invalid decision: {problem}")
+        car.decision = d
+        soc = car.soc
+        charge = min(max(obs.ref_charge + d.charge_delta, 0.0), 1.0 - soc)
+        car.pitted = soc < obs.ref_pit_threshold + d.pit_threshold_delta and charge > 0.0
+        car.charged = charge if car.pitted else 0.0
+        car.queue_s = car.charge_s = 0.0
+        car.soc_start, car.lap_start = soc, now
+        leader = None if car.pitted else self._on_track_ahead(order, me, k, now)
+        car.interacting = leader is not None
+        car.clamped = car.clipped = False
+        if leader is not None:
+            lead = self.cars[leader]
+            if d.energy is not None:
+                budget = d.energy  # a follower's budget is its own (the paper bounds leaders only)
+            else:
+                budget, car.clamped = self._model.follower_energy_for(now - lead.lap_start, lead.budget,
+                                                                      d.gap_target)
+            outcome = self._model.lap(now - lead.lap_start, lead.budget, budget)
+            used = outcome.energy_used[1]
+            car.clamped = car.clamped or outcome.clamped
+        else:
+            if d.energy is not None:
+                budget = d.energy
+            elif ahead is not None:
+                ref = self.cars[ahead]
+                budget, car.clamped = self._model.follower_energy_for(gap_ahead, ref.budget, d.gap_target)
+            else:
+                return self._retire(car, "invalid decision: gap_target given with no car ahead")
+            clipped = min(max(budget, self._lo), self._hi)
+            car.clipped, budget = clipped != budget, clipped
+            lap_time, used = self._model.free_lap(budget)
+        after = soc + car.charged
+        if after - used < self._reserve - ENERGY_TOL:
+            return self._retire(car, f"battery would fall below the reserve: soc {after:.4f} - lap "
+                                     f"{used:.4f} < {self._reserve:.4f}")
+        car.budget, car.used, car.leader = budget, used, leader
+        if leader is not None:
+            self._resolve_pair(self.cars[leader], car, outcome, now)
+        elif not car.pitted:
+            car.lap_end = now + self._lap_noise(car, lap_time)
+        car.head = leader is None
+        car.on_track = not car.pitted
+        return True
+
+    def _on_track_ahead(self, order: list[int], me: int, k: int, now: float) -> int | None:
+        """The nearest car ahead on track this lap within the horizon, or None (free air)."""
+        for o in reversed(order[:me]):
+            other = self.cars[o]
+            if self.board.out[o] or other.laps != k or not other.on_track:
+                continue  # retired, finished, or in the pit lane: not on the road ahead
+            return o if now - other.lap_start <= self._horizon else None
+        return None
+
+    def _resolve_pair(self, lead: _Car, car: _Car, outcome, now: float) -> None:
+        """Fix the follower's crossing from the pair's lap (and the leader's, at a train's head)."""
+        if lead.head:
+            end = lead.lap_start + self._lap_noise(lead, outcome.lap_time[0])
+            lead.used = outcome.energy_used[0]
+            lead.head = False  # resolved: a car further back cannot move it again
+            if end != lead.lap_end:
+                lead.lap_end = end
+                lead.process.interrupt("pair lap")
+        gap = outcome.gap_after + car.noise[car.laps]
+        if outcome.gap_after >= 0.0:
+            gap = max(gap, MIN_FOLLOW_GAP_S)
+        else:
+            gap = min(gap, -MIN_FOLLOW_GAP_S)
+        car.lap_end = lead.lap_end + gap
+
+    def _retire(self, car: _Car, reason: str) -> bool:
+        car.status, car.reason = "retired", reason
+        self.board.out[car.index] = True
+        self.log.event(self.env.now, car.index, "retired", car.laps, detail=reason)
+        return False
+
+
+def _invalid(d: object) -> str | None:
+    """Why a decision cannot be driven, or None."""
+    if not isinstance(d, Decision):
+        return f"expected a Decision, got {type(d).__name__}"
+    for name in ("energy", "gap_target", "pit_threshold_delta", "charge_delta"):
+        v = getattr(d, name)
+        if v is None and name in ("energy", "gap_target"):
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            return f"{name} must be a finite number, got {v!r}"
+    if d.energy is None and d.gap_target is None:
+        return "neither energy nor gap_target given"
+    if d.energy is not None and not 0.0 < d.energy <= 1.0:
+        return f"energy must lie in (0, 1], got {d.energy!r}"
+    return None
+
+# ---------------------------------------------------------------------- building races
+def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kwh: float | None = None,
+            reference: ReferenceFn | None = None) -> RaceSetup:
+    """Load the physics of a scenario once: frontier, lap model, batteries, chargers, ζ.
+
+    Args:
+        scenario: the validated scenario.
+        frontier: use this frontier instead of loading the track's (tests, what-ifs).
+        capacity_kwh: use this battery capacity for every car instead of the vehicle's.
+        reference: ζ's reference function instead of strategies.zeta's table.
+
+    Raises:
+        InputError: an unavailable lap model, an unknown vehicle, or mixed vehicles.
+    """
+    from lapmodel.transition import FreeAirLapModel
+
+    race, c = scenario.race, scenario.constants
+    for i, car in enumerate(scenario.cars):
+        if car.vehicle not in (None, race.vehicle):
+            raise InputError(f"{scenario.source}: cars[{i}].vehicle: a race of different cars is not "
+                             f"supported yet (one frontier per race), got {car.vehicle!r}")
+    if race.lap_model != "free":
+        raise InputError(f"{scenario.source}: race.lap_model: {race.lap_model!r} is not available yet "
+                         f"(it comes with the surrogate issue); use \"free\"")
+    if frontier is None:
+        from lapmodel.frontier import load_frontier
+
+        frontier = load_frontier(track=race.track, vehicle=race.vehicle)
+    if capacity_kwh is None:
+        from lapmodel.vehicle import load_vehicle
+
+        capacity_kwh = load_vehicle(race.vehicle).battery_capacity_kwh
+    ch = scenario.chargers
+    curve = ChargeCurve(capacity_kwh=capacity_kwh, p_max_kw=ch.power_kw, taper_soc=ch.taper_soc,
+                        p_min_frac=ch.p_min_frac, efficiency=ch.efficiency, overhead_s=ch.overhead_s)
+    lap_model = FreeAirLapModel(frontier)
+    info = RaceInfo(laps=race.laps, n_cars=len(scenario.cars), energy_bounds=(c.energy_min, c.energy_max),
+                    battery_reserve=c.battery_reserve, pit_loss_s=frontier.pit_loss_s,
+                    interaction_horizon_s=c.interaction_horizon_s, frontier=frontier,
+                    charge_curve=curve, lap_model=lap_model)
+    if reference is None:
+        reference = zeta_reference(info)
+    n = len(scenario.cars)
+    return RaceSetup(scenario, info, lap_model, frontier, (curve,) * n, (capacity_kwh,) * n, reference)
+
+
+def make_strategies(scenario: Scenario) -> list[Strategy]:
+    """Fresh strategies for the cars, by their registered names."""
+    return [make_strategy(car.strategy) for car in scenario.cars]
+
+
+def run_race(setup: RaceSetup, seed: int | None = None,
+             strategies: Sequence[Strategy] | None = None) -> RaceLog:
+    """Run one race of the prepared scenario (its seed unless given) and return its log."""
+    if strategies is None:
+        strategies = make_strategies(setup.scenario)
+    return Race(setup, strategies, seed).run()

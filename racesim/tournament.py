@@ -1,0 +1,227 @@
+"""Tournaments: every pair of strategies, both starting seats, many seeds.
+
+For each pair (including a strategy against itself) ``races`` races are played on the
+file's two starting seats: race ``r`` uses seed ``s_{r // 2}`` and puts the pair in seat
+order (a, b) when ``r`` is even and (b, a) when odd, so each seed is raced from both seats
+(paired comparison: the seats, not the luck, differ). Seeds are drawn from the file's seed
+by a SeedSequence, the same for every pair.
+
+Win rates are "row beats column" with Wilson 95 % score intervals; a race that no car
+finishes counts for neither. ``second_starter_win_rate`` is, per strategy, the share of
+its races against itself won by the car that started second (the paper's headline: a
+competitor-aware policy wins from behind; ζ against ζ keeps the starting order).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from lapmodel.errors import InputError
+from racesim.log import write_parquet
+from racesim.parallel import Executor
+from racesim.scenario import Scenario
+
+Z95 = 1.959963984540054  # standard normal quantile of 0.975
+
+
+@dataclass(frozen=True)
+class RaceJob:
+    """A batch of races of one pairing (picklable: runs in a worker process)."""
+
+    scenario: Scenario
+    seats: tuple[str, str]
+    seeds: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class RaceOutcome:
+    """Who won one tournament race, from the seats' point of view."""
+
+    seats: tuple[str, str]
+    seed: int
+    winner_seat: int
+    """0 or 1; -1 when no car finished."""
+    gap_s: float
+    """Race time of seat 1 minus seat 0 (> 0: seat 0 won); nan unless both finished."""
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a proportion k/n (nan, nan when n = 0).
+
+    >>> lo, hi = wilson(50, 100); round(lo, 3), round(hi, 3)
+    (0.404, 0.596)
+    """
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def tournament_seeds(seed: int, count: int) -> list[int]:
+    """``count`` race seeds drawn deterministically from the file's seed."""
+    state = np.random.SeedSequence(seed).generate_state(max(count, 1), dtype=np.uint32)
+    return [int(s) for s in state[:count]]
+
+
+def plan(scenario: Scenario, races: int, batch: int = 10) -> list[RaceJob]:
+    """The jobs of a tournament, in a fixed order."""
+    if scenario.tournament is None:
+        raise InputError(f"{scenario.source}: tournament: missing section ([tournament] strategies = [...])")
+    if len(scenario.cars) != 2:
+        raise InputError(f"{scenario.source}: cars: a tournament races two seats, got {len(scenario.cars)} cars")
+    if races < 1:
+        raise InputError(f"--races: must be >= 1, got {races!r}")
+    names = scenario.tournament.strategies
+    seeds = tournament_seeds(scenario.race.seed, (races + 1) // 2)
+    jobs = []
+    for i, a in enumerate(names):
+        for b in names[i:]:
+            order = [((a, b) if r % 2 == 0 else (b, a), seeds[r // 2]) for r in range(races)]
+            for seats in ((a, b), (b, a)) if a != b else ((a, a),):
+                picked = tuple(s for o, s in order if o == seats)
+                for lo in range(0, len(picked), batch):
+                    jobs.append(RaceJob(scenario, seats, picked[lo:lo + batch]))
+    return jobs
+
+
+@functools.lru_cache(maxsize=4)
+def _setup(scenario: Scenario):
+    from racesim.race import prepare
+
+    return prepare(scenario)
+
+
+def play(job: RaceJob) -> list[RaceOutcome]:
+    """Run a job's races (in whatever process the executor chose)."""
+    from racesim.race import Race
+    from strategies.base import make_strategy
+
+    setup = _setup(job.scenario)  # the physics; the seats bring their own strategies
+    out = []
+    for seed in job.seeds:
+        log = Race(setup, [make_strategy(s) for s in job.seats], seed).run()
+        by_start = {c["start_position"]: c for c in log.cars}
+        first = log.cars[0]
+        winner = first["start_position"] - 1 if first["status"] == "finished" else -1
+        t0, t1 = by_start[1]["race_time_s"], by_start[2]["race_time_s"]
+        gap = t1 - t0 if t0 is not None and t1 is not None else math.nan
+        out.append(RaceOutcome(job.seats, seed, winner, gap))
+    return out
+
+
+def run_tournament(scenario: Scenario, races: int, executor: Executor,
+                   on_progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Play the tournament and summarise it (see the module docstring)."""
+    jobs = plan(scenario, races)
+    outcomes: list[RaceOutcome] = []
+    for batch in executor.map(play, jobs):
+        outcomes.extend(batch)
+        if on_progress is not None:
+            on_progress(len(batch))
+    return summarise(scenario.tournament.strategies, outcomes)
+
+
+def summarise(names: tuple[str, ...], outcomes: list[RaceOutcome]) -> dict[str, Any]:
+    """Win matrix (row beats column), Wilson intervals, counts, second-starter rates."""
+    idx = {n: i for i, n in enumerate(names)}
+    m = len(names)
+    wins = [[0] * m for _ in range(m)]
+    count = [[0] * m for _ in range(m)]
+    self_wins_second = [0] * m
+    self_races = [0] * m
+    for o in outcomes:
+        a, b = idx[o.seats[0]], idx[o.seats[1]]
+        if a == b:
+            self_races[a] += 1
+            self_wins_second[a] += o.winner_seat == 1
+            count[a][a] += 1
+            continue
+        count[a][b] += 1
+        count[b][a] += 1
+        if o.winner_seat == 0:
+            wins[a][b] += 1
+        elif o.winner_seat == 1:
+            wins[b][a] += 1
+    rate = [[wins[i][j] / count[i][j] if i != j and count[i][j] else math.nan for j in range(m)]
+            for i in range(m)]
+    ci = [[list(wilson(wins[i][j], count[i][j])) if i != j else [math.nan, math.nan] for j in range(m)]
+          for i in range(m)]
+    second = {n: (self_wins_second[i] / self_races[i] if self_races[i] else math.nan)
+              for n, i in idx.items()}
+    second_ci = {n: list(wilson(self_wins_second[i], self_races[i])) for n, i in idx.items()}
+    return {"strategies": list(names), "win_rate": rate, "ci95": ci, "wins": wins, "races": count,
+            "second_starter_win_rate": second, "second_starter_ci95": second_ci,
+            "total_races": len(outcomes),
+            "unfinished_races": sum(o.winner_seat < 0 for o in outcomes),
+            "outcomes": outcomes}
+
+
+def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
+    """tournament.parquet (one row per cell), races.parquet (one per race), heatmap.png."""
+    out = Path(out_dir)
+    names = result["strategies"]
+    rows: dict[str, list] = {k: [] for k in ("row", "column", "wins", "races", "win_rate", "ci95_lo", "ci95_hi")}
+    for i, a in enumerate(names):
+        for j, b in enumerate(names):
+            for k, v in (("row", a), ("column", b), ("wins", result["wins"][i][j]),
+                         ("races", result["races"][i][j]), ("win_rate", result["win_rate"][i][j]),
+                         ("ci95_lo", result["ci95"][i][j][0]), ("ci95_hi", result["ci95"][i][j][1])):
+                rows[k].append(v)
+    races = {"seat0": [o.seats[0] for o in result["outcomes"]],
+             "seat1": [o.seats[1] for o in result["outcomes"]],
+             "seed": [o.seed for o in result["outcomes"]],
+             "winner_seat": [o.winner_seat for o in result["outcomes"]],
+             "gap_s": [o.gap_s for o in result["outcomes"]]}
+    schema = pa.schema([("seat0", pa.string()), ("seat1", pa.string()), ("seed", pa.int64()),
+                        ("winner_seat", pa.int8()), ("gap_s", pa.float64())])
+    paths = [write_parquet(pa.Table.from_pydict(rows), out / "tournament.parquet"),
+             write_parquet(pa.Table.from_pydict(races, schema=schema), out / "races.parquet"),
+             _heatmap(result, out / "heatmap.png")]
+    return paths
+
+
+def _heatmap(result: dict[str, Any], path: Path) -> Path:
+    import os
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = result["strategies"]
+    data = np.array(result["win_rate"], dtype=float)
+    fig, ax = plt.subplots(figsize=(1.2 * len(names) + 2.5, 1.0 * len(names) + 1.8))
+    im = ax.imshow(data, vmin=0.0, vmax=1.0, cmap="RdBu")
+    ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel("column (opponent)")
+    ax.set_ylabel("row (wins against column)")
+    for i in range(len(names)):
+        for j in range(len(names)):
+            txt = "—" if i == j else f"{data[i, j]:.2f}\n[{result['ci95'][i][j][0]:.2f}, {result['ci95'][i][j][1]:.2f}]"
+            ax.text(j, i, txt, ha="center", va="center", fontsize=7)
+    fig.colorbar(im, ax=ax, label="win rate")
+    ax.set_title("row beats column (Wilson 95 %)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".heatmap.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, metadata={"Software": None})
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        Path(tmp).unlink(missing_ok=True)
+    return path
