@@ -201,6 +201,7 @@ def save_frontier(frontier: Frontier, path: str | Path) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(frontier_to_json(frontier))
+        os.chmod(tmp, 0o644)  # mkstemp makes files private; a cache is for every run
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
