@@ -261,3 +261,13 @@ def load_frontier(track: str | Track = "zandvoort", vehicle: str | VehicleParams
     except OSError:
         pass  # a read-only cache only costs the next run a rebuild
     return frontier
+
+
+def write_shipped_frontier(track: str = "zandvoort", vehicle: str = "inmotion", ds: float = 10.0) -> Path:
+    """Recompute the shipped frontier and write it into ``lapmodel/data/frontiers/`` (for
+    maintainers, in a source checkout; run it whenever the physics hash changes)."""
+    tr = load_track(track, ds)
+    vp = load_vehicle(vehicle)
+    frontier = compute_frontier(tr, vp, ds)
+    target = Path(str(resources.files("lapmodel"))) / "data" / "frontiers" / shipped_frontier_name(track, vp.name, ds)
+    return save_frontier(frontier, target)
