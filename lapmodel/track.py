@@ -18,7 +18,6 @@ True
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import sys
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ from scipy.interpolate import CubicSpline, splev, splprep
 from scipy.signal import argrelmin
 
 from lapmodel.errors import InputError
-from lapmodel.track_spec import TrackSpec, in_lap, read_track_spec
+from lapmodel.track_spec import TrackSpec, in_lap, read_centreline, read_track_spec
 
 # The loaded loop must be this close to the published lap length (issue 2: within 2 %).
 LENGTH_TOLERANCE = 0.02
@@ -209,7 +208,7 @@ def load_track_file(toml_path: str | Path, ds: float = 5.0) -> Track:
     if isinstance(ds, bool) or not isinstance(ds, int | float) or not 0.5 <= ds <= 50.0:
         raise InputError(f"track: ds: must be a step between 0.5 and 50 m, got {ds!r}")
     spec = read_track_spec(toml_path)
-    xy, w_right, w_left = _read_centreline(spec.csv_path)
+    xy, w_right, w_left = read_centreline(spec.csv_path)
     geo = _resample(xy, w_right, w_left, spec, float(ds))
     length = float(geo["s"][-1])
     if abs(length - spec.reference_length_m) > LENGTH_TOLERANCE * spec.reference_length_m:
@@ -237,22 +236,6 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
-
-
-def _read_centreline(csv_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read ``x_m, y_m, w_tr_right_m, w_tr_left_m`` rows; drop a repeated closing point."""
-    try:
-        data = np.loadtxt(csv_path, delimiter=",", comments="#", ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{csv_path.name}: cannot read centreline CSV: {exc}") from None
-    if data.shape[1] != 4 or data.shape[0] < 20:
-        raise InputError(f"{csv_path.name}: need >= 20 rows of x_m, y_m, w_tr_right_m, "
-                         f"w_tr_left_m, got shape {data.shape}")
-    if not np.all(np.isfinite(data)) or np.any(data[:, 2:] <= 0):
-        raise InputError(f"{csv_path.name}: widths must be > 0 and all values finite")
-    if np.allclose(data[0, :2], data[-1, :2]):
-        data = data[:-1]
-    return data[:, :2], data[:, 2], data[:, 3]
 
 
 def _resample(xy: np.ndarray, w_right: np.ndarray, w_left: np.ndarray, spec: TrackSpec,
@@ -405,23 +388,7 @@ def braking_zone_ends(s: np.ndarray, v: np.ndarray, min_drop_mps: float = 5.0,
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m lapmodel.track --plot out.png``: draw a circuit (map and profiles)."""
-    parser = argparse.ArgumentParser(prog="python -m lapmodel.track", description=main.__doc__)
-    parser.add_argument("--track", default="zandvoort")
-    parser.add_argument("--ds", type=float, default=5.0)
-    parser.add_argument("--plot", type=Path, required=True, help="PNG file to write")
-    args = parser.parse_args(argv)
-    from lapmodel.track_plot import plot_track  # matplotlib only when plotting
-
-    try:
-        plot_track(load_track(args.track, args.ds), args.plot)
-    except InputError as exc:
-        print(f"lapmodel.track: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.plot}")
-    return 0
-
-
 if __name__ == "__main__":
+    from lapmodel.track_plot import main  # matplotlib only when plotting
+
     sys.exit(main())

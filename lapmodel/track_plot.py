@@ -3,8 +3,9 @@ curvature, banking and elevation profiles along the lap (``python -m lapmodel.tr
 
 from __future__ import annotations
 
+import argparse
 import os
-import tempfile
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -14,7 +15,8 @@ matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lapmodel.track import Track  # noqa: E402
+from lapmodel.errors import InputError  # noqa: E402
+from lapmodel.track import Track, load_track  # noqa: E402
 
 
 def plot_track(track: Track, out: Path) -> None:
@@ -25,15 +27,14 @@ def plot_track(track: Track, out: Path) -> None:
     axes = [fig.add_subplot(grid[i, 1]) for i in range(3)]
     _draw_profiles(axes, track)
     out = Path(out)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out.parent)
-    os.close(fd)
+    # A hidden sibling, renamed into place: no half-written PNG, and the usual file mode.
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, dpi=110)
+        fig.savefig(tmp, dpi=110, format="png")
         os.replace(tmp, out)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        tmp.unlink(missing_ok=True)
 
 
 def _draw_map(ax: plt.Axes, track: Track) -> None:
@@ -86,3 +87,19 @@ def _draw_profiles(axes: list[plt.Axes], track: Track) -> None:
     for corner in track.corner_info:
         axes[0].annotate(corner.id, (corner.s, track.sample("curvature", corner.s)),
                          fontsize=7, ha="center", va="bottom")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m lapmodel.track --plot out.png``: draw a circuit (map and profiles)."""
+    parser = argparse.ArgumentParser(prog="python -m lapmodel.track", description=main.__doc__)
+    parser.add_argument("--track", default="zandvoort")
+    parser.add_argument("--ds", type=float, default=5.0)
+    parser.add_argument("--plot", type=Path, required=True, help="PNG file to write")
+    args = parser.parse_args(argv)
+    try:
+        plot_track(load_track(args.track, args.ds), args.plot)
+    except InputError as exc:
+        print(f"lapmodel.track: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.plot}")
+    return 0

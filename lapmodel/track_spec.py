@@ -1,4 +1,5 @@
-"""The TOML that describes a circuit, read and validated into typed, frozen records.
+"""The files that describe a circuit, read and validated: its TOML into typed, frozen
+records, and its centreline CSV into arrays.
 
 A circuit is a racetrack-database centreline CSV plus a small TOML beside it (see
 ``lapmodel/data/tracks/zandvoort.toml`` and ``docs/track.md``). Every error names the TOML
@@ -14,6 +15,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from lapmodel.errors import InputError
 
@@ -256,6 +259,29 @@ def _pit(f: _Fields, pit: dict[str, Any]) -> PitSpec:
         raise f.fail("pit.limited_length_m",
                      f"must not exceed pit.road_length_m ({spec.road_length_m}), got {spec.limited_length_m}")
     return spec
+
+
+def read_centreline(csv_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a racetrack-database CSV: ``x_m, y_m, w_tr_right_m, w_tr_left_m`` rows.
+
+    Returns:
+        Points (k, 2), right widths and left widths (m); a repeated closing point is dropped.
+
+    Raises:
+        InputError: the file cannot be read or holds too few, non-finite or bad rows.
+    """
+    try:
+        data = np.loadtxt(csv_path, delimiter=",", comments="#", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{csv_path.name}: cannot read centreline CSV: {exc}") from None
+    if data.shape[1] != 4 or data.shape[0] < 20:
+        raise InputError(f"{csv_path.name}: need >= 20 rows of x_m, y_m, w_tr_right_m, "
+                         f"w_tr_left_m, got shape {data.shape}")
+    if not np.all(np.isfinite(data)) or np.any(data[:, 2:] <= 0):
+        raise InputError(f"{csv_path.name}: widths must be > 0 and all values finite")
+    if np.allclose(data[0, :2], data[-1, :2]):
+        data = data[:-1]
+    return data[:, :2], data[:, 2], data[:, 3]
 
 
 def in_lap(spec: TrackSpec, field: str, value: float, length: float) -> None:
