@@ -26,6 +26,9 @@ if TYPE_CHECKING:
     from strategies.base import CarInfo, RaceInfo
 
 _FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold (or fail) for sure
+# Planned lap ends stay this far above the reserve, so float round-off never takes a car
+# below it (where the race retires it); as in strategies.zeta.
+_RESERVE_GUARD = 1e-9
 
 
 class _RaceCraft:
@@ -53,7 +56,7 @@ class _RaceCraft:
         if energy is not None:
             pits = obs.energy < obs.ref_pit_threshold + pit_threshold_delta
             charge = max(0.0, obs.ref_charge + charge_delta) if pits else 0.0
-            usable = min(1.0, obs.energy + charge) - self._reserve
+            usable = min(1.0, obs.energy + charge) - self._reserve - _RESERVE_GUARD
             energy = max(self._lo, min(float(energy), self._hi, usable))
         return Decision(energy=energy, gap_target=gap_target,
                         pit_threshold_delta=float(pit_threshold_delta),
@@ -238,8 +241,8 @@ class ConstantStrategy(_RaceCraft):
     def decide(self, obs: Observation) -> Decision:
         """The fixed budget; pit and charge as the constant pace needs."""
         budget = max(self._lo, min(self.energy, self._hi))
-        threshold = budget + self._reserve + self.margin
-        want = min(1.0, obs.laps_remaining * budget + self._reserve + self.margin)
+        threshold = budget + self._reserve + self.margin + _RESERVE_GUARD
+        want = min(1.0, obs.laps_remaining * budget + self._reserve + self.margin + _RESERVE_GUARD)
         charge = max(0.0, want - obs.energy)
         return self._decision(obs, energy=budget,
                               pit_threshold_delta=threshold - obs.ref_pit_threshold,

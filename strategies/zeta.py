@@ -53,6 +53,10 @@ _SNAP = 1e-7  # grid positions this close to a grid point are that point (float 
 # A car whose SoC sits on the cut but, after summing budgets, 1e-15 below it must stay out
 # as the DP assumed; a state within this of the cut is the cut.
 _THRESHOLD_GUARD = 1e-9
+# Lap ends stay at least this far above the reserve: a plan that ends a stint exactly on
+# it would, after float round-off of the summed budgets, fall an ulp below it, where the
+# race retires the car. On a grid through the reserve this costs one grid step per stint.
+_RESERVE_GUARD = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,8 +104,17 @@ class ZetaPlan:
 class ZetaTable:
     """The tabulated ζ for one race: value, budgets, pit targets and thresholds.
 
-    Build with :meth:`for_race` (cached in-process) or :meth:`build`. Query with
+    Build with :meth:`for_race` (cached in-process) or :meth:`build`; query with
     :meth:`reference`, which costs a few microseconds.
+
+    Attributes:
+        value: V[n, i], minimum time with n laps left from a lap start at SoC i*h, seconds.
+        energy: [n, i], the best budget of the next lap when staying out.
+        target: [n, i], the SoC to charge to if pitting now.
+        threshold: [n], the pit threshold θ_n.
+        regret: [n], the largest one-lap loss of the threshold rule against the pointwise
+            choice (0: the choice is a threshold).
+        budgets: the budgets the DP chooses from.
 
     >>> import numpy as np
     >>> from lapmodel.frontier import Frontier
@@ -117,30 +130,16 @@ class ZetaTable:
                  laps: int, budgets: np.ndarray, reserve: float, soc_step: float,
                  value: np.ndarray, energy: np.ndarray, target: np.ndarray,
                  threshold: np.ndarray, regret: np.ndarray) -> None:
-        self.frontier = frontier
-        self.charge_curve = charge_curve
-        self.pit_loss_s = float(pit_loss_s)
-        self.laps = int(laps)
-        self.budgets = budgets
-        self.reserve = float(reserve)
-        self.soc_step = float(soc_step)
-        self.value = value
-        """V[n, i]: minimum time with n laps left from a lap start at SoC i*h, seconds."""
-        self.energy = energy
-        """Optimal budget of the next lap when staying out, [n, i]."""
-        self.target = target
-        """SoC to charge to if pitting now, [n, i]."""
-        self.threshold = threshold
-        """Pit threshold θ_n, [n]."""
-        self.regret = regret
-        """Largest one-lap loss of the threshold rule against the pointwise choice, [n] (0: monotone)."""
+        self.frontier, self.charge_curve = frontier, charge_curve
+        self.pit_loss_s, self.laps, self.budgets = float(pit_loss_s), int(laps), budgets
+        self.reserve, self.soc_step = float(reserve), float(soc_step)
+        self.value, self.energy, self.target = value, energy, target
+        self.threshold, self.regret = threshold, regret
         self._n_grid = value.shape[1] - 1
         self._inv_h = 1.0 / self.soc_step
         # Lists index faster than arrays from Python; reference() runs at every car-lap.
-        self._v = value.tolist()
-        self._e = energy.tolist()
-        self._t = target.tolist()
-        self._thr = threshold.tolist()
+        self._v, self._e = value.tolist(), energy.tolist()
+        self._t, self._thr = target.tolist(), threshold.tolist()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -183,7 +182,7 @@ class ZetaTable:
         budgets = k_budgets * soc_step
         lap_times = frontier.lap_times_at(budgets)
         soc = np.arange(n_grid + 1) * soc_step
-        i_reserve = math.ceil(reserve / soc_step - _SNAP)
+        i_reserve = math.ceil((reserve + _RESERVE_GUARD) / soc_step)
         if k_budgets[0] > n_grid - i_reserve:
             raise InputError(f"zeta: even from a full battery a lap of {budgets[0]:.4f} would go "
                              f"below race.battery_reserve={reserve!r}")
@@ -240,9 +239,8 @@ class ZetaTable:
         if pit:
             i0, w = self._locate(after)
         e = _lerp(self._e[n], i0, w)
-        # Never plan below the reserve; the grid guarantees it at grid points.
-        e = min(e, after - self.reserve)
-        e = max(e, float(self.budgets[0]))
+        # Never plan below the reserve (the grid guarantees it at grid points).
+        e = max(min(e, after - self.reserve - _RESERVE_GUARD), float(self.budgets[0]))
         return ZetaRef(e, thr, charge, time_remaining, pit)
 
     def plan(self, soc: float, laps: int) -> ZetaPlan:

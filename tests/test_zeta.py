@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -93,11 +95,13 @@ def best_constant_pace(frontier: Frontier, laps: int, h: float = 0.0005) -> floa
 
     Budgets every 0.1 %, every stop lap, charges every 0.5 % at the first stop (every grid
     step with one stop); with a constant budget the second stop charges the least that
-    reaches the flag. All SoCs are integers in units of ``h``.
+    reaches the flag. All SoCs are integers in units of ``h``. Like ζ, no lap may end closer
+    than 1e-9 above the reserve (on this grid: one step above it), since a plan that lands
+    exactly on it can fall an ulp below it after float round-off, and the race retires there.
     """
     curve = ChargeCurve()
     f_ch = _charge_time_table(curve, h)
-    n, r = round(1 / h), round(RESERVE / h)
+    n, r = round(1 / h), math.ceil((RESERVE + 1e-9) / h)
     fixed = PIT_LOSS + curve.overhead_s
     best = np.inf
     for k in range(round(BOUNDS[0] / h), round(BOUNDS[1] / h) + 1, 2):
@@ -135,7 +139,7 @@ def test_no_constant_pace_plan_with_one_or_two_stops_is_faster(name):
 
 
 def test_remaining_time_decreases_with_soc_and_increases_with_laps(table):
-    i_r = round(RESERVE / table.soc_step)
+    i_r = int(np.argmax(np.isfinite(table.value[0])))  # the lowest SoC a lap may end at
     v = table.value[1:, i_r:]
     assert np.all(np.diff(v, axis=1) <= 1e-9)
     assert np.all(np.diff(table.value[:, i_r:], axis=0) > 0)
