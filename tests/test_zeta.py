@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from importlib import resources
 
 import numpy as np
 import pytest
 
 from lapmodel.errors import InputError
-from lapmodel.frontier import Frontier
+from lapmodel.frontier import Frontier, frontier_from_json
 from racesim.charging import ChargeCurve
 from strategies.base import Decision, Observation, RaceInfo, make_strategy
 from strategies.zeta import ZetaTable
@@ -26,9 +27,19 @@ def synthetic_frontier(slow_lap_s: float) -> Frontier:
     return Frontier(e, t, 0.12, 100.0, PIT_LOSS, f"synthetic-{slow_lap_s}")
 
 
+def shipped_frontier() -> Frontier | None:
+    """The shipped Zandvoort frontier read as data, whatever physics hash it carries."""
+    path = resources.files("lapmodel") / "data" / "frontiers" / "zandvoort_inmotion_ds10.json"
+    if not path.is_file():
+        return None
+    return frontier_from_json(path.read_text(encoding="utf-8"), str(path))
+
+
 # 112 s: the issue's example (saving energy always pays: one stop at the minimum budget);
-# 130 s: a steeper one, where ζ mixes budgets and stops several times.
+# 130 s: a steeper one, where ζ mixes budgets and stops several times; and the real shape.
 FRONTIERS = {"gentle": synthetic_frontier(112.0), "steep": synthetic_frontier(130.0)}
+if (_shipped := shipped_frontier()) is not None:
+    FRONTIERS["zandvoort"] = _shipped
 
 
 def race_info(frontier: Frontier, laps: int = LAPS, pit_loss: float = PIT_LOSS) -> RaceInfo:
