@@ -171,12 +171,13 @@ class EarlyPitStrategy(_RaceCraft):
 
     The paper's agent B "enter[s] the pit lane as early as possible to break the
     slipstream": it waits until the rest of the race can be finished from a post-charge
-    level of 78.1 %, below the 80 % taper knee, so its stop is short (Sec. V-B). This
-    strategy stops (a) at the first lap start where the energy left does not reach the flag
-    at ζ's current budget but ``post_charge_soc`` would, charging exactly to
-    ``post_charge_soc`` (once per race), and otherwise (b) whenever the SoC is below ζ's
-    threshold plus ``threshold_delta``, with ζ's charge at that (higher) SoC: ζ's target,
-    so a smaller charge. Budgets follow ζ, which re-plans after every stop.
+    level of 78.1 %, below the 80 % taper knee, so its stop is short (Sec. V-B). Once a
+    stop is inevitable (the energy left does not reach the flag even at the smallest
+    budget), this strategy stops (a) at the first lap start where ``post_charge_soc``
+    covers the laps left at ζ's current budget, charging exactly to ``post_charge_soc``;
+    otherwise (b) as soon as the SoC is below ζ's threshold plus ``threshold_delta``, with
+    ζ's charge at that (higher) SoC: ζ's target, so a smaller charge. Budgets follow ζ,
+    which re-plans after every stop. When no stop is needed any more, it is ζ.
 
     Args:
         post_charge_soc: SoC to charge to at the one-stop-to-the-flag stop (0.781: the
@@ -192,24 +193,22 @@ class EarlyPitStrategy(_RaceCraft):
         _check(self.name, "threshold_delta", threshold_delta, 0 <= threshold_delta < 1)
         self.post_charge_soc = float(post_charge_soc)
         self.threshold_delta = float(threshold_delta)
-        self._asked_at_stops: int | None = None
 
-    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
-        """Forget the last race's stop."""
-        super().reset(car, race, rng)
-        self._asked_at_stops = None
+    def stop_inevitable(self, obs: Observation) -> bool:
+        """Whether the energy left cannot reach the flag even at the smallest budget."""
+        return obs.energy < obs.laps_remaining * self._lo + self._reserve
 
     def wants_final_stop(self, obs: Observation) -> bool:
         """Whether this lap start is the earliest one-stop-to-the-flag moment (rule a)."""
-        if self._asked_at_stops is not None and obs.pit_stops > self._asked_at_stops:
-            return False  # that stop was made
         needed = obs.laps_remaining * obs.ref_energy + self._reserve
-        return obs.energy < needed <= self.post_charge_soc
+        return (self.stop_inevitable(obs) and obs.energy < self.post_charge_soc
+                and needed <= self.post_charge_soc)
 
     def decide(self, obs: Observation) -> Decision:
         """The one-stop-to-the-flag stop when it is due, else ζ with an earlier threshold."""
+        if not self.stop_inevitable(obs):
+            return self._decision(obs, energy=obs.ref_energy)
         if self.wants_final_stop(obs):
-            self._asked_at_stops = obs.pit_stops
             pit_delta = max(self.threshold_delta, obs.energy - obs.ref_pit_threshold + _FORCE)
             charge_delta = (self.post_charge_soc - obs.energy) - obs.ref_charge
             return self._decision(obs, energy=obs.ref_energy, pit_threshold_delta=pit_delta,

@@ -154,8 +154,18 @@ def test_early_pit_makes_the_one_stop_to_the_flag_as_soon_as_it_fits():
     d = s.decide(obs)
     assert obs.energy < obs.ref_pit_threshold + d.pit_threshold_delta  # it pits
     assert obs.energy + obs.ref_charge + d.charge_delta == pytest.approx(0.781)  # below the knee
-    after = observe(0.5, max(fits) - 1, None, pit_stops=1)
-    assert not s.wants_final_stop(after)  # made once
+    after = observe(0.781 - obs.ref_energy, max(fits) - 1, None, pit_stops=1)
+    assert not s.wants_final_stop(after)  # made: the flag is in reach now
+    assert s.decide(after).pit_threshold_delta == 0.0
+
+
+def test_early_pit_never_stops_when_the_flag_is_in_reach():
+    s = made("early-pit")
+    for n, soc in ((1, 0.1175), (5, 0.25), (12, 0.7165)):
+        obs = observe(soc, n, None)
+        assert soc >= n * BOUNDS[0] + RESERVE  # no stop is needed at the smallest budget
+        d = s.decide(obs)
+        assert not obs.energy < obs.ref_pit_threshold + d.pit_threshold_delta
 
 
 def test_constant_pits_when_the_next_lap_would_break_the_reserve():
