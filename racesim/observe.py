@@ -180,17 +180,20 @@ class TimingBoard:
         )
 
     def _behind(self, car: int, laps_done: int) -> tuple[int | None, float | None]:
-        """The car right behind at the previous line (or the start grid), and its gap then."""
+        """The car right behind in the race now, and its gap as last seen.
+
+        It is the first car of the previous line's order that has not crossed this line
+        yet (or, if all have, of the line before, and so on). Its gap is the one it had behind us at the previous line; when it was ahead
+        of us then (we passed it since, e.g. while it charged) its gap is not known until
+        it crosses, and is shown as 0.
+        """
         if laps_done == self._start_laps[car]:  # at the start: the grid behind has not crossed
             grid = self._grid_behind[car]
             return (None, None) if grid is None else grid
-        k = laps_done - 1
-        order = self.crossings[k]
-        try:
-            i = order.index(car)
-        except ValueError:
-            return None, None
-        for other in order[i + 1:]:
-            if not self.out[other]:
-                return other, self.times[other][k] - self.times[car][k]
+        here = self.times
+        for k in range(laps_done - 1, self._start_laps[car] - 1, -1):  # a lap down or more too
+            for other in self.crossings[k]:
+                if other == car or self.out[other] or k + 1 in here[other]:
+                    continue
+                return other, max(0.0, here[other][k] - here[car][k])
         return None, None

@@ -1,0 +1,71 @@
+"""The Parquet logs: schema, determinism to the byte, atomic writes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from racesim_fixtures import Constant, Jittery, fixed_reference, scenario_dict, setup_for
+
+import racesim.log as racelog
+from racesim.cli import main
+from racesim.log import EVENT_SCHEMA, LAP_SCHEMA
+from racesim.race import Race
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+def _race(seed=3):
+    setup = setup_for(scenario_dict(n_cars=3, laps=10, socs=[0.5, 0.45, 0.6], noise=(0.2, 0.1)),
+                      fixed_reference(pit_threshold=0.3, charge=0.4))
+    return Race(setup, [Jittery(), Constant(0.06), Constant(gap_target=-0.2)], seed=seed).run()
+
+
+def test_files_have_the_documented_schemas(tmp_path):
+    _race().write(tmp_path)
+    laps = pq.read_table(tmp_path / "laps.parquet")
+    events = pq.read_table(tmp_path / "events.parquet")
+    assert laps.schema.equals(LAP_SCHEMA) and events.schema.equals(EVENT_SCHEMA)
+    assert laps.num_rows == 30
+    kinds = set(events.column("kind").to_pylist())
+    assert {"pit_entry", "charger_start", "charger_end", "pit_exit", "finished"} <= kinds
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["winner"] == summary["cars"][0]["name"]
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
+    for name in LAP_SCHEMA.names + EVENT_SCHEMA.names:
+        assert f"`{name}`" in doc, f"{name} is not documented in docs/scenarios.md"
+
+
+def test_same_seed_gives_byte_identical_files(tmp_path):
+    _race(seed=3).write(tmp_path / "a")
+    _race(seed=3).write(tmp_path / "b")
+    _race(seed=4).write(tmp_path / "c")
+    for name in ("laps.parquet", "events.parquet", "summary.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    assert (tmp_path / "a" / "laps.parquet").read_bytes() != (tmp_path / "c" / "laps.parquet").read_bytes()
+
+
+def test_cli_run_twice_gives_identical_files(tmp_path, capsys):
+    for d in ("a", "b"):
+        assert main(["run", str(SCENARIOS / "zandvoort-45.toml"), "--out", str(tmp_path / d), "--json"]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        assert {"winner", "cars"} <= set(summary)
+        for car in summary["cars"]:
+            assert {"name", "strategy", "position", "race_time_s", "pit_stops", "energy_charged",
+                    "final_soc", "laps", "status"} <= set(car)
+    for name in ("laps.parquet", "events.parquet"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    assert (tmp_path / "a" / "scenario.toml").read_text() == (SCENARIOS / "zandvoort-45.toml").read_text()
+
+
+def test_an_interrupted_write_leaves_nothing_behind(tmp_path, monkeypatch):
+    def broken(table, where, **kw):
+        Path(where).write_bytes(b"half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(racelog.pq, "write_table", broken)
+    with pytest.raises(KeyboardInterrupt):
+        _race().write(tmp_path)
+    assert list(tmp_path.iterdir()) == []

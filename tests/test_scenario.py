@@ -1,0 +1,111 @@
+"""Scenario files: the shipped ones load; every malformed one is one line and exit status 2."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+from racesim_fixtures import scenario_dict
+
+from lapmodel.errors import InputError
+from racesim.cli import main
+from racesim.scenario import load_scenario, scenario_from_dict
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.mark.parametrize("name", ["zandvoort-45.toml", "four-cars.toml", "tournament.toml"])
+def test_shipped_scenarios_load(name):
+    s = load_scenario(SCENARIOS / name)
+    assert s.race.track == "zandvoort" and 2 <= len(s.cars) <= 20
+
+
+def test_the_papers_race():
+    s = load_scenario(SCENARIOS / "zandvoort-45.toml")
+    assert s.race.laps == 45 and [c.soc for c in s.cars] == [1.0, 1.0]
+    assert [c.start_gap_s for c in s.cars] == [0.0, 0.5]
+    assert (s.chargers.count, s.chargers.power_kw, s.chargers.taper_soc) == (1, 322.0, 0.80)
+    assert (s.constants.energy_min, s.constants.energy_max) == (0.03, 0.09)
+    assert s.noise.lap_time_sigma_s == 0.0
+
+
+def test_defaults_and_types():
+    s = scenario_from_dict(scenario_dict())
+    assert s.race.vehicle == "inmotion" and s.race.lap_model == "free"
+    assert s.constants.interaction_horizon_s == 2.0 and s.constants.battery_reserve == 0.05
+    assert isinstance(s.cars[0].soc, float)
+    assert s.with_seed(9).race.seed == 9
+
+
+def _bad(mutate):
+    d = copy.deepcopy(scenario_dict())
+    mutate(d)
+    return d
+
+
+BAD = {
+    "unknown key": (lambda d: d["race"].update(lapz=3), "race.lapz: unknown key"),
+    "unknown section": (lambda d: d.update(weather={}), "weather: unknown section"),
+    "unknown strategy": (lambda d: d["cars"][1].update(strategy="warp"), "cars[1].strategy: unknown strategy"),
+    "laps zero": (lambda d: d["race"].update(laps=0), "race.laps: must be > 0, got 0"),
+    "laps negative": (lambda d: d["race"].update(laps=-3), "race.laps: must be > 0, got -3"),
+    "laps float": (lambda d: d["race"].update(laps=4.5), "race.laps: must be an integer, got 4.5"),
+    "soc high": (lambda d: d["cars"][0].update(soc=1.2), "cars[0].soc: must lie in [0, 1], got 1.2"),
+    "soc low": (lambda d: d["cars"][0].update(soc=-0.1), "cars[0].soc: must lie in [0, 1], got -0.1"),
+    "soc text": (lambda d: d["cars"][0].update(soc="full"), "cars[0].soc: must be a number, got 'full'"),
+    "zero chargers": (lambda d: d["chargers"].update(count=0), "chargers.count: must be > 0, got 0"),
+    "one car": (lambda d: d.update(cars=d["cars"][:1]), "cars: a race needs 2 to 20 cars, got 1"),
+    "21 cars": (lambda d: d.update(cars=[dict(d["cars"][0], name=f"X{i}") for i in range(21)]),
+                "cars: a race needs 2 to 20 cars, got 21"),
+    "duplicate name": (lambda d: d["cars"][1].update(name="C0"), "cars[1].name: duplicate name"),
+    "missing strategy": (lambda d: d["cars"][1].pop("strategy"), "cars[1].strategy: missing"),
+    "bad lap model": (lambda d: d["race"].update(lap_model="magic"), "race.lap_model: must be one of"),
+    "bounds": (lambda d: d.update(constants={"energy_min": 0.09, "energy_max": 0.03}), "constants.energy_min"),
+    "negative gap": (lambda d: d["cars"][1].update(start_gap_s=-1.0), "cars[1].start_gap_s: must be >= 0"),
+    "no race": (lambda d: d.pop("race"), "race: missing section"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_scenarios_name_file_field_and_value(case):
+    mutate, message = BAD[case]
+    with pytest.raises(InputError) as err:
+        scenario_from_dict(_bad(mutate), source="x.toml")
+    assert str(err.value).startswith("x.toml: ")
+    assert message in str(err.value)
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+GOOD = (SCENARIOS / "zandvoort-45.toml").read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize("text,field", [
+    ("[race\ntrack = 1", "not valid TOML"),
+    (GOOD.replace("laps = 45", "laps = -2"), "race.laps: must be > 0, got -2"),
+    (GOOD.replace("laps = 45", "laps = 45\nlapz = 3"), "race.lapz: unknown key"),
+    (GOOD.replace('strategy = "zeta"', 'strategy = "nope"', 1), "cars[0].strategy: unknown strategy"),
+    (GOOD.replace("soc = 1.0", "soc = 1.5", 1), "cars[0].soc: must lie in [0, 1], got 1.5"),
+    (GOOD.replace("count = 1 ", "count = 0 "), "chargers.count: must be > 0, got 0"),
+])
+def test_cli_gives_one_line_and_exit_status_2(tmp_path, capsys, text, field):
+    path = _write(tmp_path, text)
+    code = main(["run", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert str(path) in err and field in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_missing_file_and_unavailable_lap_model(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "none.toml"), "--out", str(tmp_path)]) == 2
+    assert "cannot read scenario" in capsys.readouterr().err
+    path = _write(tmp_path, GOOD.replace('lap_model = "free"', 'lap_model = "nash"'))
+    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "race.lap_model: 'nash' is not available yet" in capsys.readouterr().err
