@@ -130,7 +130,8 @@ class Track:
     """Height above the lowest point (m)."""
     pit: PitLane
     measurement_points: np.ndarray
-    """s_j (m) of the J position measurement points (ends of braking zones), increasing."""
+    """s_1 < ... < s_{J-1} (m): the position measurement points (ends of braking zones),
+    strictly inside (0, length); s_0 = 0 and s_J = length are implied (paper eq. 4)."""
     corners: dict
     """Named corners -> s (m) of their apex, for plots and docs; keys are ids (``"T1"``)."""
     source_hash: str
@@ -358,7 +359,9 @@ def braking_zone_ends(s: np.ndarray, v: np.ndarray, min_drop_mps: float = 5.0,
         merge_m: minima closer than this are one braking zone.
 
     Returns:
-        Increasing s_j strictly inside (0, lap length).
+        Increasing s_j strictly inside (0, lap length), at least ``merge_m`` apart (also
+        across the lap start). A zone ending exactly at s = 0 gives no point: s_0 = 0 is a
+        measurement point anyway (paper eq. 4).
     """
     s, v = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
     length, loop = s[-1], v[:-1]

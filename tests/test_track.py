@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lapmodel.derive_points import lap_time_s, point_mass_lap
 from lapmodel.errors import InputError
@@ -54,6 +56,15 @@ def test_curvature_sign_in_left_and_right_turns(track):
     for corner in track.corner_info:
         sign = np.sign(track.sample("curvature", corner.s))
         assert sign == (1 if corner.direction == "left" else -1), corner
+
+
+def test_corners_sit_on_curvature_peaks(track):
+    # Each named corner is a real bend: within 40 m of its s the curvature of its sign
+    # reaches a radius under 250 m.
+    for corner in track.corner_info:
+        window = np.abs(track.s - corner.s) < 40.0
+        sign = 1.0 if corner.direction == "left" else -1.0
+        assert np.max(sign * track.curvature[window]) > 1 / 250.0, corner
 
 
 def test_fourteen_corners_in_lap_order(track):
@@ -202,6 +213,26 @@ def test_braking_zone_ends_on_a_synthetic_profile():
     v3 = 60.0 - 25.0 * np.exp(-((s - 20.0) / 30.0) ** 2) - 25.0 * np.exp(-((s - 1020.0) / 30.0) ** 2)
     v3[-1] = v3[0]
     assert np.allclose(braking_zone_ends(s, v3), [20.0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 30.0), st.floats(5.0, 80.0)),
+                min_size=1, max_size=8))
+def test_braking_zone_ends_are_spaced_minima_inside_the_lap(dips):
+    s = np.linspace(0.0, 2000.0, 401)
+    v = np.full_like(s, 70.0)
+    for where, depth, width in dips:  # periodic dips (a speed profile of a flying lap)
+        d = (s - where * 2000.0 + 1000.0) % 2000.0 - 1000.0
+        v -= depth * np.exp(-((d / width) ** 2))
+    v[-1] = v[0]
+    ends = braking_zone_ends(s, v)
+    assert np.all((ends > 0.0) & (ends < 2000.0))
+    if ends.size > 1:
+        gaps = np.diff(np.append(ends, ends[0] + 2000.0))
+        assert np.all(gaps >= 100.0 - 1e-9)
+    idx = np.searchsorted(s, ends)
+    loop = v[:-1]
+    assert np.all(loop[idx] <= loop[(idx - 1) % 400]) and np.all(loop[idx] <= loop[(idx + 1) % 400])
 
 
 def _shipped_toml() -> Path:
