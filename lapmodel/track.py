@@ -23,6 +23,7 @@ import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +168,7 @@ class Track:
         return left, right
 
 
-def _data_dir() -> resources.abc.Traversable:
+def _data_dir() -> Traversable:
     return resources.files("lapmodel") / "data" / "tracks"
 
 
@@ -247,7 +248,11 @@ def _resample(xy: np.ndarray, w_right: np.ndarray, w_left: np.ndarray, spec: Tra
     period = chord[-1]
     # splprep's s bounds the sum of squared residuals: n points scattered by sigma each.
     smoothing = xy.shape[0] * spec.smoothing_sigma_m**2
-    tck, _ = splprep([closed[:, 0], closed[:, 1]], u=chord, s=smoothing, per=1, k=3)
+    try:
+        tck, _ = splprep([closed[:, 0], closed[:, 1]], u=chord, s=smoothing, per=1, k=3)
+    except ValueError as exc:
+        raise InputError(f"{spec.csv_path.name}: cannot fit a closed spline to the centreline "
+                         f"(smoothing.sigma_m = {spec.smoothing_sigma_m}): {exc}") from None
     # True arc length along the spline by dense trapezoidal integration of its speed.
     u_dense = np.linspace(0.0, period, int(np.ceil(period / _ARC_STEP_M)) + 1)
     speed = np.hypot(*splev(u_dense, tck, der=1))

@@ -279,6 +279,9 @@ def read_centreline(csv_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]
                          f"w_tr_left_m, got shape {data.shape}")
     if not np.all(np.isfinite(data)) or np.any(data[:, 2:] <= 0):
         raise InputError(f"{csv_path.name}: widths must be > 0 and all values finite")
+    # Repeated points (zero-length steps) would break the spline's parametrisation.
+    keep = np.append(True, np.hypot(*np.diff(data[:, :2], axis=0).T) > 1e-6)
+    data = data[keep]
     if np.allclose(data[0, :2], data[-1, :2]):
         data = data[:-1]
     return data[:, :2], data[:, 2], data[:, 3]

@@ -291,6 +291,19 @@ def test_bad_csv_names_the_file(tmp_path):
         load_track_file(path)
 
 
+def test_repeated_csv_rows_are_harmless(track, tmp_path):
+    path = _variant(tmp_path, "[track]", "[track]")
+    rows = (tmp_path / "zandvoort.csv").read_text().splitlines()
+    (tmp_path / "zandvoort.csv").write_text("\n".join(rows[:10] + [rows[9]] + rows[10:]) + "\n")
+    assert load_track_file(path, 5.0).length == pytest.approx(track.length, abs=1e-6)
+
+
+def test_oversmoothing_is_refused(tmp_path):
+    # A 40 m smoothing cuts every corner: the loop comes out far shorter than the circuit.
+    with pytest.raises(InputError, match="zandvoort.toml: track.reference_length_m: the smoothed loop is"):
+        load_track_file(_variant(tmp_path, "sigma_m = 0.5", "sigma_m = 40.0"), 10.0)
+
+
 def test_plot_writes_a_png(track, tmp_path):
     from lapmodel.track_plot import plot_track
 
