@@ -163,6 +163,19 @@ def test_point_mass_lap_is_plausible_and_brakes_for_the_hairpins(track):
     assert lap_time_s(track, v, 100.0, 50.0) == pytest.approx(lap_time_s(track, v) - lap_time_s(track, v, 50.0, 100.0))
 
 
+def test_derive_points_prints_toml_lines(capsys):
+    import tomllib
+
+    from lapmodel.derive_points import main
+
+    assert main(["--source", "pointmass", "--ds", "10"]) == 0
+    out = capsys.readouterr().out
+    table = tomllib.loads(out[out.index("[measurement_points]"):])
+    points = np.array(table["measurement_points"]["s_m"])
+    assert points.size >= 8 and np.all(np.diff(points) > 0)
+    assert "drive-through loss" in out
+
+
 @pytest.mark.slow
 def test_frozen_points_match_the_ocp_flat_out_lap(track):
     # The TOML's points were derived from the flat-out OCP lap and frozen; this re-derives them.
