@@ -39,6 +39,7 @@ import numpy as np
 
 from lapmodel.errors import InputError
 from strategies.base import Decision, Observation, register
+from strategies.zeta_dp import best_cut, pit_now, stay_out, threshold_soc
 
 if TYPE_CHECKING:
     from lapmodel.frontier import Frontier
@@ -48,11 +49,7 @@ if TYPE_CHECKING:
 DEFAULT_SOC_STEP = 0.0005
 """SoC grid step (fraction of capacity); budgets and charges are multiples of it."""
 _CACHE_SIZE = 8
-_TIE_S = 1e-9  # a pit stop must win by more than this to be taken (ties stay out)
 _SNAP = 1e-7  # grid positions this close to a grid point are that point (float drift)
-# A car whose SoC sits on the cut but, after summing budgets, 1e-15 below it must stay out
-# as the DP assumed; a state within this of the cut is the cut.
-_THRESHOLD_GUARD = 1e-9
 # Lap ends stay at least this far above the reserve: a plan that ends a stint exactly on
 # it would, after float round-off of the summed budgets, fall an ulp below it, where the
 # race retires the car. On a grid through the reserve this costs one grid step per stint.
@@ -200,13 +197,13 @@ class ZetaTable:
         for n in range(1, laps + 1):
             # A lap may never end below the reserve, whatever pitting could do next.
             v_end = np.where(below_reserve, np.inf, value[n - 1])
-            w, e_best = _stay_out(v_end, k_budgets, lap_times)
-            p, j_best = _pit_now(w, f_charge, pit_loss_s + overhead)
-            cut, regret[n] = _best_cut(p, w)
+            w, e_best = stay_out(v_end, k_budgets, lap_times)
+            p, j_best = pit_now(w, f_charge, pit_loss_s + overhead)
+            cut, regret[n] = best_cut(p, w)
             value[n] = np.where(np.arange(n_grid + 1) < cut, p, w)
             energy[n] = np.where(np.isfinite(w), budgets[e_best], np.nan)
             target[n] = np.where(j_best >= 0, soc[np.maximum(j_best, 0)], 1.0)
-            threshold[n] = _threshold_soc(cut, p, w, soc_step)
+            threshold[n] = threshold_soc(cut, p, w, soc_step)
         # Where staying out is infeasible the smallest budget is the only hope (used only
         # when interpolating next to the threshold).
         energy = np.where(np.isnan(energy), budgets[0], energy)
@@ -222,14 +219,18 @@ class ZetaTable:
         Table values are interpolated linearly between SoC grid points.
 
         Raises:
-            InputError: ``laps_remaining`` is negative or beyond the tabulated race.
+            InputError: ``soc`` is NaN, or ``laps_remaining`` is negative or beyond the
+                tabulated race.
         """
         n = laps_remaining
         if n == 0:
             return ZetaRef(0.0, 0.0, 0.0, 0.0, False)
         if not 0 < n <= self.laps:
             raise InputError(f"zeta: laps_remaining must lie in [0, {self.laps}], got {n!r}")
-        soc = min(max(float(soc), 0.0), 1.0)
+        soc = float(soc)
+        if not soc == soc:  # NaN; round-off just outside [0, 1] is clipped below
+            raise InputError(f"zeta: state of charge must be a number, got {soc!r}")
+        soc = min(max(soc, 0.0), 1.0)
         thr = self._thr[n]
         pit = soc < thr
         i0, w = self._locate(soc)
@@ -276,72 +277,6 @@ class ZetaTable:
         if i0 >= self._n_grid:
             return self._n_grid, 0.0
         return i0, w
-
-
-# ---------------------------------------------------------------------- the DP steps
-def _stay_out(v_prev: np.ndarray, k_budgets: np.ndarray, lap_times: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """W(soc, n) = min_e [T(e) + V(soc - e, n-1)] and the index of the best budget."""
-    size = v_prev.size
-    w = np.full(size, np.inf)
-    best = np.zeros(size, dtype=np.int64)
-    # One vector operation per budget (about a hundred), not per grid point.
-    for idx, (k, t) in enumerate(zip(k_budgets.tolist(), lap_times.tolist(), strict=True)):
-        cand = np.full(size, np.inf)
-        cand[k:] = t + v_prev[: size - k]
-        better = cand < w
-        w = np.where(better, cand, w)
-        best[better] = idx
-    return w, best
-
-
-def _pit_now(w: np.ndarray, f_charge: np.ndarray, fixed_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """P(soc_i) = fixed + min_{j > i} [F_j + W_j] - F_i and the best j (-1 when none).
-
-    ``fixed`` is the pit-lane loss plus the per-stop charger overhead.
-    """
-    g = f_charge + w
-    size = g.size
-    # suffix minimum over j >= i, then shift by one so that j > i (a stop charges something)
-    suffix = np.minimum.accumulate(g[::-1])[::-1]
-    p = np.full(size, np.inf)
-    p[:-1] = fixed_s + suffix[1:] - f_charge[:-1]
-    # The first j >= i at which g equals the suffix minimum is the first "record" from the
-    # right at or after i (a record: g_j <= min over k > j); ties charge the least.
-    is_record = np.append(g[:-1] <= suffix[1:], True)
-    records = np.flatnonzero(is_record)
-    first = records[np.searchsorted(records, np.arange(size))]
-    j_best = np.full(size, -1, dtype=np.int64)
-    j_best[:-1] = first[1:]
-    j_best[~np.isfinite(p)] = -1
-    return p, j_best
-
-
-def _best_cut(p: np.ndarray, w: np.ndarray) -> tuple[int, float]:
-    """The grid index c minimising the worst loss of "pit iff i < c" against min(P, W).
-
-    Returns c and that worst one-lap loss (0 when pitting is optimal exactly below c).
-    """
-    gain_pit = np.where(p < w - _TIE_S, np.minimum(w - p, 1e300), 0.0)   # loss if we stay out
-    gain_out = np.where(p < w - _TIE_S, 0.0, np.minimum(p - w, 1e300))   # loss if we pit
-    size = p.size
-    # loss(c) = max( max_{i<c} gain_out_i , max_{i>=c} gain_pit_i ), for c = 0..size
-    prefix = np.concatenate(([0.0], np.maximum.accumulate(gain_out)))
-    suffix = np.concatenate((np.maximum.accumulate(gain_pit[::-1])[::-1], [0.0]))
-    loss = np.maximum(prefix, suffix)
-    c = int(np.argmin(loss))  # first minimiser: the lowest threshold among equals
-    return min(c, size - 1), float(loss[c])
-
-
-def _threshold_soc(cut: int, p: np.ndarray, w: np.ndarray, h: float) -> float:
-    """The SoC of the cut, refined to where the lines W and P cross between grid points."""
-    if cut == 0:
-        return 0.0
-    d0, d1 = w[cut - 1] - p[cut - 1], w[cut] - p[cut]  # > 0 pit better, <= 0 stay out
-    frac = 1.0
-    if math.isfinite(d0) and math.isfinite(d1) and d0 > d1:
-        frac = min(1.0, max(0.0, d0 / (d0 - d1)))
-    return max(0.0, (cut - 1 + frac) * h - _THRESHOLD_GUARD)
 
 
 # ---------------------------------------------------------------------- helpers

@@ -127,12 +127,14 @@ def best_constant_pace(frontier: Frontier, laps: int, h: float = 0.0005) -> floa
             t = fixed + f_ch[np.minimum(b, n)] - f_ch[np.maximum(a, 0)][:, None]
             best = min(best, laps_time + t[ok].min())
         # two stops, at laps j1 < j2
-        j1, j2, c1 = np.meshgrid(j, j, np.arange(10, n + 1, 10), indexing="ij")
+        first, second = np.triu_indices(j.size, 1)
+        j1, c1 = np.meshgrid(j[first], np.arange(10, n + 1, 10), indexing="ij")
+        j2 = j[second][:, None]
         a1 = n - j1 * k
         b1 = a1 + c1
         a2 = b1 - (j2 - j1) * k
         b2 = np.maximum(a2 + 1, r + (laps - j2) * k)
-        ok = (j1 < j2) & (a1 >= r) & (b1 <= n) & (a2 >= r) & (b2 <= n)
+        ok = (a1 >= r) & (b1 <= n) & (a2 >= r) & (b2 <= n)
         if ok.any():
             t = (2 * fixed + f_ch[np.clip(b1, 0, n)] - f_ch[np.clip(a1, 0, n)]
                  + f_ch[np.clip(b2, 0, n)] - f_ch[np.clip(a2, 0, n)])
@@ -211,6 +213,8 @@ def test_bad_input_is_an_input_error():
     table = ZetaTable.for_race(race_info(f))
     with pytest.raises(InputError, match="laps_remaining"):
         table.reference(0.5, LAPS + 1)
+    with pytest.raises(InputError, match="state of charge"):
+        table.reference(float("nan"), 3)
     assert table.reference(0.5, 0).time_remaining == 0.0
 
 
@@ -229,13 +233,13 @@ def test_the_zeta_strategy_drives_its_budget_leading_or_following(gap_ahead):
 
 
 def test_a_non_monotone_pit_choice_gets_the_cut_with_the_smallest_worst_loss():
-    from strategies.zeta import _best_cut
+    from strategies.zeta_dp import best_cut
 
     # pointwise: pit, pit, stay, pit (by 0.2 s), stay, stay -> not a threshold
     w = np.array([np.inf, 50.0, 40.0, 30.2, 20.0, 10.0])
     p = np.array([60.0, 45.0, 41.0, 30.0, 25.0, 16.0])
-    cut, regret = _best_cut(p, w)
+    cut, regret = best_cut(p, w)
     assert cut == 2 and regret == pytest.approx(0.2)  # staying out at index 3 costs 0.2 s
-    monotone_cut, zero = _best_cut(p[[0, 1, 2, 4, 5]], w[[0, 1, 2, 4, 5]])
+    monotone_cut, zero = best_cut(p[[0, 1, 2, 4, 5]], w[[0, 1, 2, 4, 5]])
     assert monotone_cut == 2 and zero == 0.0
 
