@@ -1,0 +1,188 @@
+"""Where each car is at each instant of a simulated race, for the replay.
+
+The race log gives only lap start and end times (and pit, queue and charge times). Inside a
+lap a car follows a *time profile*: the fraction of the lap time spent reaching each s. The
+profile comes from a solved lap (``LapSolution``'s t over s) when one is given, else from a
+speed estimate made from the track's curvature alone. Either way it is scaled so the car
+crosses the line exactly when the log says. A pit lap leaves the track at the pit entry,
+drives the pit road, stands at its box while queueing and charging, and rejoins at the exit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lapmodel.track import Track
+from racesim.run_output import Laps
+
+# A picture, not physics: these only shape the in-lap motion before it is scaled to the
+# logged lap time (estimates for a prototype with downforce; physical-parameters.md sec. 2).
+_V_MAX_MPS = 70.0
+_A_LAT_MPS2 = 20.0
+_A_DRIVE_MPS2 = 6.0
+_A_BRAKE_MPS2 = 15.0
+_CURVATURE_SMOOTHING_M = 40.0
+_BOX_SPACING_M = 12.0
+# A cool-down lap takes this many flying-lap times.
+_COOL_DOWN_SLOWER = 2.5
+
+
+@dataclass(frozen=True, eq=False)
+class LapProfile:
+    """Fraction of the lap time spent reaching each s: ``frac[0] = 0``, ``frac[-1] = 1``."""
+
+    s: np.ndarray
+    frac: np.ndarray
+
+    def at(self, s: np.ndarray | float) -> np.ndarray:
+        """Fraction of the lap time at lap position(s) s (m)."""
+        return np.interp(s, self.s, self.frac)
+
+    def s_at(self, frac: np.ndarray | float) -> np.ndarray:
+        """Lap position (m) reached after the given fraction(s) of the lap time."""
+        return np.interp(frac, self.frac, self.s)
+
+
+def profile_from_times(s: np.ndarray, t: np.ndarray) -> LapProfile:
+    """A profile from a solved lap's time over s (e.g. ``LapSolution`` t and s).
+
+    Args:
+        s: increasing lap positions (m), from 0 to the lap length.
+        t: time at each s (s), increasing.
+    """
+    s = np.asarray(s, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if s.shape != t.shape or s.size < 2 or np.any(np.diff(t) <= 0) or np.any(np.diff(s) <= 0):
+        raise ValueError(f"time profile: s and t must be increasing and of one length, got "
+                         f"{s.size} s and {t.size} t values")
+    return LapProfile(s=s, frac=(t - t[0]) / (t[-1] - t[0]))
+
+
+def estimated_profile(track: Track) -> LapProfile:
+    """A profile from a curvature-limited speed estimate (used until a solved lap is given).
+
+    Speed is capped by lateral grip in corners and by acceleration and braking limits between
+    them, solved over two laps so the start and end of the lap agree.
+    """
+    kappa = np.abs(np.asarray(track.curvature, dtype=float))
+    window = max(int(round(_CURVATURE_SMOOTHING_M / track.ds)), 1)
+    kappa = np.convolve(np.tile(kappa[:-1], 3), np.ones(window) / window, mode="same")
+    n = track.s.size - 1
+    v = np.minimum(_V_MAX_MPS, np.sqrt(_A_LAT_MPS2 / np.maximum(kappa, 1e-9)))
+    for i in range(1, v.size):
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * _A_DRIVE_MPS2 * track.ds))
+    for i in range(v.size - 2, -1, -1):
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * _A_BRAKE_MPS2 * track.ds))
+    v_lap = v[n:2 * n + 1]
+    dt = track.ds / (0.5 * (v_lap[1:] + v_lap[:-1]))
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    return profile_from_times(np.asarray(track.s, dtype=float), t)
+
+
+@dataclass(frozen=True, eq=False)
+class CarTrack:
+    """A car's sampled positions: times (s of race time) and plane coordinates (m)."""
+
+    t: np.ndarray
+    xy: np.ndarray
+
+
+def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5.0,
+               box_index: int = 0, race_span: tuple[float, float] | None = None,
+               cool_down: bool = True) -> CarTrack:
+    """Sample one car's position over its race at a fixed rate of race time.
+
+    Before its first lap starts the car is on its rolling-start approach, behind the line by
+    its gap; after its last lap (unless it retired) it runs a slow cool-down lap, so cars
+    stay apart in the picture instead of piling up on the line.
+
+    Args:
+        track: the circuit (centreline, pit road polyline, pit entry and exit s).
+        profile: fraction of the lap time over s for a flying lap.
+        laps: this car's laps (one car, in lap order).
+        rate_hz: samples per second of race time.
+        box_index: which pit box it stops at along the pit road (its charger or team).
+        race_span: (start, end) of the whole race in race time; this car's own laps if None.
+        cool_down: keep moving after the last lap (False for a car that retired).
+    """
+    if rate_hz <= 0:
+        raise ValueError(f"rate_hz: must be > 0, got {rate_hz}")
+    if laps.lap.size == 0:
+        return CarTrack(t=np.zeros(0), xy=np.zeros((0, 2)))
+    first, last = float(laps.t_start[0]), float(laps.t_end[-1])
+    start, end = race_span or (first, last)
+    end = end if cool_down else last
+    t = _race_clock(min(start, first), max(end, last), rate_hz)
+    xy = np.full((t.size, 2), np.nan)
+    free = ~laps.pitted
+    ref_lap_time = float(np.median(laps.lap_time[free] if free.any() else laps.lap_time))
+    for k in range(laps.lap.size):
+        inside = (t >= laps.t_start[k]) & (t <= laps.t_end[k])
+        if not inside.any():
+            continue
+        tau = t[inside] - laps.t_start[k]
+        duration = laps.t_end[k] - laps.t_start[k]
+        if laps.pitted[k]:
+            stopped = laps.queue_time[k] + laps.charge_time[k]
+            xy[inside] = _pit_lap_xy(track, profile, tau, duration, stopped, ref_lap_time,
+                                     box_index)
+        else:
+            xy[inside] = np.column_stack(track.xy_at(profile.s_at(tau / max(duration, 1e-9))))
+    before = t < first
+    xy[before] = np.column_stack(track.xy_at(profile.s_at(1.0 + (t[before] - first) / ref_lap_time)))
+    after = t > last
+    slow_frac = np.minimum((t[after] - last) / (_COOL_DOWN_SLOWER * ref_lap_time), 1.0)
+    xy[after] = np.column_stack(track.xy_at(profile.s_at(slow_frac)))
+    return CarTrack(t=t, xy=xy)
+
+
+def _race_clock(start: float, end: float, rate_hz: float) -> np.ndarray:
+    """Sample times from start to end inclusive, on a grid shared by every car."""
+    step = 1.0 / rate_hz
+    t = np.arange(np.floor(start * rate_hz) / rate_hz, end + 0.5 * step, step)
+    return np.unique(np.clip(t, start, end))
+
+
+def _pit_lap_xy(track: Track, profile: LapProfile, tau: np.ndarray, duration: float,
+                stopped: float, ref_lap_time: float, box_index: int) -> np.ndarray:
+    """Positions on a pit lap at times tau after its start."""
+    pit = track.pit
+    if not pit.s_entry < pit.s_exit:
+        # A pit road across the line does not fit one lap; show the stop at the pit entry.
+        return np.tile(np.column_stack(track.xy_at(pit.s_entry)), (tau.size, 1))
+    before = ref_lap_time * float(profile.at(pit.s_entry))
+    after = ref_lap_time * (1.0 - float(profile.at(pit.s_exit)))
+    road = pit.drive_time_s()
+    moving = max(duration - stopped, 1e-6)
+    scale = moving / (before + road + after)
+    before, road, after = before * scale, road * scale, after * scale
+    stop = duration - before - road - after
+    road_xy = np.asarray(pit.xy, dtype=float)
+    road_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(road_xy, axis=0).T))])
+    box_s = np.clip(0.5 * road_s[-1] + box_index * _BOX_SPACING_M, 0.0, road_s[-1])
+    box_time = road * box_s / road_s[-1]
+
+    along = np.empty(tau.size)  # distance along the pit road while on it
+    on_track_s = np.full(tau.size, np.nan)
+    seg1 = tau < before
+    on_track_s[seg1] = profile.s_at(float(profile.at(pit.s_entry)) * tau[seg1] / max(before, 1e-9))
+    seg2 = (tau >= before) & (tau < before + box_time)
+    along[seg2] = (tau[seg2] - before) / max(road, 1e-9) * road_s[-1]
+    seg3 = (tau >= before + box_time) & (tau < before + box_time + stop)
+    along[seg3] = box_s
+    seg4 = (tau >= before + box_time + stop) & (tau < before + road + stop)
+    along[seg4] = (tau[seg4] - before - stop) / max(road, 1e-9) * road_s[-1]
+    seg5 = tau >= before + road + stop
+    f_exit = float(profile.at(pit.s_exit))
+    f = f_exit + (1.0 - f_exit) * (tau[seg5] - before - road - stop) / max(after, 1e-9)
+    on_track_s[seg5] = profile.s_at(np.minimum(f, 1.0))
+
+    out = np.empty((tau.size, 2))
+    on_road = seg2 | seg3 | seg4
+    out[on_road, 0] = np.interp(along[on_road], road_s, road_xy[:, 0])
+    out[on_road, 1] = np.interp(along[on_road], road_s, road_xy[:, 1])
+    on_track = ~on_road
+    out[on_track] = np.column_stack(track.xy_at(on_track_s[on_track]))
+    return out

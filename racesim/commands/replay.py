@@ -1,0 +1,95 @@
+"""`racesim replay DIR`: watch a finished race in Rerun (save a file, serve a web viewer, or open one)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import urllib.parse
+from pathlib import Path
+
+import rerun as rr
+
+from lapmodel.errors import InputError
+from lapmodel.track import load_track
+from racesim.replay import APPLICATION_ID, build_recording, race_blueprint, save_race_recording
+from racesim.run_output import read_run
+
+DEFAULT_RRD = "race.rrd"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``replay`` subcommand."""
+    p = subparsers.add_parser(
+        "replay", help="turn a run's output directory into a Rerun recording",
+        description="Replay a race from `racesim run ... --out DIR`: the circuit, every car "
+                    "moving in its colour, state of charge, gaps, energy per lap, charger use "
+                    "and race events. Without --save or --serve it opens the Rerun viewer when "
+                    "a display exists, else saves DIR/race.rrd.")
+    p.add_argument("run_dir", metavar="DIR", help="output directory of `racesim run`")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--save", metavar="FILE.rrd", help="write the recording here (no viewer)")
+    out.add_argument("--serve", action="store_true",
+                     help="serve the web viewer on localhost and print its address")
+    p.add_argument("--track", default=None,
+                   help="circuit name (default: the one named in the log, else zandvoort)")
+    p.add_argument("--rate", type=float, default=5.0, metavar="HZ",
+                   help="car positions per second of race time (default 5)")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer port for --serve")
+    p.add_argument("--grpc-port", type=int, default=9876, help="data port for --serve")
+    p.set_defaults(func=run_replay)
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Save, serve or show the replay of ``args.run_dir``; returns the exit status."""
+    if args.rate <= 0:
+        raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
+    run = read_run(args.run_dir)
+    kwargs = {"rate_hz": args.rate}
+    if args.track or run.track_name:
+        kwargs["track"] = load_track(args.track or run.track_name)
+    if args.save:
+        out = save_race_recording(args.run_dir, _rrd_path(args.save), **kwargs)
+        print(f"racesim: wrote {out} (open it with `rerun {out}`)")
+        return 0
+    if args.serve:
+        return _serve(args, kwargs)
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        rec = rr.RecordingStream(APPLICATION_ID)
+        rec.spawn(default_blueprint=race_blueprint())
+        build_recording(args.run_dir, rec, **kwargs)
+        rec.flush()
+        print("racesim: sent the replay to the Rerun viewer")
+        return 0
+    out = save_race_recording(args.run_dir, Path(args.run_dir) / DEFAULT_RRD, **kwargs)
+    print(f"racesim: no display found; wrote {out} (open it with `rerun {out}`, "
+          f"or `racesim replay {args.run_dir} --serve` for a browser)")
+    return 0
+
+
+def _serve(args: argparse.Namespace, kwargs: dict) -> int:
+    """Serve the recording over gRPC plus the web viewer, until interrupted."""
+    rec = rr.RecordingStream(APPLICATION_ID)
+    grpc_url = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=race_blueprint())
+    rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=grpc_url)
+    build_recording(args.run_dir, rec, **kwargs)
+    rec.flush()
+    address = (f"http://localhost:{args.web_port}/?url="
+               f"{urllib.parse.quote(grpc_url, safe='')}")
+    print(f"racesim: serving the replay at {address} (Ctrl-C stops)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("racesim: stopped serving", file=sys.stderr)
+    return 0
+
+
+def _rrd_path(value: str) -> Path:
+    path = Path(value)
+    if path.suffix != ".rrd":
+        raise InputError(f"--save: expected a .rrd file name, got {value!r}")
+    if not path.parent.is_dir():
+        raise InputError(f"--save: directory {str(path.parent)!r} does not exist")
+    return path

@@ -1,0 +1,361 @@
+"""Rerun recordings of a race (from a run's output directory) and of a single-lap game.
+
+Entity layout, the same for both (``rerun rrd print FILE`` lists it):
+
+* ``world/track/{centreline,left_edge,right_edge,pit_lane,measurement_points}``: the static map;
+* ``world/cars/<car>``: a moving point in the car's colour on the ``race_time`` timeline;
+* ``metrics/...``: time series (state of charge, gap to the car ahead, energy per lap, chargers
+  in use; for a lap game speed, power and gap over distance);
+* ``events/<car>``: pit stops, charging, overtakes and retirements as text on the timeline.
+
+The map uses Rerun's 2D convention (y grows downwards), so y is negated once, in
+:func:`_screen`, to keep north up.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from lapmodel.track import Track, load_track
+from racesim.car_colours import car_colour
+from racesim.car_motion import CarTrack, LapProfile, estimated_profile, sample_car
+from racesim.run_output import Laps, RaceEvent, RunOutput, read_run
+
+APPLICATION_ID = "racesim"
+RACE_TIME = "race_time"
+LAP_SEQUENCE = "lap"
+DISTANCE = "distance_m"
+DEFAULT_TRACK = "zandvoort"
+_MAP_GREY = (150, 150, 150)
+_PIT_GREY = (110, 110, 110)
+_MARKER_POINTS = 9.0  # car marker radius in screen points, visible at any zoom
+_RETIRED_SHOWN_S = 5.0  # a retired car stays visible this long after it stopped
+
+# The race log's event kinds, grouped by what the replay does with them.
+_CHARGE_START = ("charge_start", "charger_start", "charging_start")
+_CHARGE_END = ("charge_end", "charger_end", "charging_end")
+_RETIRE = ("retire", "retirement", "retired")
+_LEVELS = {"overtake": "WARN", **{k: "ERROR" for k in _RETIRE}}
+
+
+def build_recording(run_dir: str | Path, recording: rr.RecordingStream | None = None, *,
+                    track: Track | None = None, profile: LapProfile | None = None,
+                    rate_hz: float = 5.0) -> rr.RecordingStream:
+    """Log a finished race into a Rerun recording (set its sink first: save, serve, spawn).
+
+    Args:
+        run_dir: output directory of ``racesim run`` (laps.parquet, events.parquet).
+        recording: the stream to log into; a new one (buffering in memory) if None.
+        track: the circuit; by default the one named in the log, else Zandvoort.
+        profile: in-lap time profile (e.g. from a solved lap); by default a speed estimate.
+        rate_hz: car positions per second of race time (5 Hz keeps a 45-lap race small).
+
+    Returns:
+        The recording it logged into.
+    """
+    run = read_run(run_dir)
+    track = track or load_track(run.track_name or DEFAULT_TRACK)
+    profile = profile or estimated_profile(track)
+    rec = recording or rr.RecordingStream(APPLICATION_ID)
+    log_track_map(rec, track)
+    _log_race(rec, run, track, profile, rate_hz)
+    rec.send_blueprint(race_blueprint())
+    return rec
+
+
+def save_race_recording(run_dir: str | Path, out_rrd: str | Path, **kwargs: object) -> Path:
+    """Write a race's recording to ``out_rrd`` (atomically); kwargs go to :func:`build_recording`."""
+    read_run(run_dir)  # fail on bad input before any file is created
+    return _save_atomically(out_rrd, lambda rec: build_recording(run_dir, rec, **kwargs))
+
+
+def race_blueprint() -> rrb.Blueprint:
+    """The default layout: the circuit on the left, time series and events on the right."""
+    series = [
+        _whole_race_series("metrics/soc", "State of charge (%)"),
+        _whole_race_series("metrics/gap_ahead", "Gap to the car ahead (s)"),
+        _whole_race_series("metrics/energy_budget", "Energy per lap (%)"),
+        _whole_race_series("metrics/chargers_in_use", "Chargers in use"),
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="world", name="Circuit"),
+            rrb.Vertical(*series, rrb.TextLogView(origin="events", name="Race events")),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=RACE_TIME, state="collapsed"),
+        collapse_panels=True,
+    )
+
+
+def _whole_race_series(origin: str, name: str) -> rrb.TimeSeriesView:
+    """A time-series view showing the whole race, not only a window around the time cursor."""
+    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                          end=rrb.TimeRangeBoundary.infinite())
+    return rrb.TimeSeriesView(origin=origin, name=name, axis_x=rrb.TimeAxis(view_range=whole))
+
+
+def log_track_map(rec: rr.RecordingStream, track: Track) -> None:
+    """Log the circuit as static geometry under ``world/track``."""
+    left, right = track.edges()
+    centre = np.column_stack([track.x, track.y])
+    rec.log("world/track/centreline", rr.LineStrips2D([_screen(centre)], colors=[_MAP_GREY],
+                                                        radii=rr.Radius.ui_points(0.5)), static=True)
+    for name, edge in (("left_edge", left), ("right_edge", right)):
+        rec.log(f"world/track/{name}", rr.LineStrips2D([_screen(edge)], colors=[_MAP_GREY],
+                                                         radii=rr.Radius.ui_points(1.5)), static=True)
+    rec.log("world/track/pit_lane", rr.LineStrips2D([_screen(np.asarray(track.pit.xy))],
+                                                     colors=[_PIT_GREY],
+                                                     radii=rr.Radius.ui_points(1.5)), static=True)
+    mp = np.asarray(track.measurement_points, dtype=float)
+    mx, my = track.xy_at(mp)
+    rec.log("world/track/measurement_points",
+            rr.Points2D(_screen(np.column_stack([mx, my])), colors=[_MAP_GREY],
+                        radii=rr.Radius.ui_points(3.0),
+                        labels=[f"s={v:.0f} m" for v in mp], show_labels=False), static=True)
+    if track.corners:
+        names = list(track.corners)
+        cx, cy = track.xy_at(np.array([track.corners[k] for k in names], dtype=float))
+        rec.log("world/track/corners", rr.Points2D(_screen(np.column_stack([cx, cy])),
+                                                    radii=rr.Radius.ui_points(0.1), labels=names,
+                                                    colors=[_MAP_GREY]), static=True)
+
+
+def _log_race(rec: rr.RecordingStream, run: RunOutput, track: Track, profile: LapProfile,
+              rate_hz: float) -> None:
+    boxes = _pit_boxes(run.events, run.laps.cars)
+    span = (float(run.laps.t_start.min()), float(run.laps.t_end.max()))
+    retired = {e.car: e.time for e in run.events if e.kind in _RETIRE}
+    for i, car in enumerate(run.laps.cars):
+        laps = run.laps.of(car)
+        colour = car_colour(i)
+        motion = sample_car(track, profile, laps, rate_hz, boxes[car], race_span=span,
+                            cool_down=car not in retired)
+        _log_car_motion(rec, car, colour, motion, retired.get(car))
+        _log_car_series(rec, car, colour, laps, _charge_windows(run.events, car),
+                        float(profile.at(track.pit.s_entry)))
+    _log_charger_occupancy(rec, run.events)
+    _log_events(rec, run.events, {car: car_colour(i) for i, car in enumerate(run.laps.cars)})
+
+
+def _log_car_motion(rec: rr.RecordingStream, car: str, colour: tuple[int, int, int],
+                    motion: CarTrack, retired_at: float | None = None) -> None:
+    path = f"world/cars/{car}"
+    rec.log(path, rr.Points2D.from_fields(colors=[colour], radii=rr.Radius.ui_points(_MARKER_POINTS),
+                                          labels=[car], show_labels=True), static=True)
+    if motion.t.size:
+        rec.send_columns(path, indexes=[rr.TimeColumn(RACE_TIME, duration=motion.t)],
+                         columns=rr.Points2D.columns(positions=_screen(motion.xy)))
+    if retired_at is not None:
+        # A retired car stays where it stopped for a few seconds, then leaves the map.
+        last = float(motion.t[-1]) if motion.t.size else retired_at
+        rec.send_columns(path, indexes=[rr.TimeColumn(RACE_TIME, duration=[
+            max(retired_at, last) + _RETIRED_SHOWN_S])],
+            columns=rr.Points2D.columns(positions=np.zeros((0, 2))).partition([0]))
+
+
+def _log_car_series(rec: rr.RecordingStream, car: str, colour: tuple[int, int, int], laps: Laps,
+                    charges: list[tuple[float, float]], entry_frac: float) -> None:
+    """State of charge, gap to the car ahead and the energy budget of each lap, as percentages."""
+    t_soc, soc = [], []
+    for k in range(laps.lap.size):
+        t_soc.append(laps.t_start[k])
+        soc.append(laps.energy_start[k])
+        window = _window_in(charges, laps.t_start[k], laps.t_end[k]) if laps.pitted[k] else None
+        if window is not None:
+            at_box = laps.energy_start[k] - laps.energy_used[k] * entry_frac
+            t_soc += [window[0], window[1]]
+            soc += [at_box, at_box + laps.energy_charged[k]]
+        t_soc.append(laps.t_end[k])
+        soc.append(laps.energy_end[k])
+    _send_series(rec, f"metrics/soc/{car}", car, colour, np.array(t_soc), 100 * np.array(soc))
+    gap_known = np.isfinite(laps.gap_ahead)
+    _send_series(rec, f"metrics/gap_ahead/{car}", car, colour, laps.t_end[gap_known],
+                 laps.gap_ahead[gap_known], lap=laps.lap[gap_known])
+    _send_series(rec, f"metrics/energy_budget/{car}", car, colour, laps.t_start,
+                 100 * laps.budget, lap=laps.lap, step=True)
+
+
+def _send_series(rec: rr.RecordingStream, path: str, name: str, colour: tuple[int, int, int],
+                 t: np.ndarray, values: np.ndarray, lap: np.ndarray | None = None,
+                 step: bool = False) -> None:
+    style = rr.SeriesLines(colors=[colour], names=[name],
+                           interpolation_mode="StepAfter" if step else None)
+    rec.log(path, style, static=True)
+    if t.size == 0:
+        return
+    indexes = [rr.TimeColumn(RACE_TIME, duration=t)]
+    if lap is not None:
+        indexes.append(rr.TimeColumn(LAP_SEQUENCE, sequence=lap))
+    rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+
+
+def _log_charger_occupancy(rec: rr.RecordingStream, events: Sequence[RaceEvent]) -> None:
+    changes = [(e.time, +1 if e.kind in _CHARGE_START else -1) for e in events
+               if e.kind in _CHARGE_START + _CHARGE_END]
+    t = np.array([0.0] + [c[0] for c in changes])
+    in_use = np.cumsum([0] + [c[1] for c in changes]).astype(float)
+    _send_series(rec, "metrics/chargers_in_use", "chargers in use", _MAP_GREY, t, in_use,
+                 step=True)
+
+
+def _log_events(rec: rr.RecordingStream, events: Sequence[RaceEvent],
+                colours: dict[str, tuple[int, int, int]]) -> None:
+    for car in dict.fromkeys(e.car for e in events):
+        mine = [e for e in events if e.car == car]
+        rec.send_columns(
+            f"events/{car}", indexes=[rr.TimeColumn(RACE_TIME, duration=[e.time for e in mine])],
+            columns=rr.TextLog.columns(text=[describe_event(e) for e in mine],
+                                       level=[_LEVELS.get(e.kind, "INFO") for e in mine],
+                                       color=[colours.get(car, _MAP_GREY) for _ in mine]))
+
+
+def describe_event(event: RaceEvent) -> str:
+    """One line for the event log, e.g. ``"A: charge start (charger 1)"``."""
+    text = f"{event.car}: {event.kind.replace('_', ' ')}"
+    if event.other:
+        text += f" {event.other}"
+    if event.charger is not None:
+        text += f" (charger {event.charger})"
+    if event.detail:
+        text += f": {event.detail}"
+    return text
+
+
+def _charge_windows(events: Sequence[RaceEvent], car: str) -> list[tuple[float, float]]:
+    starts = [e.time for e in events if e.car == car and e.kind in _CHARGE_START]
+    ends = [e.time for e in events if e.car == car and e.kind in _CHARGE_END]
+    return list(zip(starts, ends, strict=False))
+
+
+def _window_in(windows: list[tuple[float, float]], t0: float, t1: float) -> tuple[float, float] | None:
+    return next(((a, b) for a, b in windows if t0 <= a <= b <= t1), None)
+
+
+def _pit_boxes(events: Sequence[RaceEvent], cars: Sequence[str]) -> dict[str, int]:
+    """Each car stops at the box of the first charger it used (its team's box), else 0."""
+    boxes = dict.fromkeys(cars, 0)
+    for e in reversed(events):
+        if e.kind in _CHARGE_START and e.charger is not None and e.car in boxes:
+            boxes[e.car] = e.charger
+    return boxes
+
+
+def _screen(xy: np.ndarray) -> np.ndarray:
+    xy = np.asarray(xy, dtype=float)
+    return np.column_stack([xy[:, 0], -xy[:, 1]])
+
+
+def _save_atomically(out_rrd: str | Path,
+                     log: Callable[[rr.RecordingStream], object]) -> Path:
+    """Log into a new recording saved to a temporary file, then rename it to ``out_rrd``."""
+    out = Path(out_rrd)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    rec = rr.RecordingStream(APPLICATION_ID)
+    try:
+        rec.save(tmp)
+        log(rec)
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class LapGameCar:
+    """One car's solved lap in a single-lap game, all arrays over the same increasing s (m)."""
+
+    name: str
+    s: np.ndarray
+    t: np.ndarray
+    """Time since the lap start (s)."""
+    lateral: np.ndarray
+    """Offset from the centreline (m, > 0 left)."""
+    v: np.ndarray
+    """Speed (m/s)."""
+    power_kw: np.ndarray
+    """Electric motor power (kW, < 0 regenerating)."""
+
+
+def record_lap_game(track: Track, cars: Sequence[LapGameCar], out_rrd: str | Path | None = None,
+                    recording: rr.RecordingStream | None = None,
+                    rate_hz: float = 20.0) -> rr.RecordingStream | Path:
+    """Record a single-lap game: both racing lines, moving cars, speed, power and gap over s.
+
+    The gap is ``t_second - t_first`` at each s of the first car's grid (``t_B - t_A`` when
+    the cars are given as A, B).
+
+    Args:
+        track: the circuit.
+        cars: the players' solved laps (two for the paper's game).
+        out_rrd: write the recording here (atomically) and return the path; else log into
+            ``recording`` (or a new in-memory one) and return it.
+        recording: a stream whose sink is already set (serve, spawn), when out_rrd is None.
+        rate_hz: car positions per second of lap time.
+    """
+    if len(cars) == 0:
+        raise ValueError("record_lap_game: no cars given")
+
+    def log(rec: rr.RecordingStream) -> rr.RecordingStream:
+        log_track_map(rec, track)
+        for i, car in enumerate(cars):
+            _log_lap_game_car(rec, track, car, car_colour(i), rate_hz)
+        if len(cars) >= 2:
+            gap = np.interp(cars[0].s, cars[1].s, cars[1].t) - cars[0].t
+            _send_distance_series(rec, "metrics/gap", f"t_{cars[1].name} - t_{cars[0].name}",
+                                  _MAP_GREY, cars[0].s, gap)
+        rec.send_blueprint(_lap_game_blueprint())
+        return rec
+
+    if out_rrd is not None:
+        return _save_atomically(out_rrd, log)
+    return log(recording or rr.RecordingStream(APPLICATION_ID))
+
+
+def _log_lap_game_car(rec: rr.RecordingStream, track: Track, car: LapGameCar,
+                      colour: tuple[int, int, int], rate_hz: float) -> None:
+    x, y = track.xy_at(car.s, car.lateral)
+    line = np.column_stack([x, y])
+    rec.log(f"world/lines/{car.name}", rr.LineStrips2D([_screen(line)], colors=[colour],
+                                                       radii=rr.Radius.ui_points(1.0)), static=True)
+    t = np.arange(0.0, float(car.t[-1]), 1.0 / rate_hz)
+    s = np.interp(t, car.t, car.s)
+    at = np.column_stack(track.xy_at(s, np.interp(s, car.s, car.lateral)))
+    path = f"world/cars/{car.name}"
+    rec.log(path, rr.Points2D.from_fields(colors=[colour], radii=rr.Radius.ui_points(_MARKER_POINTS),
+                                          labels=[car.name], show_labels=True), static=True)
+    rec.send_columns(path, indexes=[rr.TimeColumn(RACE_TIME, duration=t)],
+                     columns=rr.Points2D.columns(positions=_screen(at)))
+    _send_distance_series(rec, f"metrics/speed/{car.name}", car.name, colour, car.s, 3.6 * car.v)
+    _send_distance_series(rec, f"metrics/power/{car.name}", car.name, colour, car.s, car.power_kw)
+
+
+def _send_distance_series(rec: rr.RecordingStream, path: str, name: str,
+                          colour: tuple[int, int, int], s: np.ndarray, values: np.ndarray) -> None:
+    rec.log(path, rr.SeriesLines(colors=[colour], names=[name]), static=True)
+    # Sequence timelines are integers: distance in whole metres, duplicates dropped.
+    metres, first = np.unique(np.round(np.asarray(s)).astype(np.int64), return_index=True)
+    rec.send_columns(path, indexes=[rr.TimeColumn(DISTANCE, sequence=metres)],
+                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)[first]))
+
+
+def _lap_game_blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="world", name="Racing lines"),
+            rrb.Vertical(rrb.TimeSeriesView(origin="metrics/speed", name="Speed (km/h)"),
+                         rrb.TimeSeriesView(origin="metrics/power", name="Motor power (kW)"),
+                         rrb.TimeSeriesView(origin="metrics/gap", name="Time gap (s)")),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )

@@ -1,0 +1,129 @@
+"""The replay served to a real web viewer shows the cars: a headless Chromium screenshot.
+
+`racesim replay DIR --serve` serves a synthetic race; a map-only recording with the same
+layout is the control. Inside the spatial view (the left part of the default layout) the
+race's screenshot must show both cars' colours and the control's must not.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+from headless_chromium import chromium_path, screenshot_when
+from synthetic_run import write_synthetic_run
+
+from racesim.car_colours import car_colour
+
+pytestmark = pytest.mark.skipif(chromium_path() is None,
+                                reason="chromium is not installed (.ci/run installs it)")
+
+# The default blueprint gives the spatial view 3/5 of the width, below the top bar and
+# above the time panel; stay inside it with a margin.
+_SPATIAL = (slice(60, 820), slice(10, 800))
+_MAP_GREY = (150, 150, 150)
+_CAR_TOLERANCE = 40
+_MAP_TOLERANCE = 10
+# The Zandvoort map covers ~13 000 map-grey pixels in this region; Rerun's welcome page
+# (shown when a recording failed to arrive) has ~1 000.
+_MAP_DRAWN = 8000
+_CAR_SEEN = 30
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pixels_like(image: np.ndarray, rgb: tuple[int, int, int],
+                 tolerance: int = _CAR_TOLERANCE) -> int:
+    """How many pixels of the spatial view's region are within ``tolerance`` of ``rgb``."""
+    region = image[_SPATIAL].astype(int)
+    return int(np.all(np.abs(region - np.asarray(rgb)) <= tolerance, axis=-1).sum())
+
+
+def _map_pixels(image: np.ndarray) -> int:
+    return _pixels_like(image, _MAP_GREY, _MAP_TOLERANCE)
+
+
+@contextmanager
+def _serving(argv: list[str]) -> Iterator[str]:
+    """Run a serving process; yield the viewer address it prints; stop it by its pid."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    # Its own session, so stopping it also stops any viewer server it started.
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, start_new_session=True)
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 60)
+        line = proc.stdout.readline() if ready else ""
+        if "http://" not in line:
+            proc.kill()
+            raise AssertionError(f"no viewer address printed: {line!r} {proc.stderr.read()}")
+        yield line[line.index("http://"):].split()[0]
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+_MAP_ONLY = """
+import sys, time, urllib.parse
+import rerun as rr
+from lapmodel.track import load_track
+from racesim.replay import APPLICATION_ID, log_track_map, race_blueprint
+web, grpc = int(sys.argv[1]), int(sys.argv[2])
+rec = rr.RecordingStream(APPLICATION_ID)
+url = rec.serve_grpc(grpc_port=grpc, default_blueprint=race_blueprint())
+rr.serve_web_viewer(web_port=web, open_browser=False, connect_to=url)
+log_track_map(rec, load_track("zandvoort"))
+# The same race clock as a replay, so the viewer lays out the same panels.
+rec.send_columns("metrics/chargers_in_use", indexes=[rr.TimeColumn("race_time", duration=[0, 600])],
+                 columns=rr.Scalars.columns(scalars=[0.0, 0.0]))
+rec.send_blueprint(race_blueprint())
+rec.flush()
+print(f"http://localhost:{web}/?url={urllib.parse.quote(url, safe='')}", flush=True)
+time.sleep(600)
+"""
+
+
+def _shoot(url: str, cars: list[tuple[int, int, int]], out: Path) -> np.ndarray:
+    def loaded(image: np.ndarray) -> bool:
+        drawn = _map_pixels(image) > _MAP_DRAWN
+        return drawn and all(_pixels_like(image, c) > _CAR_SEEN for c in cars)
+
+    image = screenshot_when(url, loaded, wait_s=90.0)
+    from PIL import Image
+    Image.fromarray(image).save(out)
+    return image
+
+
+def test_served_replay_shows_the_cars_colours(tmp_path: Path) -> None:
+    run_dir = write_synthetic_run(tmp_path / "run")
+    colours = [car_colour(0), car_colour(1)]
+    racesim = str(Path(sys.executable).with_name("racesim"))
+    web, grpc = _free_port(), _free_port()
+    with _serving([racesim, "replay", str(run_dir), "--serve", "--web-port", str(web),
+                   "--grpc-port", str(grpc)]) as url:
+        race = _shoot(url, colours, tmp_path / "race.png")
+    web, grpc = _free_port(), _free_port()
+    with _serving([sys.executable, "-c", _MAP_ONLY, str(web), str(grpc)]) as url:
+        control = _shoot(url, [], tmp_path / "control.png")
+
+    assert _map_pixels(control) > _MAP_DRAWN, "control: the map was never drawn"
+    assert _map_pixels(race) > _MAP_DRAWN, "race: the map was never drawn"
+    for colour in colours:
+        assert _pixels_like(race, colour) > _CAR_SEEN, f"race: no car in colour {colour}"
+        assert _pixels_like(control, colour) < 5, f"control: colour {colour} without cars"
