@@ -76,21 +76,26 @@ class RaceLog:
     def __init__(self, names: Sequence[str], capacities_kwh: Sequence[float]) -> None:
         self.names = list(names)
         self.capacities_kwh = list(capacities_kwh)
-        self.laps: dict[str, list] = {k: [] for k in _LAP_KEYS}
+        self.lap_rows: list[tuple] = []
+        """One tuple per car-lap, in the order of LAP_SCHEMA (cheaper than a list per column)."""
         self.events: dict[str, list] = {k: [] for k in _EVENT_KEYS}
         self.cars: list[dict[str, Any]] = []
-        self._lap_cols = [self.laps[k] for k in _LAP_KEYS]
 
     def lap(self, car: _Car, now: float, lap_time: float, position: int, gap: float | None) -> None:
         """One row of laps.parquet, from the car's state at the line."""
         d = car.decision
-        row = (car.name, car.laps, car.lap_start, now, lap_time, position, gap, car.soc_start,
-               car.used, car.charged, car.soc, car.budget, car.pitted, car.queue_s, car.charge_s,
-               car.interacting, None if car.leader is None else self.names[car.leader],
-               car.clamped, car.clipped, d.energy, d.gap_target, d.pit_threshold_delta,
-               d.charge_delta)
-        for col, v in zip(self._lap_cols, row):  # noqa: B905 (same length by construction)
-            col.append(v)
+        self.lap_rows.append((
+            car.name, car.laps, car.lap_start, now, lap_time, position, gap, car.soc_start,
+            car.used, car.charged, car.soc, car.budget, car.pitted, car.queue_s, car.charge_s,
+            car.interacting, None if car.leader is None else self.names[car.leader],
+            car.clamped, car.clipped, d.energy, d.gap_target, d.pit_threshold_delta,
+            d.charge_delta))
+
+    @property
+    def laps(self) -> dict[str, list]:
+        """laps.parquet as columns (built on demand)."""
+        columns = list(zip(*self.lap_rows, strict=True)) or [()] * len(_LAP_KEYS)
+        return {k: list(v) for k, v in zip(_LAP_KEYS, columns, strict=True)}
 
     def event(self, time: float, car: int, kind: str, lap: int, charger_id: int | None = None,
               other: str | None = None, detail: str = "") -> None:

@@ -190,10 +190,11 @@ class TimingBoard:
         if laps_done == self._start_laps[car]:  # at the start: the grid behind has not crossed
             grid = self._grid_behind[car]
             return (None, None) if grid is None else grid
-        here = self.times
-        for k in range(laps_done - 1, self._start_laps[car] - 1, -1):  # a lap down or more too
+        here, out = self.times, self.out
+        k = laps_done - 1
+        while k >= self._start_laps[car]:  # the previous line, else a lap down, and so on
             for other in self.crossings[k]:
-                if other == car or self.out[other] or k + 1 in here[other]:
-                    continue
-                return other, max(0.0, here[other][k] - here[car][k])
+                if other != car and not out[other] and k + 1 not in here[other]:
+                    return other, max(0.0, here[other][k] - here[car][k])
+            k -= 1
         return None, None

@@ -62,6 +62,7 @@ class RaceSetup:
         curves: each car's charge curve (its battery capacity, the bank's charger).
         capacities_kwh: each car's battery capacity.
         reference: ζ's reference, (soc, laps remaining) -> ZetaRef.
+        inverse: the frontier read backwards, for the pit wall's energy estimates.
     """
 
     scenario: Scenario
@@ -71,6 +72,7 @@ class RaceSetup:
     curves: tuple[ChargeCurve, ...]
     capacities_kwh: tuple[float, ...]
     reference: ReferenceFn
+    inverse: FrontierInverse
 
 
 class _Car:
@@ -79,7 +81,8 @@ class _Car:
     __slots__ = ("index", "name", "strategy", "curve", "soc", "laps", "pit_stops", "charged_total",
                  "status", "reason", "finish_time", "process", "noise", "on_track", "head",
                  "lap_start", "lap_end", "budget", "soc_start", "used", "charged", "queue_s",
-                 "charge_s", "pitted", "clamped", "clipped", "interacting", "leader", "decision")
+                 "charge_s", "pitted", "clamped", "clipped", "interacting", "leader", "decision",
+                 "line")
 
     def __init__(self, index: int, name: str, strategy: Strategy, curve: ChargeCurve, soc: float,
                  laps: int, pit_stops: int, noise: np.ndarray) -> None:
@@ -97,6 +100,8 @@ class _Car:
         self.pitted = self.clamped = self.clipped = self.interacting = False
         self.leader: int | None = None
         self.decision: Decision | None = None
+        self.line: tuple[int, float | None, int | None] = (1, None, None)
+        """(position, gap ahead, car ahead) at the latest crossing."""
 
 
 class Race:
@@ -127,11 +132,14 @@ class Race:
         children = seq.spawn(1 + 2 * n)
         sigma = sc.noise.lap_time_sigma_s
         jitter = np.random.Generator(np.random.PCG64(children[0])).normal(0.0, 1.0, n)
+        restart = sc.state.restart([c.name for c in sc.cars]) if sc.state is not None else None
         self.cars: list[_Car] = []
         for i, (spec, strategy) in enumerate(zip(sc.cars, strategies, strict=True)):
             noise_rng = np.random.Generator(np.random.PCG64(children[1 + 2 * i]))
             noise = noise_rng.normal(0.0, sigma, self.laps + 1) if sigma > 0 else np.zeros(self.laps + 1)
             car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise.tolist())
+            if restart is not None:  # a race from a mid-race state (racesim/state.py)
+                car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
             strategy.reset(CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
                            setup.info, np.random.Generator(np.random.PCG64(children[2 + 2 * i])))
             self.cars.append(car)
@@ -144,9 +152,13 @@ class Race:
             starts.append(t)
         self._starts = starts
         grid = [(i + 1, sc.cars[i + 1].start_gap_s) if i + 1 < n else None for i in range(n)]
+        if restart is not None:  # a rolling restart with the state's measured gaps, no jitter
+            self._starts, grid = list(restart.start_s), list(restart.grid_behind)
         self.board = TimingBoard(n, self.laps, [c.laps for c in self.cars], [c.soc for c in self.cars],
-                                 FrontierInverse(setup.frontier), setup.curves, self._pit_loss,
+                                 setup.inverse, setup.curves, self._pit_loss,
                                  setup.reference, sc.constants.k_pos, grid)
+        if restart is not None:
+            self.board.pit_stops = list(restart.pit_stops)
         for car in self.cars:
             car.process = self.env.process(self._drive(car))
 
@@ -205,9 +217,10 @@ class Race:
         car.on_track = False
         if not first:
             car.laps += 1
-        position, gap, _ = self.board.cross(car.index, car.laps, now)
+        car.line = self.board.cross(car.index, car.laps, now)
         if first:
             return
+        position, gap, _ = car.line
         lap_time = now - car.lap_start
         car.soc = car.soc_start + car.charged - car.used  # energy balance of the lap
         car.charged_total += car.charged
@@ -240,9 +253,7 @@ class Race:
         board, k = self.board, car.laps
         order = board.crossings[k]
         me = len(order) - 1
-        ahead = next((o for o in reversed(order[:me]) if not board.out[o]), None)
-        gap_ahead = None if ahead is None else now - board.times[ahead][k]
-        position = 1 + sum(1 for o in order[:me] if not board.out[o])
+        position, gap_ahead, ahead = car.line  # classified at the line a moment ago
         obs = board.observation(car.index, k, car.soc, gap_ahead, ahead, position)
         try:
             d = car.strategy.decide(obs)
@@ -329,6 +340,11 @@ class Race:
 
 def _invalid(d: object) -> str | None:
     """Why a decision cannot be driven, or None."""
+    if d.__class__ is Decision:  # the common case, checked cheaply: x - x == 0 iff x is finite
+        e, a, b = d.energy, d.pit_threshold_delta, d.charge_delta
+        if (e.__class__ is float and 0.0 < e <= 1.0 and d.gap_target is None
+                and a.__class__ is float and a - a == 0.0 and b.__class__ is float and b - b == 0.0):
+            return None
     if not isinstance(d, Decision):
         return f"expected a Decision, got {type(d).__name__}"
     for name in ("energy", "gap_target", "pit_threshold_delta", "charge_delta"):
@@ -386,11 +402,16 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
     if reference is None:
         reference = zeta_reference(info)
     n = len(scenario.cars)
-    return RaceSetup(scenario, info, lap_model, frontier, (curve,) * n, (capacity_kwh,) * n, reference)
+    return RaceSetup(scenario, info, lap_model, frontier, (curve,) * n, (capacity_kwh,) * n, reference,
+                     FrontierInverse(frontier))
 
 
 def make_strategies(scenario: Scenario) -> list[Strategy]:
-    """Fresh strategies for the cars, by their registered names."""
+    """Fresh strategies for the cars, by their registered names (or a state's plans)."""
+    if scenario.state is not None:
+        from racesim.fixed_plans import state_strategies
+
+        return state_strategies(scenario)
     return [make_strategy(car.strategy) for car in scenario.cars]
 
 
