@@ -42,6 +42,7 @@ class _RaceCraft:
         self._reserve = float(race.battery_reserve)
         self._horizon = float(race.interaction_horizon_s)
         self._frontier: Frontier = race.frontier
+        self._lap_model = race.lap_model
         self._laps = int(race.laps)
         self._rng = rng
 
@@ -76,8 +77,11 @@ class DraftStrategy(_RaceCraft):
     maintaining a time gap of approximately half a second" (Sec. V-B). As a follower within
     the interaction horizon this strategy steers the gap towards ``gap_hold``; in the last
     ``attack_laps`` laps it asks for a gap change below ``-gap`` (a pass by
-    ``attack_margin_s``). Behind but out of the tow it spends a little more than ζ to catch
-    up; in front, and on a pit lap, it drives ζ's budget. Pitting follows ζ.
+    ``attack_margin_s``). A gap target is given only when the battery can pay for it
+    whatever the car ahead does within the leader bounds; otherwise it drives ζ's budget
+    (or, attacking, as much as that target could need and the battery holds). Behind but
+    out of the tow it spends a little more than ζ to catch up; in front, and on a pit
+    lap, it drives ζ's budget. Pitting follows ζ.
 
     Args:
         gap_hold: gap to hold behind the car ahead, seconds (0.5: the paper's agent A).
@@ -120,12 +124,27 @@ class DraftStrategy(_RaceCraft):
             return -(gap + self.attack_margin_s)
         return min(self.max_close_s, max(-self.max_close_s, self.gap_hold - gap))
 
+    def worst_budget(self, gap: float, gap_target: float) -> float:
+        """The most energy ``gap_target`` can cost this lap: behind a car ahead that drives
+        the top of the leader bounds (the frontier's flat out without a lap model)."""
+        if self._lap_model is None:
+            return self._frontier.flat_out_energy
+        return self._lap_model.follower_energy_for(gap, self._hi, gap_target)[0]
+
     def decide(self, obs: Observation) -> Decision:
         """Hold the tow, attack late, catch up when out of it, else ζ."""
         if obs.energy < obs.ref_pit_threshold:  # a pit lap is driven alone: ζ's budget
             return self._decision(obs, energy=obs.ref_energy)
         if self._following(obs):
-            return self._decision(obs, gap_target=self.gap_target(obs.gap_ahead, obs.laps_remaining))
+            target = self.gap_target(obs.gap_ahead, obs.laps_remaining)
+            usable = obs.energy - self._reserve - _RESERVE_GUARD
+            worst = self.worst_budget(obs.gap_ahead, target)
+            if worst <= usable:
+                return self._decision(obs, gap_target=target)
+            # The race turns a target into whatever budget it needs, which could empty the
+            # battery below the reserve (and retire the car): give a budget instead.
+            attacking = obs.laps_remaining <= self._attack_from
+            return self._decision(obs, energy=min(usable, worst) if attacking else obs.ref_energy)
         if obs.gap_ahead is not None:  # behind, out of the tow: close in on it
             t_zeta = self._frontier.lap_time(obs.ref_energy)
             faster = self._frontier.budget_for_time(t_zeta - self.catch_up_s)

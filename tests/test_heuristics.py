@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
+from lapmodel.transition import FreeAirLapModel
 from racesim.charging import ChargeCurve
 from strategies.base import Observation, RaceInfo, make_strategy
 from strategies.heuristics import DraftStrategy, EarlyPitStrategy
@@ -28,7 +29,7 @@ def _race() -> RaceInfo:
     frontier = Frontier(e, 100.0 + 30.0 * ((0.12 - e) / 0.09) ** 2, 0.12, 100.0, 17.0, "synthetic")
     return RaceInfo(laps=LAPS, n_cars=2, energy_bounds=BOUNDS, battery_reserve=RESERVE,
                     pit_loss_s=17.0, interaction_horizon_s=HORIZON, frontier=frontier,
-                    charge_curve=ChargeCurve(), lap_model=None)
+                    charge_curve=ChargeCurve(), lap_model=FreeAirLapModel(frontier))
 
 
 RACE = _race()
@@ -117,6 +118,23 @@ def test_draft_attacks_in_the_last_laps_and_catches_up_out_of_the_tow():
     assert s.decide(observe(0.5, 4, 0.5)).gap_target == pytest.approx(0.0)
     out = observe(0.8, 30, 5.0)
     assert s.decide(out).energy > out.ref_energy  # behind, beyond the tow: spends more
+
+
+@pytest.mark.parametrize("laps", [30, 2])
+def test_draft_never_asks_for_a_gap_the_battery_cannot_pay_for(laps):
+    s = made("draft")
+    for soc in np.linspace(0.06, 1.0, 60):
+        obs = observe(float(soc), laps, 0.9)
+        if obs.energy < obs.ref_pit_threshold:
+            continue
+        d = s.decide(obs)
+        usable = obs.energy - RESERVE
+        if d.gap_target is not None:  # the most it can cost: the car ahead at the top bound
+            budget, _ = RACE.lap_model.follower_energy_for(0.9, BOUNDS[1], d.gap_target)
+            assert budget <= usable
+        else:
+            assert d.energy <= usable
+    assert s.decide(observe(1.0, laps, 0.9)).gap_target is not None  # a full battery can
 
 
 def test_draft_drives_zetas_budget_on_a_pit_lap():
