@@ -27,7 +27,7 @@ the strategy's own).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -177,7 +177,7 @@ class Race:
             yield env.timeout(self._starts[car.index])
         self._cross_line(car, first=True)
         while car.laps < self.laps:
-            if not self._begin_lap(car):
+            if not (yield from self._begin_lap(car)):
                 return
             if car.pitted:
                 yield from self._pit_stop(car)
@@ -247,8 +247,12 @@ class Race:
                                detail="in the pit lane" if self.cars[other].pitted else "on track")
 
     # ------------------------------------------------------------------ a lap start
-    def _begin_lap(self, car: _Car) -> bool:
-        """Observe, decide, resolve the lap; False when the car retires here."""
+    def _begin_lap(self, car: _Car) -> Generator[simpy.Event, Decision, bool]:
+        """Observe, decide, resolve the lap; False when the car retires here.
+
+        A generator: a strategy decided from outside the race (strategies.ppo.env) returns
+        an untriggered event from ``decide``, and the car waits for the Decision it carries.
+        """
         now = self.env.now
         board, k = self.board, car.laps
         order = board.crossings[k]
@@ -257,6 +261,8 @@ class Race:
         obs = board.observation(car.index, k, car.soc, gap_ahead, ahead, position)
         try:
             d = car.strategy.decide(obs)
+            if isinstance(d, simpy.Event):  # the one stepping hook: an env answers it
+                d = yield d
         except Exception as exc:  # a strategy's bug retires its car, never the race
             return self._retire(car, f"strategy raised {type(exc).__name__}: {exc}")
         problem = _invalid(d)
