@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from lapmodel.errors import InputError, SolveError
-from lapmodel.nash_check import BestResponder, PlayerPoint, Verification, verify
+from lapmodel.nash_check import BestResponder, BestResponse, PlayerPoint, Verification, verify
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,8 +49,8 @@ class Player:
         x0: the player's start, e.g. its single-player solution.
         objective_scale: converts an objective difference into reporting units
             (seconds of lap time for the racing game: ``w_pos``).
-        x_scale: typical magnitude of each variable, for convergence tests and
-            perturbations (ones by default).
+        x_scale: change of each variable that counts as one unit in the ``ibr``
+            convergence test (ones by default; very large for variables to ignore).
     """
 
     name: str
@@ -104,7 +104,7 @@ class NashOptions:
         ipopt_tol: IPOPT ``tol`` of every solve.
         max_iter: IPOPT iteration limit of one solve.
         nash_tol: largest Nash gap (objective_scale units) a verified equilibrium may have.
-        perturbation: size of the perturbed verification start, in x_scale units.
+        perturbation: standard deviation of the perturbed verification start (absolute).
         seed: seed of that perturbation.
         print_level: IPOPT print level (0 silent).
     """
@@ -200,6 +200,26 @@ class NashSolver:
         status = "solved" if check.verified else "unverified"
         return GameSolution(method, points, status, iterations, rounds, elapsed, check, history)
 
+    def _best_response(self, i: int, rival_x: np.ndarray, current: PlayerPoint) -> BestResponse:
+        """Warm best response; on failure, cold from the same point, then from x0.
+
+        A warm start from the previous answer can sit inside the rival's new collision
+        region where IPOPT reports local infeasibility; a cold start re-enters from the
+        interior. Iterations of every attempt are counted.
+        """
+        responder, player = self.responders[i], self.game.players[i]
+        attempts = [(current, current.lam_g is not None)]
+        if current.lam_g is not None:
+            attempts.append((current, False))
+        attempts.append((PlayerPoint(player.x0, None, None, float("nan")), False))
+        used = 0
+        for start, warm in attempts:
+            br = responder.solve(rival_x, start, warm=warm)
+            used += br.iterations
+            if br.success:
+                break
+        return BestResponse(br.point, br.success, br.status, used)
+
     def solve_ibr(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Iterated best response (Gauss-Seidel, optionally damped) from ``init`` or x0."""
         opts, start = self.options, time.perf_counter()
@@ -209,7 +229,7 @@ class NashSolver:
         for rnd in range(1, opts.max_rounds + 1):
             change = 0.0
             for i in range(2):
-                br = self.responders[i].solve(pts[1 - i].x, pts[i], warm=pts[i].lam_g is not None)
+                br = self._best_response(i, pts[1 - i].x, pts[i])
                 iterations += br.iterations
                 if not br.success:
                     raise SolveError(f"ibr: best response of player {self.game.players[i].name} "

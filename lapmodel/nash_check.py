@@ -142,7 +142,8 @@ class BestResponder:
 def _starts(responder: BestResponder, point: PlayerPoint, options: NashOptions,
             rng: np.random.Generator) -> list[tuple[str, PlayerPoint, bool]]:
     pl = responder.player
-    noise = rng.normal(0.0, options.perturbation, pl.x0.size) * pl.x_scale
+    # absolute noise: the players' variables are expected to be scaled to O(1)
+    noise = rng.normal(0.0, options.perturbation, pl.x0.size)
     perturbed = np.clip(pl.x0 + noise, pl.lbx, pl.ubx)
     return [("equilibrium", point, True),
             ("single-player", PlayerPoint(pl.x0, None, None, float("nan")), False),

@@ -26,6 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = lap.add_subparsers(dest="lap_command", metavar="SUBCOMMAND", required=True)
     _register_solve(sub)
     _register_frontier(sub)
+    from racesim.commands.lap_nash import add_nash_parser  # the two-car game (issue 3)
+
+    add_nash_parser(sub)
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,0 +1,101 @@
+"""`racesim lap nash`: the two-car lap game (Nash equilibrium), as JSON, a table or files.
+
+Registered into the ``lap`` group by :func:`add_nash_parser` (called from
+``racesim/commands/lap.py``). ``--gap`` is ``t_B - t_A`` at the line: -0.2 means B leads
+by 0.2 s (DESIGN.md). A result that fails its verification is printed with status
+"unverified" and the command exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from lapmodel.errors import InputError
+
+
+def add_nash_parser(lap_subparsers: argparse._SubParsersAction) -> None:
+    """Add ``nash`` to the subcommands of ``racesim lap``."""
+    p = lap_subparsers.add_parser(
+        "nash", help="two cars on one lap: the Nash equilibrium with slipstream",
+        description="Solve the two-car lap game of de Vries et al. (eq. 1-5, Problem 1 per car) "
+                    "and verify the equilibrium by best responses.")
+    p.add_argument("--track", default="zandvoort", help="track name or path to its TOML (default zandvoort)")
+    p.add_argument("--vehicle", default="inmotion", help="car name or path to its TOML (default inmotion)")
+    p.add_argument("--ds", default="10", help="grid step along the track, m (default 10)")
+    p.add_argument("--gap", required=True, help="t_B - t_A at the line, s; -0.2: B leads by 0.2 s")
+    p.add_argument("--energy-a", required=True, help="car A's energy budget, fraction of capacity in (0, 1]")
+    p.add_argument("--energy-b", required=True, help="car B's energy budget, fraction of capacity in (0, 1]")
+    p.add_argument("--method", default="ibr", help="ibr (iterated best response) or kkt (stacked KKT)")
+    p.add_argument("--no-slipstream", action="store_true",
+                   help="switch the aerodynamic interaction off (collision avoidance stays)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    p.add_argument("--out", default=None, help="directory for profiles_a/b.parquet and the two figures")
+    p.set_defaults(func=run_nash)
+
+
+def _number(text: str, field: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{field}: must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise InputError(f"{field}: must be finite, got {text!r}")
+    return value
+
+
+def _fraction(text: str, field: str) -> float:
+    value = _number(text, field)
+    if not 0.0 < value <= 1.0:
+        raise InputError(f"{field}: must be a fraction of battery capacity in (0, 1], got {text}")
+    return value
+
+
+def run_nash(args: argparse.Namespace) -> int:
+    """Solve, verify and report one two-car lap; exit 1 when the result is unverified."""
+    gap = _number(args.gap, "--gap")
+    energy_a = _fraction(args.energy_a, "--energy-a")
+    energy_b = _fraction(args.energy_b, "--energy-b")
+    if args.method not in ("ibr", "kkt"):
+        raise InputError(f"--method: must be 'ibr' or 'kkt', got {args.method!r}")
+    from lapmodel.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
+    from racesim.commands.lap import resolve_track, resolve_vehicle  # noqa: PLC0415
+
+    track = resolve_track(args.track, args.ds)
+    vehicle = resolve_vehicle(args.vehicle)
+    sol = solve_game(track, vehicle, gap, energy_a, energy_b, method=args.method,
+                     slipstream=not args.no_slipstream)
+    summary = sol.summary()
+    summary.update({"track": track.name, "vehicle": vehicle.name, "ds": track.ds})
+    if args.out:
+        from racesim.nash_output import write_nash_outputs  # noqa: PLC0415
+
+        summary["outputs"] = [str(p) for p in write_nash_outputs(sol, track, vehicle, Path(args.out))]
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_summary(summary)
+    return 0 if sol.status == "solved" else 1
+
+
+def _print_summary(s: dict) -> None:
+    from rich.console import Console  # noqa: PLC0415
+    from rich.table import Table  # noqa: PLC0415
+
+    table = Table(title=f"{s['track']}: two-car lap ({s['method']}, slipstream "
+                        f"{'on' if s['slipstream'] else 'off'})", show_header=False)
+    table.add_row("status", f"{s['status']} ({s['iterations']} IPOPT iterations, {s['rounds']} rounds, "
+                            f"{s['solve_time_s']:.1f} s + {s['verify_time_s']:.1f} s verification)")
+    table.add_row("gap t_B - t_A", f"{s['gap_start_s']:+.3f} s -> {s['gap_end_s']:+.3f} s "
+                                   f"(free air predicts {s['free_air_gap_end_s']:+.3f} s)")
+    table.add_row("lap time A / B", f"{s['lap_time_s'][0]:.3f} / {s['lap_time_s'][1]:.3f} s (free air "
+                                    f"{s['free_air_lap_time_s'][0]:.3f} / {s['free_air_lap_time_s'][1]:.3f})")
+    table.add_row("energy A / B", f"{100 * s['energy_used'][0]:.2f} / {100 * s['energy_used'][1]:.2f} % "
+                                  f"({s['energy_used_kwh'][0]:.3f} / {s['energy_used_kwh'][1]:.3f} kWh)")
+    table.add_row("overtake", "yes" if s["overtake"] else "no")
+    table.add_row("Nash gap", f"{s['nash_gap_s']:.2e} s   KKT residual {s['kkt_residual']:.2e}")
+    for path in s.get("outputs", []):
+        table.add_row("wrote", path)
+    Console().print(table)

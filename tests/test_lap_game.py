@@ -1,0 +1,122 @@
+"""The two-car lap game: eq. 3 asymmetry, Delta p, slipstream coupling, and solved games."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lapmodel.errors import InputError
+from lapmodel.lap_game import (
+    GameParams,
+    build_lap_game,
+    load_game_params,
+    measurement_nodes,
+    solve_game,
+)
+from lapmodel.track import load_track
+from lapmodel.vehicle import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    track = load_track("zandvoort", 40.0)
+    vehicle = load_vehicle("inmotion")
+    return track, vehicle, build_lap_game(track, vehicle)
+
+
+def _same_line(lap, y_offset_b: float = 0.0):
+    """Both cars on the same guessed lap; B shifted sideways by y_offset_b metres."""
+    from lapmodel.lap_game import _offset_start
+
+    wa = lap.cars[0].w0
+    wb = _offset_start(lap.cars[1], lap.cars[1].w0, y_offset_b) if y_offset_b else lap.cars[1].w0
+    return wa, wb
+
+
+def _margins(lap, gap: float, y_offset_b: float = 0.0):
+    g = lap.with_values(gap, 0.05, 0.05)
+    wa, wb = _same_line(g, y_offset_b)
+    out = [np.asarray(v).ravel() for v in g.ellipse(wa, wb, g.game.p_value)]
+    return out  # margin A, margin B, delta p A, delta p B
+
+
+def test_ellipse_binds_the_car_behind(coarse) -> None:
+    """Same line, A 0.13 s behind B: A's (larger) ellipse is violated, B's is not."""
+    _, _, lap = coarse
+    p = load_game_params()
+    m_a, m_b, dp_a, dp_b = _margins(lap, gap=-0.13)
+    assert np.all(dp_a > 0.8) and np.all(dp_b < -0.8)   # eq. 5: +1 behind, -1 ahead
+    assert np.all(m_a < 0)
+    assert np.all(m_b > 0)
+    # the leader's envelope is the follower's scaled by 1 - 2 theta (eq. 3 with dp = -1)
+    expected_b = (0.13 / p.t_min_s) ** 2 - 1 - p.theta * (np.tanh(-p.k_pos * 0.13) - 1)
+    assert m_b == pytest.approx(expected_b, abs=1e-9)
+
+
+def test_roles_swap_with_the_order(coarse) -> None:
+    _, _, lap = coarse
+    m_a, m_b, _, _ = _margins(lap, gap=+0.13)   # now A leads
+    assert np.all(m_b < 0) and np.all(m_a > 0)
+
+
+def test_side_by_side_both_nearly_active(coarse) -> None:
+    """Alongside (dp ~ 0) both carry 1 - theta: 2.3 m apart passes, 2.0 m fails, for both."""
+    _, _, lap = coarse
+    ok_a, ok_b, _, _ = _margins(lap, gap=0.0, y_offset_b=2.3)
+    bad_a, bad_b, _, _ = _margins(lap, gap=0.0, y_offset_b=2.0)
+    inside = slice(1, None)  # node 0 is at the clipped start; compare the rest
+    assert np.median(ok_a[inside]) > 0 and np.median(ok_b[inside]) > 0
+    assert np.median(bad_a[inside]) < 0 and np.median(bad_b[inside]) < 0
+    assert np.median(ok_a[inside]) < 0.1 and np.median(ok_b[inside]) < 0.1
+
+
+def test_slipstream_helps_the_car_behind_only(coarse) -> None:
+    _, _, lap = coarse
+    g = lap.with_values(-0.3, 0.05, 0.05)
+    wa, wb = _same_line(g)
+    drag_a, down_a, drag_b, down_b = (np.asarray(v).ravel() for v in g.factors(wa, wb, g.game.p_value))
+    assert np.all(drag_a < 0.9) and np.all(down_a < 0.92)
+    # the leader gets at most the small k_DL push and keeps its downforce
+    assert np.all(drag_b >= 1 - lap.interaction.k_drag_leader - 1e-9) and np.all(drag_b > drag_a)
+    assert np.all(down_b > 0.999)
+
+
+def test_no_slipstream_switch(coarse) -> None:
+    track, vehicle, _ = coarse
+    lap = build_lap_game(track, vehicle, slipstream=False).with_values(-0.3, 0.05, 0.05)
+    wa, wb = _same_line(lap)
+    assert all(np.allclose(np.asarray(v), 1.0) for v in lap.factors(wa, wb, lap.game.p_value))
+
+
+def test_measurement_nodes_start_at_the_line(coarse) -> None:
+    track, _, _ = coarse
+    nodes = measurement_nodes(track)
+    assert nodes[0] == 0 and np.all(np.diff(nodes) > 0) and nodes.size == len(track.measurement_points) + 1
+
+
+def test_bad_inputs_name_the_field(coarse) -> None:
+    track, vehicle, _ = coarse
+    with pytest.raises(InputError, match="energy_a"):
+        solve_game(track, vehicle, -0.2, 1.5, 0.05)
+    with pytest.raises(InputError, match="gap"):
+        solve_game(track, vehicle, float("nan"), 0.05, 0.05)
+    with pytest.raises(InputError, match="method"):
+        solve_game(track, vehicle, -0.2, 0.05, 0.05, method="newton")
+    with pytest.raises(InputError, match="theta"):
+        GameParams(theta=0.6)
+    with pytest.raises(InputError, match="unknown key"):
+        load_game_params("[position]\nk_posx = 3\n")
+
+
+def test_cli_bad_input_exit_2(capsys) -> None:
+    from racesim.cli import main
+
+    assert main(["lap", "nash", "--gap", "soon", "--energy-a", "0.05", "--energy-b", "0.05"]) == 2
+    assert main(["lap", "nash", "--gap", "-0.2", "--energy-a", "0", "--energy-b", "0.05"]) == 2
+    assert main(["lap", "nash", "--gap", "-0.2", "--energy-a", "0.05", "--energy-b", "0.05",
+                 "--method", "x"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 3 and "Traceback" not in err
+    _ = json  # the JSON keys are checked by the slow CLI test
