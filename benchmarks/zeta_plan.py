@@ -7,6 +7,7 @@ the query SoC (what each call would cost without tabulated decisions).
 
     .venv/bin/python benchmarks/zeta_plan.py               # the shipped Zandvoort frontier
     .venv/bin/python benchmarks/zeta_plan.py --synthetic   # 100 s at 12 % .. 130 s at 3 %
+    .venv/bin/python benchmarks/zeta_plan.py --check 60    # and 60 random races replayed
 """
 
 from __future__ import annotations
@@ -38,6 +39,34 @@ def _bellman_step_us(table: ZetaTable, soc: float, n: int, calls: int) -> float:
     return (time.perf_counter() - t0) / calls * 1e6
 
 
+def random_check(races: int, seed: int = 1) -> None:
+    """Print how closely ζ's prediction matches an exact replay over random races."""
+    rng = np.random.default_rng(seed)
+    errors, non_threshold = [], 0
+    curve = ChargeCurve()
+    for _ in range(races):
+        slow, flat_out = rng.uniform(104, 150), rng.uniform(0.08, 0.2)
+        pit_loss, reserve, laps = rng.uniform(0, 60), rng.uniform(0, 0.1), int(rng.integers(1, 46))
+        e = np.linspace(0.03, flat_out, 8)
+        f = Frontier(e, 100 + (slow - 100) * ((flat_out - e) / (flat_out - 0.03)) ** 2, flat_out,
+                     100.0, pit_loss, "random")
+        table = ZetaTable.build(f, curve, pit_loss, laps, (0.03, 0.09), reserve)
+        non_threshold += int(np.any(table.regret > 0))
+        soc = reserve + 0.01 + rng.uniform() * (0.99 - reserve)  # off the grid
+        predicted, total = table.reference(soc, laps).time_remaining, 0.0
+        for n in range(laps, 0, -1):
+            ref = table.reference(soc, n)
+            if soc < ref.pit_threshold:
+                after = min(1.0, soc + ref.charge)
+                total += pit_loss + curve.time_to_charge(soc, after)
+                soc = after
+            total += f.lap_time(ref.energy)
+            soc -= f.energy_used(ref.energy)
+        errors.append(total - predicted)
+    print(f"{races} random races (seed {seed}): |replay - prediction| max {np.max(np.abs(errors)):.4f} s; "
+          f"tables whose pit choice is not a threshold: {non_threshold}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synthetic", action="store_true", help="use the synthetic test frontier")
@@ -46,7 +75,11 @@ def main() -> None:
     parser.add_argument("--reserve", type=float, default=0.05)
     parser.add_argument("--bounds", type=float, nargs=2, default=(0.03, 0.09))
     parser.add_argument("--pit-loss", type=float, default=None, help="default: the frontier's")
+    parser.add_argument("--check", type=int, default=0, metavar="N",
+                        help="also replay N random races against ζ's predictions")
     args = parser.parse_args()
+    if args.check:
+        random_check(args.check)
 
     if args.synthetic:
         frontier = synthetic_frontier()

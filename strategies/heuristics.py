@@ -2,7 +2,7 @@
 
 Each is a registered :class:`~strategies.base.Strategy` whose parameters are constructor
 keyword arguments with defaults. They decide from the :class:`Observation` alone (plus
-what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier), never from
+what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier, lap model), never from
 another car's hidden state, and always return a valid :class:`Decision`: a leader's budget
 inside the race's bounds and never planned below the reserve, finite targets and deltas.
 
@@ -43,7 +43,6 @@ class _RaceCraft:
         self._horizon = float(race.interaction_horizon_s)
         self._frontier: Frontier = race.frontier
         self._lap_model = race.lap_model
-        self._laps = int(race.laps)
         self._rng = rng
 
     def _following(self, obs: Observation) -> bool:

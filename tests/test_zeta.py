@@ -7,6 +7,8 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier, frontier_from_json
@@ -243,3 +245,29 @@ def test_a_non_monotone_pit_choice_gets_the_cut_with_the_smallest_worst_loss():
     monotone_cut, zero = best_cut(p[[0, 1, 2, 4, 5]], w[[0, 1, 2, 4, 5]])
     assert monotone_cut == 2 and zero == 0.0
 
+
+
+@settings(max_examples=15, deadline=None)
+@given(slow=st.floats(104.0, 150.0), flat_out=st.floats(0.08, 0.2), pit_loss=st.floats(0.0, 60.0),
+       reserve=st.floats(0.0, 0.1), laps=st.integers(1, 30), soc=st.floats(0.0, 1.0))
+def test_prediction_and_monotonicity_hold_for_random_races(slow, flat_out, pit_loss, reserve, laps, soc):
+    e = np.linspace(0.03, flat_out, 8)
+    f = Frontier(e, 100.0 + (slow - 100.0) * ((flat_out - e) / (flat_out - 0.03)) ** 2, flat_out,
+                 100.0, pit_loss, "random")
+    table = ZetaTable.build(f, ChargeCurve(), pit_loss, laps, BOUNDS, reserve)
+    soc = reserve + 0.01 + soc * (0.99 - reserve)  # a SoC a car may start a lap with
+    ref = table.reference(soc, laps)
+    total, lowest = 0.0, soc
+    for n in range(laps, 0, -1):
+        r = table.reference(soc, n)
+        if soc < r.pit_threshold:
+            after = min(1.0, soc + r.charge)
+            total += pit_loss + table.charge_curve.time_to_charge(soc, after)
+            soc = after
+        total += f.lap_time(r.energy)
+        soc -= f.energy_used(r.energy)
+        lowest = min(lowest, soc)
+    assert total == pytest.approx(ref.time_remaining, abs=0.5)
+    assert lowest >= reserve
+    i_r = int(np.argmax(np.isfinite(table.value[0])))
+    assert np.all(np.diff(table.value[1:, i_r:], axis=1) <= 1e-9)
