@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from lapmodel.errors import InputError
+from racesim.state import RaceState, parse_state
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,8 @@ class Scenario:
     chargers: ChargerSpec = field(default_factory=ChargerSpec)
     constants: ConstantsSpec = field(default_factory=ConstantsSpec)
     tournament: TournamentSpec | None = None
+    state: RaceState | None = None
+    """A mid-race moment to restart from (racesim/state.py); None: the start."""
     source: str = "<dict>"
     """The file it came from, for messages."""
 
@@ -214,7 +217,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     Raises:
         InputError: naming ``source`` and the field, e.g. ``x.toml: cars[1].soc: ...``.
     """
-    known = set(_SECTIONS) | {"cars"}
+    known = set(_SECTIONS) | {"cars", "state"}
     for key in data:
         if key not in known:
             raise InputError(f"{source}: {key}: unknown section, expected one of {', '.join(sorted(known))}")
@@ -228,6 +231,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if c is not None and c.energy_min > c.energy_max:
         raise InputError(f"{source}: constants.energy_min: must be <= energy_max ({c.energy_max!r}), "
                          f"got {c.energy_min!r}")
+    if "state" in data:  # a race from a mid-race moment (racesim/state.py)
+        parts["state"] = parse_state(data["state"], [car.name for car in cars], parts["race"].laps,
+                                     (c or ConstantsSpec()).battery_reserve, source)
     return Scenario(cars=cars, source=source, **parts)
 
 
