@@ -2,13 +2,15 @@
 
 Each is a registered :class:`~strategies.base.Strategy` whose parameters are constructor
 keyword arguments with defaults. They decide from the :class:`Observation` alone (plus
-what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier, lap model), never from
-another car's hidden state, and always return a valid :class:`Decision`: a leader's budget
-inside the race's bounds and never planned below the reserve, finite targets and deltas.
+what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier, lap
+model), never from another car's hidden state, and always return a valid
+:class:`Decision`: a budget inside the race's leader bounds and never planned below the
+reserve, finite targets and deltas.
 
-Pitting works through ζ's rule (the race pits a car whose energy is below
-``ref_pit_threshold + pit_threshold_delta`` and charges ``ref_charge + charge_delta``), so a
-heuristic that wants another stop expresses it as deltas from ζ's reference.
+Pitting works through ζ's rule (de Vries et al., eqs. 10-11: the race pits a car whose
+energy is below ``ref_pit_threshold + pit_threshold_delta`` and charges ``ref_charge +
+charge_delta``), so a heuristic that wants another stop expresses it as deltas from ζ's
+reference.
 """
 
 from __future__ import annotations

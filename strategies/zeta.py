@@ -1,6 +1,6 @@
 """ζ: the single-car minimum-time race strategy, by dynamic programming over laps and SoC.
 
-The paper (de Vries et al., eq. for ζ in Sec. IV "Actions") uses as its reference the
+The paper (de Vries et al., eq. 9, Sec. IV "Actions") uses as its reference the
 single-agent minimum-time solution of van Kampen et al.:
 
     [Ê_charge(k), Ê_pit(k), t̂_rem(k)] = ζ(E_b(k), N_laps - k)
@@ -22,8 +22,8 @@ we check and record); the value ``V`` is that of the threshold rule itself, so �
 what the race, which applies the rule "pit if energy < threshold", will do.
 
 Budgets ``e`` lie on the SoC grid (multiples of ``h``) within the race's *leader* bounds
-``[ΔE_min, ΔE_max]`` intersected with the frontier's domain ``[min_energy, flat_out]``: a
-car following ζ must be able to drive the plan as a leader. Because ``t_ch(a, b) = F(b) -
+``[ΔE_min, ΔE_max]`` (eq. 8) intersected with the frontier's domain ``[min_energy,
+flat_out]``: a car following ζ must be able to drive the plan as a leader. Because ``t_ch(a, b) = F(b) -
 F(a) + overhead`` with ``F`` the charge time from empty, the pit minimisation is a suffix
 minimum of ``F + W`` and costs O(grid) per lap.
 """
@@ -326,7 +326,8 @@ class ZetaStrategy:
     """Follow ζ: its budget whether leading or following, its pit threshold and charge.
 
     The race puts ζ's reference in the observation (``ref_energy``, ``ref_pit_threshold``,
-    ``ref_charge``) and applies the pit rule; this strategy adds nothing to it.
+    ``ref_charge``) and applies the pit rule of eqs. 10-11 with zero deviations; this
+    strategy adds nothing to it.
     """
 
     name = "zeta"
