@@ -23,9 +23,10 @@ what the race, which applies the rule "pit if energy < threshold", will do.
 
 Budgets ``e`` lie on the SoC grid (multiples of ``h``) within the race's *leader* bounds
 ``[ΔE_min, ΔE_max]`` (eq. 8) intersected with the frontier's domain ``[min_energy,
-flat_out]``: a car following ζ must be able to drive the plan as a leader. Because ``t_ch(a, b) = F(b) -
-F(a) + overhead`` with ``F`` the charge time from empty, the pit minimisation is a suffix
-minimum of ``F + W`` and costs O(grid) per lap.
+flat_out]``: a car following ζ must be able to drive the plan as a leader. Because
+``t_ch(a, b) = F(b) - F(a) + overhead`` with ``F`` the charge time from empty, the pit
+minimisation is a suffix minimum of ``F + W`` and costs O(grid) per lap
+(:mod:`strategies.zeta_dp`).
 """
 
 from __future__ import annotations
