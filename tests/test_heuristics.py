@@ -13,7 +13,7 @@ from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
 from lapmodel.transition import FreeAirLapModel
 from racesim.charging import ChargeCurve
-from strategies.base import Observation, RaceInfo, make_strategy
+from strategies.base import Observation, RaceInfo, Strategy, available, make_strategy
 from strategies.heuristics import DraftStrategy, EarlyPitStrategy
 from strategies.zeta import ZetaTable
 
@@ -94,7 +94,9 @@ def test_decisions_are_valid_for_any_observation(name, energy, laps_remaining, g
 
 def test_registry_names_resolve_to_their_strategies():
     for name in HEURISTICS:
-        assert make_strategy(name).name == name
+        s = make_strategy(name)
+        assert s.name == name and isinstance(s, Strategy)
+        assert name in available()
     with pytest.raises(InputError, match="unknown strategy"):
         make_strategy("no-such-strategy")
 

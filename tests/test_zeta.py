@@ -271,3 +271,12 @@ def test_prediction_and_monotonicity_hold_for_random_races(slow, flat_out, pit_l
     assert lowest >= reserve
     i_r = int(np.argmax(np.isfinite(table.value[0])))
     assert np.all(np.diff(table.value[1:, i_r:], axis=1) <= 1e-9)
+
+
+def test_zeta_is_pure_numpy():
+    import subprocess
+    import sys
+
+    code = "import sys, strategies.zeta; print('simpy' in sys.modules, 'racesim' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
