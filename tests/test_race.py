@@ -206,3 +206,35 @@ def test_rival_estimate_follows_pace_and_pit_durations():
         done = [r for r in rows if r["car"] == "C0" and r["end_s"] <= seen_at[obs.lap]]
         assert obs.rival_energy_estimate == pytest.approx(done[-1]["soc_end"], abs=1e-6)
     assert any(o.pit_stops_delta == -1 for o in strategies[1].seen)
+
+
+def test_ideal_charging_in_the_race_takes_the_sourced_3_48():
+    d = scenario_dict(laps=2, socs=[0.10, 1.0])
+    d["chargers"].update(efficiency=1.0, overhead_s=0.0)
+    setup = setup_for(d, fixed_reference(pit_threshold=0.2, charge=0.7))
+    log = Race(setup, [Constant(0.06), Constant(0.06)]).run()
+    row = next(r for r in _laps(log) if r["car"] == "C0" and r["lap"] == 1)
+    assert row["pitted"] and row["energy_charged"] == pytest.approx(0.7)
+    assert row["charge_time_s"] == pytest.approx(228.0, abs=2.0)  # 10 -> 80 %: 3:48 (parameters §3)
+
+
+def test_charger_bank_plugs_into_the_lowest_free_charger_first_come_first_served():
+    import simpy
+
+    from racesim.charging import ChargerBank
+
+    env = simpy.Environment()
+    bank = ChargerBank(env, 2)
+    served = []
+
+    def car(name, arrive, stay):
+        yield env.timeout(arrive)
+        with bank.request() as req:
+            yield req
+            served.append((name, env.now, req.charger_id))
+            yield env.timeout(stay)
+
+    for name, arrive, stay in [("a", 0, 10), ("b", 1, 3), ("c", 2, 5), ("d", 3, 1)]:
+        env.process(car(name, arrive, stay))
+    env.run()
+    assert served == [("a", 0, 0), ("b", 1, 1), ("c", 4, 1), ("d", 9, 1)]
