@@ -83,7 +83,7 @@ def test_decisions_are_valid_over_a_sweep(name):
                     assert_valid(s.decide(obs), obs)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(name=st.sampled_from(HEURISTICS), energy=st.floats(RESERVE, 1.0),
        laps_remaining=st.integers(1, LAPS), gap=st.one_of(st.none(), st.floats(0.0, 30.0)),
        stops=st.integers(0, 3))

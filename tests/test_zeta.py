@@ -247,7 +247,7 @@ def test_a_non_monotone_pit_choice_gets_the_cut_with_the_smallest_worst_loss():
 
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=15, deadline=None, derandomize=True)
 @given(slow=st.floats(104.0, 150.0), flat_out=st.floats(0.08, 0.2), pit_loss=st.floats(0.0, 60.0),
        reserve=st.floats(0.0, 0.1), laps=st.integers(1, 30), soc=st.floats(0.0, 1.0))
 def test_prediction_and_monotonicity_hold_for_random_races(slow, flat_out, pit_loss, reserve, laps, soc):
