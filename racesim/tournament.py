@@ -211,7 +211,8 @@ def _heatmap(result: dict[str, Any], path: Path) -> Path:
     for i in range(len(names)):
         for j in range(len(names)):
             txt = "—" if i == j else f"{data[i, j]:.2f}\n[{result['ci95'][i][j][0]:.2f}, {result['ci95'][i][j][1]:.2f}]"
-            ax.text(j, i, txt, ha="center", va="center", fontsize=7)
+            dark = i != j and abs(data[i, j] - 0.5) > 0.3  # white text on the saturated cells
+            ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     fig.colorbar(im, ax=ax, label="win rate")
     ax.set_title("row beats column (Wilson 95 %)")
     fig.tight_layout()
