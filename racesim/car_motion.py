@@ -10,6 +10,7 @@ drives the pit road, stands at its box while queueing and charging, and rejoins 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,7 +92,8 @@ class CarTrack:
 
 def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5.0,
                box_index: int = 0, race_span: tuple[float, float] | None = None,
-               cool_down: bool = True) -> CarTrack:
+               cool_down: bool = True,
+               pit_windows: Sequence[tuple[float, float]] = ()) -> CarTrack:
     """Sample one car's position over its race at a fixed rate of race time.
 
     Before its first lap starts the car is on its rolling-start approach, behind the line by
@@ -106,6 +108,7 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
         box_index: which pit box it stops at along the pit road (its charger or team).
         race_span: (start, end) of the whole race in race time; this car's own laps if None.
         cool_down: keep moving after the last lap (False for a car that retired).
+        pit_windows: (pit entry, pit exit) race times from the event log, if any.
     """
     if rate_hz <= 0:
         raise ValueError(f"rate_hz: must be > 0, got {rate_hz}")
@@ -126,8 +129,10 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
         duration = laps.t_end[k] - laps.t_start[k]
         if laps.pitted[k]:
             stopped = laps.queue_time[k] + laps.charge_time[k]
-            xy[inside] = _pit_lap_xy(track, profile, tau, duration, stopped, ref_lap_time,
-                                     box_index)
+            logged = next(((a - laps.t_start[k], b - laps.t_start[k]) for a, b in pit_windows
+                           if laps.t_start[k] <= a <= b <= laps.t_end[k]), None)
+            phases = pit_phases(track, profile, duration, stopped, ref_lap_time, logged)
+            xy[inside] = _pit_lap_xy(track, profile, tau, phases, box_index)
         else:
             xy[inside] = np.column_stack(track.xy_at(profile.s_at(tau / max(duration, 1e-9))))
     before = t < first
@@ -145,20 +150,53 @@ def _race_clock(start: float, end: float, rate_hz: float) -> np.ndarray:
     return np.unique(np.clip(t, start, end))
 
 
-def _pit_lap_xy(track: Track, profile: LapProfile, tau: np.ndarray, duration: float,
-                stopped: float, ref_lap_time: float, box_index: int) -> np.ndarray:
+@dataclass(frozen=True)
+class PitPhases:
+    """How a pit lap's time splits (s): on track to the pit entry, driving the pit road,
+    standing at the box (queue and charge), and on track from the pit exit to the line."""
+
+    before: float
+    road: float
+    stop: float
+    after: float
+
+
+def pit_phases(track: Track, profile: LapProfile, duration: float, stopped: float,
+               ref_lap_time: float, entry_exit: tuple[float, float] | None = None) -> PitPhases:
+    """Split a pit lap of ``duration`` seconds into its phases.
+
+    Args:
+        track: the circuit (pit entry and exit s, pit road drive time).
+        profile: the flying lap's time profile.
+        duration: the logged pit lap time (s).
+        stopped: queue plus charge time (s).
+        ref_lap_time: a flying lap's time for this car (s), to weigh the on-track parts.
+        entry_exit: pit entry and exit times after the lap start, when the log has them;
+            the phases then follow the log exactly.
+    """
+    if entry_exit is not None:
+        entry, exit_ = entry_exit
+        stop = min(stopped, max(exit_ - entry, 0.0))
+        return PitPhases(before=max(entry, 0.0), road=max(exit_ - entry - stop, 0.0),
+                         stop=stop, after=max(duration - exit_, 0.0))
+    pit = track.pit
+    before = ref_lap_time * float(profile.at(pit.s_entry))
+    after = ref_lap_time * (1.0 - float(profile.at(pit.s_exit)))
+    road = pit.drive_time_s()
+    scale = max(duration - stopped, 1e-6) / (before + road + after)
+    before, road, after = before * scale, road * scale, after * scale
+    return PitPhases(before=before, road=road, stop=duration - before - road - after,
+                     after=after)
+
+
+def _pit_lap_xy(track: Track, profile: LapProfile, tau: np.ndarray, phases: PitPhases,
+                box_index: int) -> np.ndarray:
     """Positions on a pit lap at times tau after its start."""
     pit = track.pit
     if not pit.s_entry < pit.s_exit:
         # A pit road across the line does not fit one lap; show the stop at the pit entry.
         return np.tile(np.column_stack(track.xy_at(pit.s_entry)), (tau.size, 1))
-    before = ref_lap_time * float(profile.at(pit.s_entry))
-    after = ref_lap_time * (1.0 - float(profile.at(pit.s_exit)))
-    road = pit.drive_time_s()
-    moving = max(duration - stopped, 1e-6)
-    scale = moving / (before + road + after)
-    before, road, after = before * scale, road * scale, after * scale
-    stop = duration - before - road - after
+    before, road, stop, after = phases.before, phases.road, phases.stop, phases.after
     road_xy = np.asarray(pit.xy, dtype=float)
     road_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(road_xy, axis=0).T))])
     box_s = np.clip(0.5 * road_s[-1] + box_index * _BOX_SPACING_M, 0.0, road_s[-1])

@@ -42,6 +42,8 @@ _RETIRED_SHOWN_S = 5.0  # a retired car stays visible this long after it stopped
 _CHARGE_START = ("charge_start", "charger_start", "charging_start")
 _CHARGE_END = ("charge_end", "charger_end", "charging_end")
 _RETIRE = ("retire", "retirement", "retired")
+_PIT_ENTRY = ("pit_entry",)
+_PIT_EXIT = ("pit_exit",)
 _LEVELS = {"overtake": "WARN", **{k: "ERROR" for k in _RETIRE}}
 
 
@@ -137,9 +139,11 @@ def _log_race(rec: rr.RecordingStream, run: RunOutput, track: Track, profile: La
         laps = run.laps.of(car)
         colour = car_colour(i)
         motion = sample_car(track, profile, laps, rate_hz, boxes[car], race_span=span,
-                            cool_down=car not in retired)
+                            cool_down=car not in retired,
+                            pit_windows=_windows(run.events, car, _PIT_ENTRY, _PIT_EXIT))
         _log_car_motion(rec, car, colour, motion, retired.get(car))
-        _log_car_series(rec, car, colour, laps, _charge_windows(run.events, car),
+        _log_car_series(rec, car, colour, laps,
+                        _windows(run.events, car, _CHARGE_START, _CHARGE_END),
                         float(profile.at(track.pit.s_entry)))
     _log_charger_occupancy(rec, run.events)
     _log_events(rec, run.events, {car: car_colour(i) for i, car in enumerate(run.laps.cars)})
@@ -229,9 +233,11 @@ def describe_event(event: RaceEvent) -> str:
     return text
 
 
-def _charge_windows(events: Sequence[RaceEvent], car: str) -> list[tuple[float, float]]:
-    starts = [e.time for e in events if e.car == car and e.kind in _CHARGE_START]
-    ends = [e.time for e in events if e.car == car and e.kind in _CHARGE_END]
+def _windows(events: Sequence[RaceEvent], car: str, opens: tuple[str, ...],
+             closes: tuple[str, ...]) -> list[tuple[float, float]]:
+    """(start, end) times of a car's paired events, e.g. charger start and end."""
+    starts = [e.time for e in events if e.car == car and e.kind in opens]
+    ends = [e.time for e in events if e.car == car and e.kind in closes]
     return list(zip(starts, ends, strict=False))
 
 

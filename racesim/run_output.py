@@ -7,7 +7,7 @@ change to :data:`LAP_ALIASES` / :data:`EVENT_ALIASES` and nothing else.
 
 from __future__ import annotations
 
-import json
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +19,7 @@ from lapmodel.errors import InputError
 
 LAPS_FILE = "laps.parquet"
 EVENTS_FILE = "events.parquet"
-SUMMARY_FILE = "summary.json"
+SCENARIO_FILE = "scenario.toml"
 
 # canonical name -> names the race log may use for it (first present wins).
 LAP_ALIASES: dict[str, tuple[str, ...]] = {
@@ -128,15 +128,15 @@ def read_run(run_dir: str | Path) -> RunOutput:
 
 
 def _track_name(run_dir: Path, laps_table: pa.Table) -> str | None:
-    """The circuit named in the Parquet metadata or summary.json (``track``), if any."""
+    """The circuit named in the Parquet metadata or the copied scenario (``race.track``)."""
     meta = laps_table.schema.metadata or {}
     if b"track" in meta:
         return meta[b"track"].decode()
     try:
-        summary = json.loads((run_dir / SUMMARY_FILE).read_text(encoding="utf-8"))
+        scenario = tomllib.loads((run_dir / SCENARIO_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None
-    track = summary.get("track") if isinstance(summary, dict) else None
+        return None  # an old or hand-made run: the caller's default track applies
+    track = scenario.get("race", {}).get("track")
     return track if isinstance(track, str) else None
 
 
@@ -206,7 +206,7 @@ def _canonical_columns(table: pa.Table, aliases: dict[str, tuple[str, ...]],
         found = next((c for c in candidates if c in present), None)
         if found is None:
             if name in required:
-                raise InputError(f"{source}: column {name!r} missing (has: "
+                raise InputError(f"{source}: column {candidates[0]!r} missing (has: "
                                  f"{', '.join(table.column_names) or 'no columns'})")
             continue
         out[name] = _as_numpy(table.column(found), name, found, source)
@@ -231,10 +231,12 @@ def _as_numpy(column: pa.ChunkedArray, name: str, found: str, source: str) -> np
 
 
 def _check_laps(cols: dict[str, np.ndarray], source: str) -> None:
+    """Values the replay and plot cannot draw; messages use the log's own column names."""
     for name in ("t_start", "t_end", "energy_start", "energy_end", "energy_used"):
         bad = ~np.isfinite(cols[name])
         if bad.any():
-            raise InputError(f"{source}: column {name!r}: missing value at row {int(np.argmax(bad))}")
+            raise InputError(f"{source}: column {LAP_ALIASES[name][0]!r}: missing value at "
+                             f"row {int(np.argmax(bad))}")
     if np.any(cols["t_end"] < cols["t_start"]):
         row = int(np.argmax(cols["t_end"] < cols["t_start"]))
         raise InputError(f"{source}: row {row}: lap ends ({cols['t_end'][row]}) before it "
@@ -243,7 +245,7 @@ def _check_laps(cols: dict[str, np.ndarray], source: str) -> None:
         values = cols[name]
         if np.any(values < -0.01) or np.any(values > _MAX_ENERGY_FRACTION):
             worst = float(values[np.argmax(np.abs(values - 0.5))])
-            raise InputError(f"{source}: column {name!r}: expected a fraction of battery "
+            raise InputError(f"{source}: column {LAP_ALIASES[name][0]!r}: expected a fraction of battery "
                              f"capacity in [0, 1], got {worst}")
 
 

@@ -1,0 +1,199 @@
+"""The Rerun replay: files the bundled `rerun` accepts, with the map, cars and series in them."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from synthetic_run import synthetic_tables, write_synthetic_run
+
+from lapmodel.track import load_track
+from racesim.car_motion import estimated_profile, profile_from_times, sample_car
+from racesim.cli import main
+from racesim.replay import LapGameCar, record_lap_game
+from racesim.run_output import laps_from_table, read_run
+
+RERUN = str(Path(sys.executable).with_name("rerun"))
+RACESIM = str(Path(sys.executable).with_name("racesim"))
+MAP = {"world/track/centreline", "world/track/left_edge", "world/track/right_edge",
+       "world/track/pit_lane", "world/track/measurement_points"}
+
+
+def rrd_entities(path: Path) -> dict[str, set[str]]:
+    """Entity path -> component columns, parsed from `rerun rrd print` (blueprint excluded)."""
+    out = subprocess.run([RERUN, "rrd", "print", str(path)], capture_output=True, text=True,
+                         check=True).stdout
+    found: dict[str, set[str]] = {}
+    for entity, cols in re.findall(r" - (/\S+) - data columns: \[(.*)\]", out):
+        found.setdefault(entity.lstrip("/"), set()).update(cols.split())
+    return found
+
+
+def verify(path: Path) -> None:
+    done = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.fixture(scope="module")
+def track():
+    return load_track("zandvoort")
+
+
+def test_saved_replay_verifies_and_lists_map_cars_and_series(tmp_path: Path) -> None:
+    run = write_synthetic_run(tmp_path / "run", cars=("B", "A", "C"))
+    out = tmp_path / "race.rrd"
+    assert main(["replay", str(run), "--save", str(out)]) == 0
+    verify(out)
+    entities = rrd_entities(out)
+    assert MAP <= set(entities)
+    cars = {e for e in entities if e.startswith("world/cars/")}
+    assert cars == {"world/cars/A", "world/cars/B", "world/cars/C"}
+    assert all("Points2D:positions" in entities[c] for c in cars)
+    for car in "ABC":
+        for series in ("soc", "energy_budget"):
+            assert "Scalars:scalars" in entities[f"metrics/{series}/{car}"]
+    # B starts in front: it never has a car ahead, the others do.
+    assert "Scalars:scalars" in entities["metrics/gap_ahead/A"]
+    assert "Scalars:scalars" not in entities.get("metrics/gap_ahead/B", set())
+    assert "Scalars:scalars" in entities["metrics/chargers_in_use"]
+    assert "TextLog:text" in entities["events/A"]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_replay_of_a_real_run(tmp_path: Path) -> None:
+    out_dir = tmp_path / "z45"
+    scenario = Path(__file__).parents[1] / "scenarios" / "zandvoort-45.toml"
+    done = subprocess.run([RACESIM, "run", str(scenario), "--out", str(out_dir)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert (out_dir / "race.png").is_file()
+    rrd = out_dir / "race.rrd"
+    done = subprocess.run([RACESIM, "replay", str(out_dir), "--save", str(rrd)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    verify(rrd)
+    entities = rrd_entities(rrd)
+    laps = read_run(out_dir).laps
+    assert {e for e in entities if e.startswith("world/cars/")} == {
+        f"world/cars/{c}" for c in laps.cars}
+    assert MAP <= set(entities)
+    assert rrd.stat().st_size < 20e6  # 5 Hz keeps a 45-lap race small
+
+
+def _one_line_error(capsys: pytest.CaptureFixture, argv: list[str], needle: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert needle in err, err
+
+
+def test_missing_directory_and_files(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    _one_line_error(capsys, ["replay", str(tmp_path / "nope"), "--save", str(tmp_path / "x.rrd")],
+                    "nope")
+    run = write_synthetic_run(tmp_path / "run")
+    (run / "events.parquet").unlink()
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.rrd")],
+                    "events.parquet: missing")
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_wrong_schema(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    laps = pq.read_table(run / "laps.parquet")
+    pq.write_table(laps.drop(["soc_end"]), run / "laps.parquet")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.rrd")], "soc_end")
+    as_text = laps.set_column(laps.column_names.index("start_s"), "start_s",
+                              pa.array([str(v) for v in laps.column("start_s").to_pylist()]))
+    pq.write_table(as_text, run / "laps.parquet")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.rrd")],
+                    "'start_s': expected numbers, got string")
+    (run / "laps.parquet").write_text("not parquet")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.rrd")],
+                    "not a readable Parquet file")
+
+
+def test_energies_in_percent_are_rejected(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    laps = pq.read_table(run / "laps.parquet")
+    i = laps.column_names.index("soc_start")
+    percent = pa.compute.multiply(laps.column("soc_start"), 100.0)
+    pq.write_table(laps.set_column(i, "soc_start", percent), run / "laps.parquet")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.rrd")],
+                    "got 100.0")
+
+
+def test_cli_exit_status_is_2_in_a_real_process(tmp_path: Path) -> None:
+    done = subprocess.run([RACESIM, "replay", str(tmp_path), "--save", str(tmp_path / "x.rrd")],
+                          capture_output=True, text=True)
+    assert done.returncode == 2
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_bad_save_name(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.png")], ".rrd")
+
+
+def test_without_display_it_saves_into_the_run(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    run = write_synthetic_run(tmp_path / "run")
+    assert main(["replay", str(run)]) == 0
+    verify(run / "race.rrd")
+
+
+def test_car_is_at_the_line_when_the_log_says(track) -> None:
+    laps = laps_from_table(synthetic_tables(n_laps=4, pit_lap=3)[0]).of("B")
+    motion = sample_car(track, estimated_profile(track), laps, rate_hz=5.0, cool_down=False)
+    assert np.allclose(np.diff(motion.t), 0.2)
+    line = np.array(track.xy_at(0.0)).ravel()
+    for t_cross in laps.t_end:
+        k = int(np.argmin(np.abs(motion.t - t_cross)))
+        assert abs(motion.t[k] - t_cross) < 1e-9
+        assert np.linalg.norm(motion.xy[k] - line) < 1.0
+    # Half-way through a flying lap it is far from the line.
+    k = int(np.argmin(np.abs(motion.t - 0.5 * (laps.t_start[0] + laps.t_end[0]))))
+    assert np.linalg.norm(motion.xy[k] - line) > 200.0
+
+
+def test_car_stands_in_the_pit_lane_while_charging(track) -> None:
+    laps = laps_from_table(synthetic_tables(n_laps=4, pit_lap=3)[0]).of("B")
+    # Pit lap 3 starts at t=200; entry 5 s in, exit 50 s in, 20 s of charging.
+    motion = sample_car(track, estimated_profile(track), laps, pit_windows=[(205.0, 250.0)])
+    during = (motion.t > 218.0) & (motion.t < 237.0)  # box reached 12.5 s after entry
+    assert during.sum() > 50
+    spots = motion.xy[during]
+    assert np.ptp(spots, axis=0).max() < 1e-6  # stationary
+    pit = np.asarray(track.pit.xy)
+    assert np.min(np.linalg.norm(pit - spots[0], axis=1)) < 3.0  # on the pit road
+
+
+def test_solved_profile_moves_the_car_by_its_times(track) -> None:
+    s = np.asarray(track.s)
+    slow_first_half = np.where(s < 0.5 * track.length, 2.0 * s, s + 0.5 * track.length)
+    profile = profile_from_times(s, slow_first_half)
+    assert profile.at(0.5 * track.length) == pytest.approx(2 / 3)
+    with pytest.raises(ValueError):
+        profile_from_times(s, -s)
+
+
+def test_lap_game_recording(tmp_path: Path, track) -> None:
+    s = np.asarray(track.s)
+    v = np.full(s.size, 50.0)
+    cars = [LapGameCar("A", s, s / 50.0 + 0.2, np.full(s.size, 1.0), v, np.full(s.size, 200.0)),
+            LapGameCar("B", s, s / 50.5, np.full(s.size, -1.0), v, np.full(s.size, 190.0))]
+    out = record_lap_game(track, cars, out_rrd=tmp_path / "lap.rrd")
+    verify(out)
+    entities = rrd_entities(out)
+    for car in "AB":
+        assert "LineStrips2D:strips" in entities[f"world/lines/{car}"]
+        assert "Points2D:positions" in entities[f"world/cars/{car}"]
+        assert "Scalars:scalars" in entities[f"metrics/speed/{car}"]
+        assert "Scalars:scalars" in entities[f"metrics/power/{car}"]
+    assert "Scalars:scalars" in entities["metrics/gap"]
