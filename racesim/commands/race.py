@@ -11,7 +11,7 @@ from typing import Any
 
 from lapmodel.errors import InputError
 
-POST_RUN_WRITERS: tuple[str, ...] = ()
+POST_RUN_WRITERS: tuple[str, ...] = ("racesim.plots:write_race_plot",)
 """``"module:function"`` hooks called after every ``racesim run`` as
 ``function(log, scenario, out_dir) -> Path``, e.g. the race plot (issue 7) adds its own here."""
 
