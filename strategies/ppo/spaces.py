@@ -1,0 +1,172 @@
+"""The one mapping between the race and a policy network: Observation <-> vector, action -> Decision.
+
+The environment (strategies.ppo.env) and the trained-policy strategy (strategies.ppo.policy)
+both use :class:`Codec`, so a policy sees in a race exactly what it saw in training.
+
+Observation vector (9 components, each scaled to about [-1, 1]); the first eight are the
+paper's O(k) (de Vries et al., Sec. IV "Observations"):
+
+    0  own energy E_b                    2 E_b - 1
+    1  Δp                                as is (already in [-1, 1])
+    2  t_gap to the nearest rival        sign(g) log(1+|g|) / log(1+gap_log_s), + behind
+    3  ζ's pit threshold Ê_pit           2 x - 1
+    4  ζ's charge Ê_charge               2 x - 1
+    5  laps remaining N - k              2 (N - k) / N - 1
+    6  Δn_pits                           clip(Δn / stops_scale, -1, 1)
+    7  rival energy estimate Ê_opp       2 x - 1, clipped; 0 when there is no rival
+    8  role this lap                     +1 follower (car ahead within the horizon), -1 leader
+
+The role is not in the paper's list; it is added because the first action component means
+an energy budget for a leader and a gap change for a follower (below), and the network
+should not have to re-derive the horizon test from the gap.
+
+Action vector (3 components in [-1, 1]):
+
+    0  leader: energy budget  lo + (a + 1)/2 (hi - lo)   (the race's bounds, 3-9 %)
+       follower: gap-change target  a * gap_change_s     (negative closes up)
+    1  deviation from ζ's pit threshold  a * pit_threshold_delta
+    2  deviation from ζ's charge amount  a * charge_delta
+
+One component whose meaning depends on the role (rather than two of which the role picks
+one) keeps every head trained on every lap. A safety layer keeps the decision drivable
+(never a lap planned below the battery reserve): a leader's budget is capped at the usable
+energy, a follower that could not afford a flat-out lap gives a budget instead of a target,
+and a car that cannot drive even the smallest lap is made to stop and charge enough.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from lapmodel.errors import ArtifactError
+from strategies.base import Decision, Observation, RaceInfo
+
+OBS_DIM = 9
+ACT_DIM = 3
+OBS_NAMES = ("energy", "rel_position", "gap", "ref_pit_threshold", "ref_charge", "laps_remaining",
+             "pit_stops_delta", "rival_energy_estimate", "role")
+ACT_NAMES = ("energy_or_gap_change", "pit_threshold_delta", "charge_delta")
+_FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold for sure
+_GUARD = 1e-9  # planned lap ends stay this far above the reserve (float round-off)
+
+
+@dataclass(frozen=True)
+class Codec:
+    """Scaling of observations and actions for one race.
+
+    Attributes:
+        laps: race length.
+        energy_bounds: a leader's budget bounds (fractions of capacity).
+        reserve: battery reserve (fraction).
+        horizon_s: interaction horizon: closer behind than this, the car is a follower.
+        flat_out_energy: the largest budget a lap can use (fraction).
+        gap_change_s: a follower's largest gap-change target, seconds.
+        pit_threshold_delta: largest deviation from ζ's pit threshold (fraction).
+        charge_delta: largest deviation from ζ's charge (fraction).
+        gap_log_s: the gap whose scaled value is 1, seconds (log scale keeps 0.1 s visible).
+        stops_scale: a pit-stop difference of this many reads as 1.
+    """
+
+    laps: int
+    energy_bounds: tuple[float, float]
+    reserve: float
+    horizon_s: float
+    flat_out_energy: float
+    gap_change_s: float = 2.0
+    pit_threshold_delta: float = 0.2
+    charge_delta: float = 0.3
+    gap_log_s: float = 300.0
+    stops_scale: float = 3.0
+
+    @classmethod
+    def for_race(cls, race: RaceInfo, **scales: float) -> Codec:
+        """The codec of a race, with the action and observation scales given (or defaults)."""
+        return cls(laps=int(race.laps), energy_bounds=tuple(float(b) for b in race.energy_bounds),
+                   reserve=float(race.battery_reserve), horizon_s=float(race.interaction_horizon_s),
+                   flat_out_energy=float(race.frontier.flat_out_energy), **scales)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (for a policy's sidecar)."""
+        d = asdict(self)
+        d["energy_bounds"] = list(self.energy_bounds)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str) -> Codec:
+        """Rebuild from :meth:`to_dict` output.
+
+        Raises:
+            ArtifactError: a field is missing or has the wrong type.
+        """
+        try:
+            return cls(laps=int(d["laps"]), energy_bounds=(float(d["energy_bounds"][0]),
+                                                           float(d["energy_bounds"][1])),
+                       **{k: float(d[k]) for k in ("reserve", "horizon_s", "flat_out_energy",
+                                                    "gap_change_s", "pit_threshold_delta",
+                                                    "charge_delta", "gap_log_s", "stops_scale")})
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise ArtifactError(f"{source}: codec: unusable scaling ({type(exc).__name__}: {exc})") from None
+
+    def matches(self, race: RaceInfo) -> str | None:
+        """Why this codec does not fit ``race`` (laps, bounds, reserve), or None."""
+        want = Codec.for_race(race)
+        for name in ("laps", "energy_bounds", "reserve"):
+            mine, theirs = getattr(self, name), getattr(want, name)
+            if mine != theirs:
+                return f"{name} {mine!r} != race's {theirs!r}"
+        return None
+
+    # ------------------------------------------------------------------ observations
+    def following(self, obs: Observation) -> bool:
+        """Whether this lap starts within the horizon behind another car."""
+        return obs.gap_ahead is not None and obs.gap_ahead <= self.horizon_s
+
+    def observe(self, obs: Observation) -> np.ndarray:
+        """The scaled observation vector (float32, shape (OBS_DIM,))."""
+        ga, gb = obs.gap_ahead, obs.gap_behind
+        if ga is not None and (gb is None or ga <= gb):
+            gap = ga  # the nearest rival is ahead: + behind it (observe.py's rule)
+        elif gb is not None:
+            gap = -gb
+        else:
+            gap = 0.0
+        rival = obs.rival_energy_estimate
+        v = (
+            2.0 * obs.energy - 1.0,
+            obs.rel_position,
+            math.copysign(math.log1p(abs(gap)), gap) / math.log1p(self.gap_log_s),
+            2.0 * obs.ref_pit_threshold - 1.0,
+            2.0 * obs.ref_charge - 1.0,
+            2.0 * obs.laps_remaining / self.laps - 1.0,
+            obs.pit_stops_delta / self.stops_scale,
+            0.0 if math.isnan(rival) else 2.0 * rival - 1.0,
+            1.0 if self.following(obs) else -1.0,
+        )
+        return np.clip(np.asarray(v, dtype=np.float32), -1.0, 1.0)
+
+    # ------------------------------------------------------------------ actions
+    def decision(self, action: np.ndarray, obs: Observation) -> Decision:
+        """The Decision an action vector means at this lap start (see the module docstring)."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(ACT_DIM), -1.0, 1.0)
+        lo, hi = self.energy_bounds
+        soc = obs.energy
+        pit_delta = float(a[1]) * self.pit_threshold_delta
+        charge_delta = float(a[2]) * self.charge_delta
+        pits = soc < obs.ref_pit_threshold + pit_delta
+        charge = min(max(obs.ref_charge + charge_delta, 0.0), 1.0 - soc) if pits else 0.0
+        need = lo + self.reserve + _GUARD - soc  # charge the smallest lap needs
+        if need > 0.0 and charge < need:  # cannot drive even the smallest lap: stop, charge
+            charge = min(1.0 - soc, need + _FORCE)
+            pit_delta = max(pit_delta, soc - obs.ref_pit_threshold + _FORCE)
+            charge_delta = charge - obs.ref_charge
+        usable = soc + charge - self.reserve - _GUARD
+        if self.following(obs) and usable >= self.flat_out_energy:
+            return Decision(gap_target=float(a[0]) * self.gap_change_s,
+                            pit_threshold_delta=pit_delta, charge_delta=charge_delta)
+        energy = lo + 0.5 * (float(a[0]) + 1.0) * (hi - lo)
+        energy = max(min(energy, usable), 1e-6)
+        return Decision(energy=energy, pit_threshold_delta=pit_delta, charge_delta=charge_delta)
