@@ -2,8 +2,8 @@
 
 Each is a registered :class:`~strategies.base.Strategy` whose parameters are constructor
 keyword arguments with defaults. They decide from the :class:`Observation` alone (plus
-what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier, lap
-model), never from another car's hidden state, and always return a valid
+what :class:`RaceInfo` says about the race: bounds, reserve, horizon, frontier), never
+from another car's hidden state, and always return a valid
 :class:`Decision`: a budget inside the race's leader bounds and never planned below the
 reserve, finite targets and deltas.
 
@@ -31,6 +31,7 @@ _FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold (or fail) f
 # Planned lap ends stay this far above the reserve, so float round-off never takes a car
 # below it (where the race retires it); as in strategies.zeta.
 _RESERVE_GUARD = 1e-9
+_BUDGET_MARGIN = 1e-3  # allowance for the frontier table against the race's lap model
 
 
 class _RaceCraft:
@@ -43,9 +44,21 @@ class _RaceCraft:
         self._lo, self._hi = (float(b) for b in race.energy_bounds)
         self._reserve = float(race.battery_reserve)
         self._horizon = float(race.interaction_horizon_s)
-        self._frontier: Frontier = race.frontier
-        self._lap_model = race.lap_model
         self._rng = rng
+        # The frontier read both ways on a dense table: a spline and a bisection per
+        # decision would cost more than the rest of the car-lap.
+        f: Frontier = race.frontier
+        top = min(f.flat_out_energy, float(f.energies[-1]))
+        self._e_table = np.linspace(f.min_energy, top, 1025)
+        self._neg_t_table = -f.lap_times_at(self._e_table)  # ascending, for np.interp
+
+    def _lap_time(self, budget: float) -> float:
+        """Free-air lap time at ``budget`` (table of the frontier), seconds."""
+        return -float(np.interp(budget, self._e_table, self._neg_t_table))
+
+    def _budget_for_time(self, lap_time: float) -> float:
+        """The free-air budget whose lap takes ``lap_time`` (clamped to the frontier)."""
+        return float(np.interp(-lap_time, self._neg_t_table, self._e_table))
 
     def _following(self, obs: Observation) -> bool:
         """Whether the car ahead is close enough for the lap to be a pair's lap."""
@@ -125,12 +138,11 @@ class DraftStrategy(_RaceCraft):
             return -(gap + self.attack_margin_s)
         return min(self.max_close_s, max(-self.max_close_s, self.gap_hold - gap))
 
-    def worst_budget(self, gap: float, gap_target: float) -> float:
-        """The most energy ``gap_target`` can cost this lap: behind a car ahead that drives
-        the top of the leader bounds (the frontier's flat out without a lap model)."""
-        if self._lap_model is None:
-            return self._frontier.flat_out_energy
-        return self._lap_model.follower_energy_for(gap, self._hi, gap_target)[0]
+    def worst_budget(self, gap_target: float) -> float:
+        """The most energy ``gap_target`` can cost this lap: in free air, behind a car ahead
+        that drives the top of the leader bounds, plus a margin for table error. The tow
+        only lowers it (the slipstream saves the follower energy, the paper's Sec. V-B)."""
+        return self._budget_for_time(self._lap_time(self._hi) + gap_target) + _BUDGET_MARGIN
 
     def decide(self, obs: Observation) -> Decision:
         """Hold the tow, attack late, catch up when out of it, else ζ."""
@@ -139,7 +151,7 @@ class DraftStrategy(_RaceCraft):
         if self._following(obs):
             target = self.gap_target(obs.gap_ahead, obs.laps_remaining)
             usable = obs.energy - self._reserve - _RESERVE_GUARD
-            worst = self.worst_budget(obs.gap_ahead, target)
+            worst = self.worst_budget(target)
             if worst <= usable:
                 return self._decision(obs, gap_target=target)
             # The race turns a target into whatever budget it needs, which could empty the
@@ -147,8 +159,7 @@ class DraftStrategy(_RaceCraft):
             attacking = obs.laps_remaining <= self._attack_from
             return self._decision(obs, energy=min(usable, worst) if attacking else obs.ref_energy)
         if obs.gap_ahead is not None:  # behind, out of the tow: close in on it
-            t_zeta = self._frontier.lap_time(obs.ref_energy)
-            faster = self._frontier.budget_for_time(t_zeta - self.catch_up_s)
+            faster = self._budget_for_time(self._lap_time(obs.ref_energy) - self.catch_up_s)
             return self._decision(obs, energy=max(faster, obs.ref_energy))
         return self._decision(obs, energy=obs.ref_energy)
 
