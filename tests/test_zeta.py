@@ -280,3 +280,25 @@ def test_zeta_is_pure_numpy():
     code = "import sys, strategies.zeta; print('simpy' in sys.modules, 'racesim' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("name", sorted(FRONTIERS))
+def test_the_race_simulator_following_zeta_takes_the_predicted_time(name):
+    """Through racesim's own race: free air (30 s apart) and a charger each, so no queue."""
+    from racesim.race import prepare, run_race
+    from racesim.scenario import scenario_from_dict
+
+    scenario = scenario_from_dict({
+        "race": {"track": "zandvoort", "laps": LAPS, "seed": 3},
+        "chargers": {"count": 2},
+        "constants": {"energy_min": BOUNDS[0], "energy_max": BOUNDS[1], "battery_reserve": RESERVE},
+        "cars": [{"name": "A", "strategy": "zeta"},
+                 {"name": "B", "strategy": "zeta", "start_gap_s": 30.0}]})
+    setup = prepare(scenario, frontier=FRONTIERS[name], capacity_kwh=ChargeCurve().capacity_kwh)
+    table = ZetaTable.for_race(setup.info)
+    plan = table.plan(1.0, LAPS)
+    cars = {c["name"]: c for c in run_race(setup).summary()["cars"]}
+    assert all(c["status"] == "finished" for c in cars.values())
+    assert cars["A"]["race_time_s"] == pytest.approx(table.reference(1.0, LAPS).time_remaining, abs=0.5)
+    assert cars["A"]["pit_stops"] == len(plan.pit_laps)
+    assert cars["A"]["final_soc"] >= RESERVE
