@@ -6,7 +6,8 @@ in-memory log and, in the second figure, its pyarrow tables; no file writes, no 
 
 Baseline, measured in the same run: a bare SimPy loop with the same number of processes
 and timeouts per race (one per car-lap, plus the pit-stop waits), doing nothing else. The
-ratio says what the race logic costs on top of SimPy's own event handling.
+ratio says what the race logic costs on top of SimPy's own event handling. Times are the
+process's CPU time (one core), best of several batches.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/race_throughput.py [--races 200]
 """
@@ -38,13 +39,17 @@ def _bare(n_cars: int, timeouts_per_car: int) -> None:
 
 
 def _best_of(fn, repeats: int, races: int) -> float:
-    """Best wall time per race over ``repeats`` batches of ``races`` (least disturbed by other jobs)."""
+    """Best CPU time of this process per race over ``repeats`` batches of ``races``.
+
+    CPU time, not wall time: on a machine shared with other jobs the wall clock also counts
+    the time this process waited for a core. The best batch is the least disturbed.
+    """
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for i in range(races):
             fn(i)
-        best = min(best, (time.perf_counter() - t0) / races)
+        best = min(best, (time.process_time() - t0) / races)
     return best
 
 
