@@ -97,7 +97,7 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
     """Sample one car's position over its race at a fixed rate of race time.
 
     Before its first lap starts the car is on its rolling-start approach, behind the line by
-    its gap; after its last lap (unless it retired) it runs a slow cool-down lap, so cars
+    its gap; after its last lap (unless it retired) it circulates slowly until the race ends, so cars
     stay apart in the picture instead of piling up on the line.
 
     Args:
@@ -138,7 +138,7 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
     before = t < first
     xy[before] = np.column_stack(track.xy_at(profile.s_at(1.0 + (t[before] - first) / ref_lap_time)))
     after = t > last
-    slow_frac = np.minimum((t[after] - last) / (_COOL_DOWN_SLOWER * ref_lap_time), 1.0)
+    slow_frac = np.mod((t[after] - last) / (_COOL_DOWN_SLOWER * ref_lap_time), 1.0)
     xy[after] = np.column_stack(track.xy_at(profile.s_at(slow_frac)))
     return CarTrack(t=t, xy=xy)
 

@@ -202,12 +202,21 @@ def _send_series(rec: rr.RecordingStream, path: str, name: str, colour: tuple[in
 
 
 def _log_charger_occupancy(rec: rr.RecordingStream, events: Sequence[RaceEvent]) -> None:
+    t, in_use = charger_occupancy(events)
+    _send_series(rec, "metrics/chargers_in_use", "chargers in use", _MAP_GREY, t, in_use,
+                 step=True)
+
+
+def charger_occupancy(events: Sequence[RaceEvent]) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s) at which the number of chargers in use changes, and the number after it."""
     changes = [(e.time, +1 if e.kind in _CHARGE_START else -1) for e in events
                if e.kind in _CHARGE_START + _CHARGE_END]
     t = np.array([0.0] + [c[0] for c in changes])
     in_use = np.cumsum([0] + [c[1] for c in changes]).astype(float)
-    _send_series(rec, "metrics/chargers_in_use", "chargers in use", _MAP_GREY, t, in_use,
-                 step=True)
+    # One charger handed from car to car is an end and a start at one instant; keep the
+    # count after both, or the plot would average them into a half-used charger.
+    last_at_time = np.flatnonzero(np.append(np.diff(t) > 0, True))
+    return t[last_at_time], in_use[last_at_time]
 
 
 def _log_events(rec: rr.RecordingStream, events: Sequence[RaceEvent],

@@ -16,8 +16,8 @@ from synthetic_run import synthetic_tables, write_synthetic_run
 from lapmodel.track import load_track
 from racesim.car_motion import estimated_profile, profile_from_times, sample_car
 from racesim.cli import main
-from racesim.replay import LapGameCar, record_lap_game
-from racesim.run_output import laps_from_table, read_run
+from racesim.replay import LapGameCar, charger_occupancy, record_lap_game
+from racesim.run_output import RaceEvent, laps_from_table, read_run
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 RACESIM = str(Path(sys.executable).with_name("racesim"))
@@ -197,3 +197,14 @@ def test_lap_game_recording(tmp_path: Path, track) -> None:
         assert "Scalars:scalars" in entities[f"metrics/speed/{car}"]
         assert "Scalars:scalars" in entities[f"metrics/power/{car}"]
     assert "Scalars:scalars" in entities["metrics/gap"]
+
+
+def test_charger_handover_counts_one_charger_in_use() -> None:
+    events = [RaceEvent(10.0, "A", "charger_start", charger=0),
+              RaceEvent(30.0, "A", "charger_end", charger=0),
+              RaceEvent(30.0, "B", "charger_start", charger=0),
+              RaceEvent(50.0, "B", "charger_end", charger=0),
+              RaceEvent(60.0, "B", "overtake", other="A")]
+    t, in_use = charger_occupancy(events)
+    assert t.tolist() == [0.0, 10.0, 30.0, 50.0]
+    assert in_use.tolist() == [0.0, 1.0, 1.0, 0.0]
