@@ -165,8 +165,7 @@ class RaceLog:
 def write_parquet(table: pa.Table, path: str | Path) -> Path:
     """Write ``table`` to ``path`` through a temporary file in the same directory, then rename."""
     p = Path(path)
-    _mkdir(p.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = temp_file_beside(p)
     os.close(fd)
     try:
         pq.write_table(table, tmp, compression="zstd")
@@ -180,8 +179,7 @@ def write_parquet(table: pa.Table, path: str | Path) -> Path:
 def write_text(text: str, path: str | Path) -> Path:
     """Write a text file atomically (temporary file, then rename)."""
     p = Path(path)
-    _mkdir(p.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = temp_file_beside(p)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
@@ -192,11 +190,27 @@ def write_text(text: str, path: str | Path) -> Path:
     return p
 
 
-def _mkdir(d: Path) -> None:
+def ensure_dir(d: str | Path) -> Path:
+    """Create an output directory up front, so a bad ``--out`` fails before any work.
+
+    Raises:
+        InputError: it cannot be created (e.g. a file is in the way).
+    """
+    p = Path(d)
     try:
-        d.mkdir(parents=True, exist_ok=True)
+        p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"{d}: cannot create output directory: {exc.strerror or exc}") from None
+        raise InputError(f"{p}: cannot write output there: {exc.strerror or exc}") from None
+    return p
+
+
+def temp_file_beside(p: Path) -> tuple[int, str]:
+    """A temporary file in ``p``'s directory (created if needed), so the rename is atomic."""
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except OSError as exc:
+        raise InputError(f"{p.parent}: cannot write output there: {exc.strerror or exc}") from None
 
 
 def _jsonable(x: Any) -> Any:

@@ -25,7 +25,7 @@ import numpy as np
 import pyarrow as pa
 
 from lapmodel.errors import InputError
-from racesim.log import write_parquet
+from racesim.log import temp_file_beside, write_parquet
 from racesim.parallel import Executor
 from racesim.scenario import Scenario
 
@@ -193,7 +193,6 @@ def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
 
 def _heatmap(result: dict[str, Any], path: Path) -> Path:
     import os
-    import tempfile
 
     import matplotlib
 
@@ -216,11 +215,10 @@ def _heatmap(result: dict[str, Any], path: Path) -> Path:
     fig.colorbar(im, ax=ax, label="win rate")
     ax.set_title("row beats column (Wilson 95 %)")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".heatmap.", suffix=".png", dir=path.parent)
+    fd, tmp = temp_file_beside(path)
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120, metadata={"Software": None})
+        fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
         os.replace(tmp, path)
     finally:
         plt.close(fig)

@@ -87,3 +87,17 @@ def test_cli_tournament_writes_json_parquet_and_heatmap(tmp_path, capsys):
     for name in ("tournament.parquet", "races.parquet", "heatmap.png"):
         assert (tmp_path / "o" / name).stat().st_size > 0
     assert main(["tournament", str(path), "--races", "2", "--workers", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_bad_seed_and_unwritable_output_are_one_line(tmp_path, capsys):
+    path = tmp_path / "t.toml"
+    path.write_text('[race]\ntrack = "zandvoort"\nlaps = 3\n[tournament]\nstrategies = ["zeta"]\n'
+                    '[[cars]]\nname = "A"\nstrategy = "zeta"\n[[cars]]\nname = "B"\nstrategy = "zeta"\n')
+    assert main(["tournament", str(path), "--races", "1", "--seed", "-1", "--out", str(tmp_path)]) == 2
+    assert "--seed: must be >= 0" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main(["tournament", str(path), "--races", "1", "--out", str(blocker / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write output there" in err and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "t.toml"]

@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the race, write its logs, print the summary."""
-    from racesim.log import write_text
+    from racesim.log import ensure_dir, write_text
     from racesim.race import prepare, run_race
     from racesim.scenario import load_scenario
 
@@ -46,8 +46,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise InputError(f"--seed: must be >= 0, got {args.seed}")
         scenario = scenario.with_seed(args.seed)
+    out = ensure_dir(args.out)
     log = run_race(prepare(scenario))
-    out = Path(args.out)
     files = log.write(out)
     files.append(write_text(Path(args.scenario).read_text(encoding="utf-8"), out / "scenario.toml"))
     for hook in POST_RUN_WRITERS:
@@ -67,15 +67,19 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
+    from racesim.log import ensure_dir
     from racesim.parallel import make_executor
     from racesim.scenario import load_scenario
     from racesim.tournament import plan, run_tournament, write_outputs
 
     scenario = load_scenario(args.file)
     if args.seed is not None:
+        if args.seed < 0:
+            raise InputError(f"--seed: must be >= 0, got {args.seed}")
         scenario = scenario.with_seed(args.seed)
     if scenario.tournament is None:
         raise InputError(f"{args.file}: tournament: missing section ([tournament] strategies = [...])")
+    ensure_dir(args.out)
     races = args.races if args.races is not None else scenario.tournament.races
     total = sum(len(j.seeds) for j in plan(scenario, races))
     console = Console(stderr=True)
