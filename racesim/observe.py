@@ -191,7 +191,10 @@ class TimingBoard:
             grid = self._grid_behind[car]
             return (None, None) if grid is None else grid
         here, out = self.times, self.out
-        if all(o == car or out[o] or laps_done in here[o] for o in range(len(out))):
+        for o in range(len(out)):
+            if o != car and not out[o] and laps_done not in here[o]:
+                break
+        else:
             return None, None  # last on the road: nobody behind to look for
         k = laps_done - 1
         while k >= self._start_laps[car]:  # the previous line, else a lap down, and so on

@@ -85,7 +85,7 @@ class _Car:
                  "line")
 
     def __init__(self, index: int, name: str, strategy: Strategy, curve: ChargeCurve, soc: float,
-                 laps: int, pit_stops: int, noise: np.ndarray) -> None:
+                 laps: int, pit_stops: int, noise: list[float]) -> None:
         self.index, self.name, self.strategy, self.curve = index, name, strategy, curve
         self.soc, self.laps, self.pit_stops = soc, laps, pit_stops
         self.charged_total = 0.0
@@ -131,13 +131,19 @@ class Race:
         seq = np.random.SeedSequence(sc.race.seed if seed is None else int(seed))
         children = seq.spawn(1 + 2 * n)
         sigma = sc.noise.lap_time_sigma_s
-        jitter = np.random.Generator(np.random.PCG64(children[0])).normal(0.0, 1.0, n)
+        # Generators are made only where drawn from; the spawned streams stay the same.
+        jitter = (np.random.Generator(np.random.PCG64(children[0])).normal(0.0, 1.0, n)
+                  if sc.noise.start_gap_jitter_s > 0 else np.zeros(n))
+        silent = [0.0] * (self.laps + 1)
         restart = sc.state.restart([c.name for c in sc.cars]) if sc.state is not None else None
         self.cars: list[_Car] = []
         for i, (spec, strategy) in enumerate(zip(sc.cars, strategies, strict=True)):
-            noise_rng = np.random.Generator(np.random.PCG64(children[1 + 2 * i]))
-            noise = noise_rng.normal(0.0, sigma, self.laps + 1) if sigma > 0 else np.zeros(self.laps + 1)
-            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise.tolist())
+            if sigma > 0:
+                noise = np.random.Generator(np.random.PCG64(children[1 + 2 * i])).normal(
+                    0.0, sigma, self.laps + 1).tolist()
+            else:
+                noise = silent  # read only
+            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise)
             if restart is not None:  # a race from a mid-race state (racesim/state.py)
                 car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
             strategy.reset(CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
