@@ -1,0 +1,171 @@
+"""The dataset machinery: design, resumable chunked build, failures kept, executors agree.
+
+The solves here are the closed-form stand-in of tests/lap_standin.py; the real Nash solve
+is exercised by the slow test at the end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from lap_standin import StandinSolve, standin_lap_time
+
+from lapmodel.dataset import TEST_ID_OFFSET, Design, make_tasks
+from lapmodel.dataset_store import build_dataset, read_rows
+from lapmodel.errors import ArtifactError, InputError
+from racesim.parallel import make_executor
+
+META = {"physics_hash": "h" * 64, "build": {"seed": 3}}
+
+
+def _tasks(n=24, n_test=8, n_rep=3, seed=3):
+    return make_tasks(Design(), standin_lap_time, n, n_test, n_rep, seed)
+
+
+def test_design_stays_in_its_domain_and_is_seeded():
+    tasks = _tasks(200, 50, 0)
+    d = Design()
+    gaps = np.array([t.gap_s for t in tasks])
+    el = np.array([t.leader_energy for t in tasks])
+    ef = np.array([t.follower_energy for t in tasks])
+    assert gaps.min() >= d.gap_s[0] and gaps.max() <= d.gap_s[1]
+    assert el.min() >= d.leader_energy[0] and el.max() <= d.leader_energy[1]
+    assert ef.min() >= d.follower_energy[0] - 1e-12 and ef.max() <= d.follower_energy[1] + 1e-12
+    dt = standin_lap_time(ef) - standin_lap_time(el)
+    assert dt.min() >= d.dt_free_s[0] - 1e-6 and dt.max() <= d.dt_free_s[1] + 1e-6
+    assert tasks == _tasks(200, 50, 0)
+    assert tasks != _tasks(200, 50, 0, seed=4)
+    # more gaps close up than far away (gap_power > 1)
+    assert np.mean(gaps < 1.0) > 0.5
+
+
+def test_train_prefix_is_stable_and_test_is_independent():
+    small = [t for t in _tasks(16, 4, 0) if t.split == "train"]
+    big = [t for t in _tasks(32, 4, 0) if t.split == "train"]
+    assert big[:16] == small
+    test = [t for t in _tasks(16, 4, 0) if t.split == "test"]
+    assert all(t.sample_id >= TEST_ID_OFFSET for t in test)
+    assert {(t.gap_s, t.leader_energy) for t in test}.isdisjoint({(t.gap_s, t.leader_energy) for t in small})
+
+
+def test_repeats_resolve_train_samples():
+    tasks = _tasks(24, 8, 3)
+    reps = [t for t in tasks if t.repeat > 0]
+    assert len(reps) == 3 * 2
+    base = {t.sample_id: t for t in tasks if t.repeat == 0}
+    for r in reps:
+        assert (r.gap_s, r.leader_energy, r.follower_energy) == (
+            base[r.sample_id].gap_s, base[r.sample_id].leader_energy, base[r.sample_id].follower_energy)
+
+
+def test_bad_counts_are_input_errors():
+    with pytest.raises(InputError, match="--samples"):
+        make_tasks(Design(), standin_lap_time, -1, 0, 0, 0)
+    with pytest.raises(InputError, match="--repeats"):
+        make_tasks(Design(), standin_lap_time, 2, 0, 3, 0)
+    with pytest.raises(InputError, match="gap_s"):
+        Design(gap_s=(1.0, 0.5))
+
+
+def test_build_keeps_failures_and_sorts(tmp_path):
+    out = tmp_path / "d.parquet"
+    tasks = _tasks()
+    report = build_dataset(out, tasks, StandinSolve(fail_every=5), map, meta=META, chunk_size=5)
+    table, meta = read_rows(out, META["physics_hash"])
+    assert report.total == len(tasks) == table.num_rows
+    statuses = table["status"].to_pylist()
+    n_fail = sum(1 for s in statuses if s != "solved")
+    assert n_fail == report.failed > 0
+    failed = [r for r in table.to_pylist() if r["status"] != "solved"]
+    assert all(np.isnan(r["gap_after_s"]) for r in failed)
+    keys = list(zip(table["sample_id"].to_pylist(), table["repeat"].to_pylist(), strict=True))
+    assert keys == sorted(set(keys))
+    assert meta["build"] == META["build"]
+    assert not (tmp_path / "d.parquet.parts").exists()
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_interrupted_build_resumes_without_duplicates_or_gaps(tmp_path):
+    out = tmp_path / "d.parquet"
+    tasks = _tasks()
+    solve = StandinSolve()
+    calls = []
+
+    def dying_map(fn, chunk):
+        for t in chunk:
+            if len(calls) == 13:
+                raise _Interrupt
+            calls.append(t)
+            yield fn(t)
+
+    with pytest.raises(_Interrupt):
+        build_dataset(out, tasks, solve, dying_map, meta=META, chunk_size=4)
+    assert not out.exists()  # nothing merged; only whole chunks on disk
+    parts = sorted((tmp_path / "d.parquet.parts").glob("chunk_*.parquet"))
+    assert len(parts) == 3 and sum(pq.read_metadata(p).num_rows for p in parts) == 12
+    assert not list(tmp_path.glob("**/*.tmp"))
+    again = []
+
+    def counting_map(fn, chunk):
+        for t in chunk:
+            again.append(t)
+            yield fn(t)
+
+    report = build_dataset(out, tasks, solve, counting_map, meta=META, chunk_size=4)
+    assert report.already_done == 12 and report.solved_now == len(tasks) - 12 == len(again)
+    table, _ = read_rows(out)
+    keys = list(zip(table["sample_id"].to_pylist(), table["repeat"].to_pylist(), strict=True))
+    assert sorted(keys) == sorted({(t.sample_id, t.repeat) for t in tasks}) and len(keys) == len(set(keys))
+    # a third run has nothing to do and changes nothing
+    report = build_dataset(out, tasks, solve, counting_map, meta=META, chunk_size=4)
+    assert report.solved_now == 0 and read_rows(out)[0].equals(table)
+    # a build with more samples extends the same file
+    more = _tasks(n=30)
+    report = build_dataset(out, more, solve, map, meta=META, chunk_size=4)
+    assert report.solved_now == len(more) - len(tasks)
+
+
+def _without_timing(table):
+    """Rows without the timing column, NaN as None so that equal rows compare equal."""
+    rows = table.drop_columns(["solve_time_s"]).to_pylist()
+    return [{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()} for r in rows]
+
+
+def test_in_process_and_process_pool_give_the_same_rows(tmp_path):
+    tasks = _tasks(12, 4, 2)
+    rows = []
+    for i, workers in enumerate((1, 2)):
+        out = tmp_path / f"d{i}.parquet"
+        with make_executor(workers) as ex:
+            build_dataset(out, tasks, StandinSolve(fail_every=4), ex.map, meta=META, chunk_size=6)
+        rows.append(_without_timing(read_rows(out)[0]))
+    assert rows[0] == rows[1]
+
+
+def test_resume_with_other_physics_is_refused(tmp_path):
+    out = tmp_path / "d.parquet"
+    build_dataset(out, _tasks(4, 0, 0), StandinSolve(), map, meta=META)
+    other = {**META, "physics_hash": "x" * 64}
+    with pytest.raises(ArtifactError, match="physics_hash"):
+        build_dataset(out, _tasks(4, 0, 0), StandinSolve(), map, meta=other)
+    with pytest.raises(ArtifactError, match="other physics"):
+        read_rows(out, "x" * 64)
+
+
+def test_unreadable_and_wrong_schema_files(tmp_path):
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("not parquet")
+    with pytest.raises(ArtifactError, match="bad.parquet"):
+        read_rows(bad)
+    import pyarrow as pa
+
+    other = tmp_path / "other.parquet"
+    pq.write_table(pa.table({"x": [1, 2]}), other)
+    with pytest.raises(ArtifactError, match="schema"):
+        read_rows(other)
+    with pytest.raises(ArtifactError, match="not found"):
+        read_rows(tmp_path / "missing.parquet")
