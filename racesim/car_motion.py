@@ -1,10 +1,9 @@
 """Where each car is at each instant of a simulated race, for the replay.
 
 The race log gives only lap start and end times (and pit, queue and charge times). Inside a
-lap a car follows a *time profile*: the fraction of the lap time spent reaching each s. The
-profile comes from a solved lap (``LapSolution``'s t over s) when one is given, else from a
-speed estimate made from the track's curvature alone. Either way it is scaled so the car
-crosses the line exactly when the log says. A pit lap leaves the track at the pit entry,
+lap a car follows a :class:`~racesim.lap_profile.LapProfile` (the fraction of the lap time
+spent reaching each s, and the racing line), scaled so the car crosses the line exactly when
+the log says. A pit lap leaves the track at the pit entry,
 drives the pit road, stands at its box while queueing and charging, and rejoins at the exit.
 """
 
@@ -16,70 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from lapmodel.track import Track
+from racesim.lap_profile import LapProfile
 from racesim.run_output import Laps
 
-# A picture, not physics: these only shape the in-lap motion before it is scaled to the
-# logged lap time (estimates for a prototype with downforce; physical-parameters.md sec. 2).
-_V_MAX_MPS = 70.0
-_A_LAT_MPS2 = 20.0
-_A_DRIVE_MPS2 = 6.0
-_A_BRAKE_MPS2 = 15.0
-_CURVATURE_SMOOTHING_M = 40.0
 _BOX_SPACING_M = 12.0
 # A cool-down lap takes this many flying-lap times.
 _COOL_DOWN_SLOWER = 2.5
-
-
-@dataclass(frozen=True, eq=False)
-class LapProfile:
-    """Fraction of the lap time spent reaching each s: ``frac[0] = 0``, ``frac[-1] = 1``."""
-
-    s: np.ndarray
-    frac: np.ndarray
-
-    def at(self, s: np.ndarray | float) -> np.ndarray:
-        """Fraction of the lap time at lap position(s) s (m)."""
-        return np.interp(s, self.s, self.frac)
-
-    def s_at(self, frac: np.ndarray | float) -> np.ndarray:
-        """Lap position (m) reached after the given fraction(s) of the lap time."""
-        return np.interp(frac, self.frac, self.s)
-
-
-def profile_from_times(s: np.ndarray, t: np.ndarray) -> LapProfile:
-    """A profile from a solved lap's time over s (e.g. ``LapSolution`` t and s).
-
-    Args:
-        s: increasing lap positions (m), from 0 to the lap length.
-        t: time at each s (s), increasing.
-    """
-    s = np.asarray(s, dtype=float)
-    t = np.asarray(t, dtype=float)
-    if s.shape != t.shape or s.size < 2 or np.any(np.diff(t) <= 0) or np.any(np.diff(s) <= 0):
-        raise ValueError(f"time profile: s and t must be increasing and of one length, got "
-                         f"{s.size} s and {t.size} t values")
-    return LapProfile(s=s, frac=(t - t[0]) / (t[-1] - t[0]))
-
-
-def estimated_profile(track: Track) -> LapProfile:
-    """A profile from a curvature-limited speed estimate (used until a solved lap is given).
-
-    Speed is capped by lateral grip in corners and by acceleration and braking limits between
-    them, solved over two laps so the start and end of the lap agree.
-    """
-    kappa = np.abs(np.asarray(track.curvature, dtype=float))
-    window = max(int(round(_CURVATURE_SMOOTHING_M / track.ds)), 1)
-    kappa = np.convolve(np.tile(kappa[:-1], 3), np.ones(window) / window, mode="same")
-    n = track.s.size - 1
-    v = np.minimum(_V_MAX_MPS, np.sqrt(_A_LAT_MPS2 / np.maximum(kappa, 1e-9)))
-    for i in range(1, v.size):
-        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * _A_DRIVE_MPS2 * track.ds))
-    for i in range(v.size - 2, -1, -1):
-        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * _A_BRAKE_MPS2 * track.ds))
-    v_lap = v[n:2 * n + 1]
-    dt = track.ds / (0.5 * (v_lap[1:] + v_lap[:-1]))
-    t = np.concatenate([[0.0], np.cumsum(dt)])
-    return profile_from_times(np.asarray(track.s, dtype=float), t)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,12 +75,12 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
             phases = pit_phases(track, profile, duration, stopped, ref_lap_time, logged)
             xy[inside] = _pit_lap_xy(track, profile, tau, phases, box_index)
         else:
-            xy[inside] = np.column_stack(track.xy_at(profile.s_at(tau / max(duration, 1e-9))))
+            xy[inside] = _on_line(track, profile, profile.s_at(tau / max(duration, 1e-9)))
     before = t < first
-    xy[before] = np.column_stack(track.xy_at(profile.s_at(1.0 + (t[before] - first) / ref_lap_time)))
+    xy[before] = _on_line(track, profile, profile.s_at(1.0 + (t[before] - first) / ref_lap_time))
     after = t > last
     slow_frac = np.mod((t[after] - last) / (_COOL_DOWN_SLOWER * ref_lap_time), 1.0)
-    xy[after] = np.column_stack(track.xy_at(profile.s_at(slow_frac)))
+    xy[after] = _on_line(track, profile, profile.s_at(slow_frac))
     return CarTrack(t=t, xy=xy)
 
 
@@ -222,5 +163,10 @@ def _pit_lap_xy(track: Track, profile: LapProfile, tau: np.ndarray, phases: PitP
     out[on_road, 0] = np.interp(along[on_road], road_s, road_xy[:, 0])
     out[on_road, 1] = np.interp(along[on_road], road_s, road_xy[:, 1])
     on_track = ~on_road
-    out[on_track] = np.column_stack(track.xy_at(on_track_s[on_track]))
+    out[on_track] = _on_line(track, profile, on_track_s[on_track])
     return out
+
+
+def _on_line(track: Track, profile: LapProfile, s: np.ndarray) -> np.ndarray:
+    """Plane coordinates (m) of lap positions s on the profile's racing line, shape (k, 2)."""
+    return np.column_stack(track.xy_at(s, profile.lateral_at(s)))

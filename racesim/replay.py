@@ -25,7 +25,8 @@ import rerun.blueprint as rrb
 
 from lapmodel.track import Track, load_track
 from racesim.car_colours import car_colour
-from racesim.car_motion import CarTrack, LapProfile, estimated_profile, sample_car
+from racesim.car_motion import CarTrack, sample_car
+from racesim.lap_profile import LapProfile, estimated_profile
 from racesim.run_output import Laps, RaceEvent, RunOutput, read_run
 
 APPLICATION_ID = "racesim"

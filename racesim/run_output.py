@@ -108,7 +108,9 @@ class RunOutput:
     laps: Laps
     events: tuple[RaceEvent, ...]
     track_name: str | None
-    """The circuit's name if the log carries it (Parquet metadata ``track``)."""
+    """The circuit's name, if the run says (``race.track`` of its scenario.toml)."""
+    vehicle_name: str | None = None
+    """The vehicle's name, if the run says (``race.vehicle``)."""
 
 
 def read_run(run_dir: str | Path) -> RunOutput:
@@ -124,20 +126,22 @@ def read_run(run_dir: str | Path) -> RunOutput:
     events_table = _read_table(run_dir / EVENTS_FILE)
     return RunOutput(laps=laps_from_table(laps_table, source=str(run_dir / LAPS_FILE)),
                      events=events_from_table(events_table, source=str(run_dir / EVENTS_FILE)),
-                     track_name=_track_name(run_dir, laps_table))
+                     track_name=_race_setting(run_dir, laps_table, "track"),
+                     vehicle_name=_race_setting(run_dir, laps_table, "vehicle"))
 
 
-def _track_name(run_dir: Path, laps_table: pa.Table) -> str | None:
-    """The circuit named in the Parquet metadata or the copied scenario (``race.track``)."""
+def _race_setting(run_dir: Path, laps_table: pa.Table, field: str) -> str | None:
+    """A ``[race]`` setting (``track``, ``vehicle``) from the Parquet metadata or the copied
+    scenario; None for an old or hand-made run, where the caller's default applies."""
     meta = laps_table.schema.metadata or {}
-    if b"track" in meta:
-        return meta[b"track"].decode()
+    if field.encode() in meta:
+        return meta[field.encode()].decode()
     try:
         scenario = tomllib.loads((run_dir / SCENARIO_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None  # an old or hand-made run: the caller's default track applies
-    track = scenario.get("race", {}).get("track")
-    return track if isinstance(track, str) else None
+        return None
+    value = scenario.get("race", {}).get(field)
+    return value if isinstance(value, str) else None
 
 
 def _read_table(path: Path) -> pa.Table:
@@ -146,7 +150,8 @@ def _read_table(path: Path) -> pa.Table:
     try:
         return pq.read_table(path)
     except (pa.ArrowException, OSError) as exc:
-        raise InputError(f"{path}: not a readable Parquet file ({exc})") from None
+        reason = " ".join(str(exc).split())  # one line, whatever Arrow says
+        raise InputError(f"{path}: not a readable Parquet file ({reason})") from None
 
 
 def laps_from_table(table: pa.Table, source: str = "laps table") -> Laps:

@@ -14,8 +14,9 @@ import pytest
 from synthetic_run import synthetic_tables, write_synthetic_run
 
 from lapmodel.track import load_track
-from racesim.car_motion import estimated_profile, profile_from_times, sample_car
+from racesim.car_motion import sample_car
 from racesim.cli import main
+from racesim.lap_profile import estimated_profile, profile_from_times
 from racesim.replay import LapGameCar, charger_occupancy, record_lap_game
 from racesim.run_output import RaceEvent, laps_from_table, read_run
 
@@ -48,7 +49,7 @@ def track():
 def test_saved_replay_verifies_and_lists_map_cars_and_series(tmp_path: Path) -> None:
     run = write_synthetic_run(tmp_path / "run", cars=("B", "A", "C"))
     out = tmp_path / "race.rrd"
-    assert main(["replay", str(run), "--save", str(out)]) == 0
+    assert main(["replay", str(run), "--save", str(out), "--lap", "estimate"]) == 0
     verify(out)
     entities = rrd_entities(out)
     assert MAP <= set(entities)
@@ -77,6 +78,7 @@ def test_replay_of_a_real_run(tmp_path: Path) -> None:
     done = subprocess.run([RACESIM, "replay", str(out_dir), "--save", str(rrd)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+    assert "flying lap solved" in done.stdout  # the default: cars follow the solved lap
     verify(rrd)
     entities = rrd_entities(rrd)
     laps = read_run(out_dir).laps
@@ -144,7 +146,7 @@ def test_without_display_it_saves_into_the_run(tmp_path: Path, monkeypatch) -> N
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     run = write_synthetic_run(tmp_path / "run")
-    assert main(["replay", str(run)]) == 0
+    assert main(["replay", str(run), "--lap", "estimate"]) == 0
     verify(run / "race.rrd")
 
 
@@ -208,3 +210,30 @@ def test_charger_handover_counts_one_charger_in_use() -> None:
     t, in_use = charger_occupancy(events)
     assert t.tolist() == [0.0, 10.0, 30.0, 50.0]
     assert in_use.tolist() == [0.0, 1.0, 1.0, 0.0]
+
+
+def test_lap_profile_file_and_a_bad_one(tmp_path: Path, track, capsys) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    s = np.asarray(track.s)
+    profile = pa.table({"s": s, "t": s / 45.0, "y": np.full(s.size, 2.0)})
+    pq.write_table(profile, tmp_path / "profiles.parquet")
+    out = tmp_path / "race.rrd"
+    assert main(["replay", str(run), "--save", str(out), "--lap",
+                 str(tmp_path / "profiles.parquet")]) == 0
+    verify(out)
+    pq.write_table(profile.drop(["y"]), tmp_path / "bad.parquet")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(out), "--lap",
+                             str(tmp_path / "bad.parquet")], "bad.parquet")
+
+
+def test_cars_drive_the_profiles_racing_line(track) -> None:
+    laps = laps_from_table(synthetic_tables(n_laps=2, pit_lap=99)[0]).of("B")
+    s = np.asarray(track.s)
+    left = profile_from_times(s, s / 50.0, np.full(s.size, 3.0))
+    motion = sample_car(track, left, laps, cool_down=False)
+    k = motion.t.size // 3
+    s_k = left.s_at((motion.t[k] - laps.t_start[0]) / laps.lap_time[0])
+    expected = np.array(track.xy_at(s_k, 3.0)).ravel()
+    assert np.linalg.norm(motion.xy[k] - expected) < 1e-6
+    centre = np.array(track.xy_at(s_k)).ravel()
+    assert np.linalg.norm(motion.xy[k] - centre) == pytest.approx(3.0, abs=0.05)

@@ -115,8 +115,8 @@ def test_served_replay_shows_the_cars_colours(tmp_path: Path) -> None:
     colours = [car_colour(0), car_colour(1)]
     racesim = str(Path(sys.executable).with_name("racesim"))
     web, grpc = _free_port(), _free_port()
-    with _serving([racesim, "replay", str(run_dir), "--serve", "--web-port", str(web),
-                   "--grpc-port", str(grpc)]) as url:
+    with _serving([racesim, "replay", str(run_dir), "--serve", "--lap", "estimate",
+                   "--web-port", str(web), "--grpc-port", str(grpc)]) as url:
         race = _shoot(url, colours, tmp_path / "race.png")
     web, grpc = _free_port(), _free_port()
     with _serving([sys.executable, "-c", _MAP_ONLY, str(web), str(grpc)]) as url:

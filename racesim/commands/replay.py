@@ -9,14 +9,23 @@ import time
 import urllib.parse
 from pathlib import Path
 
+import numpy as np
 import rerun as rr
 
-from lapmodel.errors import InputError
-from lapmodel.track import load_track
-from racesim.replay import APPLICATION_ID, build_recording, race_blueprint, save_race_recording
-from racesim.run_output import read_run
+from lapmodel.errors import InputError, SolveError
+from lapmodel.track import Track, load_track
+from racesim.lap_profile import LapProfile, estimated_profile, profile_from_parquet, solved_profile
+from racesim.replay import (
+    APPLICATION_ID,
+    DEFAULT_TRACK,
+    build_recording,
+    race_blueprint,
+    save_race_recording,
+)
+from racesim.run_output import RunOutput, read_run
 
 DEFAULT_RRD = "race.rrd"
+DEFAULT_VEHICLE = "inmotion"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,6 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="serve the web viewer on localhost and print its address")
     p.add_argument("--track", default=None,
                    help="circuit name (default: the one named in the log, else zandvoort)")
+    p.add_argument("--lap", default="solve", metavar="solve|estimate|PROFILES.parquet",
+                   help="how cars move within a lap: solve the flying lap at the race's median "
+                        "budget (default, about 10 s), estimate from the track's curvature (no "
+                        "solver), or the profiles.parquet of `racesim lap solve --out DIR`")
     p.add_argument("--rate", type=float, default=5.0, metavar="HZ",
                    help="car positions per second of race time (default 5)")
     p.add_argument("--web-port", type=int, default=9090, help="web viewer port for --serve")
@@ -45,12 +58,14 @@ def run_replay(args: argparse.Namespace) -> int:
     """Save, serve or show the replay of ``args.run_dir``; returns the exit status."""
     if args.rate <= 0:
         raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
+    save_to = _rrd_path(args.save) if args.save else None
     run = read_run(args.run_dir)
-    kwargs = {"rate_hz": args.rate}
-    if args.track or run.track_name:
-        kwargs["track"] = load_track(args.track or run.track_name)
-    if args.save:
-        out = save_race_recording(args.run_dir, _rrd_path(args.save), **kwargs)
+    track_name = args.track or run.track_name or DEFAULT_TRACK
+    track = load_track(track_name)
+    kwargs = {"rate_hz": args.rate, "track": track,
+              "profile": _lap_profile(args.lap, run, track_name, track)}
+    if save_to is not None:
+        out = save_race_recording(args.run_dir, save_to, **kwargs)
         print(f"racesim: wrote {out} (open it with `rerun {out}`)")
         return 0
     if args.serve:
@@ -84,6 +99,24 @@ def _serve(args: argparse.Namespace, kwargs: dict) -> int:
     except KeyboardInterrupt:
         print("racesim: stopped serving", file=sys.stderr)
     return 0
+
+
+def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> LapProfile:
+    """The in-lap motion the ``--lap`` option asks for."""
+    if choice == "estimate":
+        return estimated_profile(track)
+    if choice != "solve":
+        return profile_from_parquet(choice, track)
+    flying = run.laps.budget[~run.laps.pitted]
+    budget = float(np.clip(np.median(flying if flying.size else run.laps.budget), 0.005, 1.0))
+    try:
+        profile = solved_profile(track_name, run.vehicle_name or DEFAULT_VEHICLE, budget,
+                                 track.length)
+    except SolveError as exc:
+        raise SolveError(f"{exc}; replay with --lap estimate to skip the solve",
+                         status=exc.status, iterations=exc.iterations) from None
+    print(f"racesim: cars follow the flying lap solved at {100 * budget:.1f} % per lap")
+    return profile
 
 
 def _rrd_path(value: str) -> Path:
