@@ -238,3 +238,12 @@ def test_charger_bank_plugs_into_the_lowest_free_charger_first_come_first_served
         env.process(car(name, arrive, stay))
     env.run()
     assert served == [("a", 0, 0), ("b", 1, 1), ("c", 4, 1), ("d", 9, 1)]
+
+
+def test_a_car_following_zeta_takes_the_time_zeta_predicts():
+    # free air (30 s apart) and a charger each: nothing but ζ's own plan decides the time
+    setup = setup_for(scenario_dict(laps=45, chargers=2, gaps=[0.0, 30.0]))
+    log = Race(setup, [_zeta(), _zeta()]).run()
+    predicted = setup.reference(1.0, 45).time_remaining
+    assert log.cars[0]["pit_stops"] >= 1
+    assert log.cars[0]["race_time_s"] == pytest.approx(predicted, abs=0.5)
