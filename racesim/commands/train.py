@@ -1,0 +1,59 @@
+"""`racesim train FILE --out DIR`: train a PPO policy against the opponent pool (issue 6)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add `train` to the racesim command line."""
+    p = sub.add_parser("train", help="train a PPO race strategy against an opponent pool")
+    p.add_argument("file", help="training TOML file (e.g. scenarios/train.toml)")
+    p.add_argument("--out", required=True,
+                   help="run directory: policy, pool/, checkpoint/ (resumed if present), curves")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="override train.total_timesteps (the hard budget of learner decisions)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train with a progress bar; print where the policy and the curves are."""
+    import dataclasses
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from lapmodel.errors import InputError
+    from strategies.ppo.config import load_train_config
+
+    cfg = load_train_config(args.file)
+    if args.timesteps is not None:
+        if args.timesteps < 1:
+            raise InputError(f"--timesteps: must be >= 1, got {args.timesteps}")
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, total_timesteps=args.timesteps))
+    # the machine is shared: one BLAS thread (set before torch loads)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from strategies.ppo.train import train
+
+    console = Console(stderr=True)
+    start = time.monotonic()
+    with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=console, transient=args.json) as progress:
+        task = progress.add_task("learner decisions", total=cfg.run.total_timesteps)
+        result = train(cfg, Path(args.out), on_progress=lambda n: progress.update(task, completed=n))
+    summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),
+               "wall_time_s": round(time.monotonic() - start, 1), "files": [str(f) for f in result.files]}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        console = Console()
+        console.print(f"trained {result.timesteps} decisions ({result.stopped}) in "
+                      f"{summary['wall_time_s']} s; pool: {', '.join(result.pool)}")
+        console.print(f"outputs: {', '.join(summary['files'])}")
+    return 0

@@ -1,0 +1,224 @@
+"""A trained PPO policy as a race strategy: ``ppo:<path>``, run in numpy (no torch per lap).
+
+A policy is two files side by side: ``NAME.safetensors`` (the actor's arrays, named as in
+strategies.ppo.networks.export_actor) and ``NAME.json`` (schema, architecture, the
+observation/action scaling of strategies.ppo.spaces.Codec, and the hash of the physics it
+was trained on). Loading executes no code (safetensors and JSON only). The hash is
+checked against the race's frontier when the race starts: a policy trained on other
+physics is refused with an ArtifactError instead of racing silently wrong.
+
+``ppo:<path>`` acts deterministically (the mean action, as the paper evaluates);
+``ppo:<path>?sample`` samples from the policy's Gaussian with the strategy's own rng.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lapmodel.errors import ArtifactError
+from strategies.base import CarInfo, Decision, Observation, RaceInfo
+from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+
+SCHEMA = "racesim-ppo-policy/1"
+
+
+@dataclass(frozen=True)
+class NumpyActor:
+    """The actor network: trunk, one head per action, state-independent log std.
+
+    Attributes:
+        trunk: (weight, bias) per trunk layer, weight shaped (out, in).
+        heads: per action, ((w0, b0), (w1, b1)).
+        log_std: per action.
+    """
+
+    trunk: tuple[tuple[np.ndarray, np.ndarray], ...]
+    heads: tuple[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]], ...]
+    log_std: np.ndarray
+
+    def mean(self, x: np.ndarray) -> np.ndarray:
+        """Mean action of one observation vector (or a batch, rows)."""
+        h = np.asarray(x, dtype=np.float64)
+        for w, b in self.trunk:
+            h = np.tanh(h @ w.T + b)
+        return np.concatenate([np.tanh(h @ w0.T + b0) @ w1.T + b1 for (w0, b0), (w1, b1) in self.heads],
+                              axis=-1)
+
+
+@dataclass(frozen=True)
+class PolicyFile:
+    """A loaded policy: its actor, scaling and provenance."""
+
+    path: str
+    actor: NumpyActor
+    codec: Codec
+    physics_hash: str
+    meta: dict[str, Any]
+
+
+class PolicyStrategy:
+    """Races a trained policy.
+
+    Args:
+        policy: the loaded policy file.
+        sample: sample actions (with the rng the race gives) instead of the mean.
+    """
+
+    def __init__(self, policy: PolicyFile, sample: bool = False) -> None:
+        self.policy, self.sample = policy, bool(sample)
+        self.name = f"ppo:{Path(policy.path).stem}" + ("?sample" if sample else "")
+        self._std = np.exp(policy.actor.log_std.astype(np.float64))
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
+        """Refuse a race of other physics or other limits; keep the rng for sampling.
+
+        Raises:
+            ArtifactError: the physics hash or the race's laps, bounds or reserve differ.
+        """
+        p = self.policy
+        want = race.frontier.physics_hash
+        if p.physics_hash != want:
+            raise ArtifactError(f"{p.path}: physics_hash: the policy was trained on other physics "
+                                f"({p.physics_hash[:16]}…), this race's frontier has {want[:16]}…")
+        problem = p.codec.matches(race)
+        if problem:
+            raise ArtifactError(f"{p.path}: codec: trained for another race: {problem}")
+        self._rng = rng
+
+    def action(self, obs: Observation) -> np.ndarray:
+        """The action vector at this lap start (mean, or a sample)."""
+        mean = self.policy.actor.mean(self.policy.codec.observe(obs))
+        if self.sample:
+            mean = mean + self._std * self._rng.standard_normal(mean.shape)
+        return np.clip(mean, -1.0, 1.0)
+
+    def decide(self, obs: Observation) -> Decision:
+        """The policy's decision, through the same codec as in training."""
+        return self.policy.codec.decision(self.action(obs), obs)
+
+
+def load_policy_strategy(spec: str) -> PolicyStrategy:
+    """The strategy of ``ppo:<spec>``; ``<path>?sample`` samples actions.
+
+    Raises:
+        ArtifactError: the file is missing or is not a policy.
+    """
+    path, _, option = spec.partition("?")
+    if option not in ("", "sample"):
+        raise ArtifactError(f"ppo:{spec}: unknown option {option!r}; use ppo:<path> or ppo:<path>?sample")
+    return PolicyStrategy(load_policy(path), sample=option == "sample")
+
+
+def _pair(path: str | Path) -> tuple[Path, Path]:
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".safetensors", ".json") else p
+    return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+
+
+def load_policy(path: str | Path) -> PolicyFile:
+    """Read ``NAME.safetensors`` and ``NAME.json`` (either path, or NAME, may be given).
+
+    Raises:
+        ArtifactError: a file is missing, unreadable, of another schema, or its arrays do
+            not fit the architecture it declares.
+    """
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    weights, sidecar = _pair(path)
+    for f in (weights, sidecar):
+        if not f.is_file():
+            raise ArtifactError(f"{f}: not a policy: file missing (a policy is NAME.safetensors + NAME.json)")
+    try:
+        doc = json.loads(sidecar.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ArtifactError(f"{sidecar}: not a policy sidecar: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise ArtifactError(f"{sidecar}: schema: expected {SCHEMA!r}, got {got!r}")
+    try:
+        arrays = load_file(str(weights))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ArtifactError(f"{weights}: not a safetensors file: {exc}") from None
+    actor = actor_from_arrays(arrays, doc.get("architecture"), str(weights))
+    codec = Codec.from_dict(doc.get("codec") or {}, str(sidecar))
+    physics = doc.get("physics_hash")
+    if not isinstance(physics, str) or not physics:
+        raise ArtifactError(f"{sidecar}: physics_hash: missing, got {physics!r}")
+    return PolicyFile(str(weights), actor, codec, physics, dict(doc.get("meta") or {}))
+
+
+def actor_from_arrays(arrays: dict[str, np.ndarray], arch: Any, source: str) -> NumpyActor:
+    """Check the arrays against the declared architecture and assemble the actor."""
+    if not isinstance(arch, dict):
+        raise ArtifactError(f"{source}: architecture: missing in the sidecar")
+    try:
+        widths = [int(w) for w in arch["trunk"]]
+        hidden, n_act, obs_dim = int(arch["head_hidden"]), int(arch["n_actions"]), int(arch["obs_dim"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ArtifactError(f"{source}: architecture: unusable ({type(exc).__name__}: {exc})") from None
+    if (obs_dim, n_act, arch.get("activation")) != (OBS_DIM, ACT_DIM, "tanh"):
+        raise ArtifactError(f"{source}: architecture: expected obs_dim {OBS_DIM}, {ACT_DIM} actions, tanh; "
+                            f"got {obs_dim}, {n_act}, {arch.get('activation')!r}")
+
+    def take(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        a = arrays.get(name)
+        if a is None or tuple(a.shape) != shape or not np.all(np.isfinite(a)):
+            got = None if a is None else tuple(a.shape)
+            raise ArtifactError(f"{source}: {name}: expected finite array of shape {shape}, got {got}")
+        return a.astype(np.float64)
+
+    trunk, d = [], obs_dim
+    for i, w in enumerate(widths):
+        trunk.append((take(f"trunk.{i}.weight", (w, d)), take(f"trunk.{i}.bias", (w,))))
+        d = w
+    heads = tuple(((take(f"head.{j}.0.weight", (hidden, d)), take(f"head.{j}.0.bias", (hidden,))),
+                   (take(f"head.{j}.1.weight", (1, hidden)), take(f"head.{j}.1.bias", (1,))))
+                  for j in range(n_act))
+    return NumpyActor(tuple(trunk), heads, take("log_std", (n_act,)))
+
+
+def save_policy(path: str | Path, arrays: dict[str, np.ndarray], architecture: dict[str, Any],
+                codec: Codec, physics_hash: str, meta: dict[str, Any] | None = None) -> tuple[Path, Path]:
+    """Write ``NAME.safetensors`` and ``NAME.json`` atomically (temporary file, then rename)."""
+    from safetensors.numpy import save_file
+
+    weights, sidecar = _pair(path)
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{weights.name}.", suffix=".tmp", dir=weights.parent)
+    os.close(fd)
+    try:
+        save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp)
+        os.replace(tmp, weights)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    doc = {"schema": SCHEMA, "architecture": architecture, "codec": codec.to_dict(),
+           "physics_hash": physics_hash, "meta": _jsonable(meta or {})}
+    fd, tmp = tempfile.mkstemp(prefix=f".{sidecar.name}.", suffix=".tmp", dir=sidecar.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, sidecar)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return weights, sidecar
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    return x

@@ -1,0 +1,42 @@
+"""Helpers of the PPO tests: policy files with known outputs, a random-action strategy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from strategies.ppo.policy import save_policy
+from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+
+ARCH = {"trunk": [8], "head_hidden": 4, "activation": "tanh", "n_actions": ACT_DIM, "obs_dim": OBS_DIM}
+
+
+def constant_policy(path: Path, action, codec: Codec, physics_hash: str, log_std: float = -1.0) -> Path:
+    """A policy file whose mean action is ``action`` everywhere (zero output weights, bias = action)."""
+    rng = np.random.default_rng(0)
+    arrays = {"trunk.0.weight": rng.normal(size=(8, OBS_DIM)).astype(np.float32),
+              "trunk.0.bias": np.zeros(8, np.float32),
+              "log_std": np.full(ACT_DIM, log_std, np.float32)}
+    for j in range(ACT_DIM):
+        arrays[f"head.{j}.0.weight"] = rng.normal(size=(4, 8)).astype(np.float32)
+        arrays[f"head.{j}.0.bias"] = np.zeros(4, np.float32)
+        arrays[f"head.{j}.1.weight"] = np.zeros((1, 4), np.float32)
+        arrays[f"head.{j}.1.bias"] = np.array([action[j]], np.float32)
+    weights, _ = save_policy(path, arrays, ARCH, codec, physics_hash, {"test": True})
+    return weights
+
+
+class RandomActions:
+    """Uniform random actions through the env's codec: the baseline a trained policy must beat."""
+
+    name = "random-actions"
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+
+    def reset(self, car, race, rng) -> None:
+        self.rng = rng
+
+    def decide(self, obs):
+        return self.codec.decision(self.rng.uniform(-1.0, 1.0, ACT_DIM), obs)
