@@ -28,19 +28,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import simpy
 
-from lapmodel.errors import InputError
-from lapmodel.frontier import Frontier
-from lapmodel.transition import LapModel
 from racesim.charging import ChargeCurve, ChargerBank
 from racesim.log import RaceLog
-from racesim.observe import FrontierInverse, ReferenceFn, TimingBoard, zeta_reference
-from racesim.scenario import Scenario
-from strategies.base import CarInfo, Decision, RaceInfo, Strategy, make_strategy
+from racesim.observe import TimingBoard
+from racesim.race_setup import RaceSetup, make_strategies, prepare
+from strategies.base import CarInfo, Decision, Strategy
+
+__all__ = ["ENERGY_TOL", "MIN_FOLLOW_GAP_S", "Race", "RaceSetup", "make_strategies", "prepare", "run_race"]
+# RaceSetup, prepare and make_strategies live in racesim.race_setup and are re-exported here.
 
 ENERGY_TOL = 1e-9
 """Round-off allowed when a plan ends exactly at the reserve (sums of 45 fractions)."""
@@ -50,29 +49,6 @@ MIN_FOLLOW_GAP_S = 1e-3
 nor a pass into none; the pair stays at least this far apart (a transponder's 1 ms)."""
 
 
-@dataclass(frozen=True)
-class RaceSetup:
-    """Everything a race needs that does not change between seeds: built once per scenario.
-
-    Attributes:
-        scenario: the validated scenario.
-        info: what strategies are told about the race.
-        lap_model: the model of one lap.
-        frontier: the free-air frontier (pit loss, energy inference).
-        curves: each car's charge curve (its battery capacity, the bank's charger).
-        capacities_kwh: each car's battery capacity.
-        reference: ζ's reference, (soc, laps remaining) -> ZetaRef.
-        inverse: the frontier read backwards, for the pit wall's energy estimates.
-    """
-
-    scenario: Scenario
-    info: RaceInfo
-    lap_model: LapModel
-    frontier: Frontier
-    curves: tuple[ChargeCurve, ...]
-    capacities_kwh: tuple[float, ...]
-    reference: ReferenceFn
-    inverse: FrontierInverse
 
 
 class _Car:
@@ -370,62 +346,6 @@ def _invalid(d: object) -> str | None:
     if d.energy is not None and not 0.0 < d.energy <= 1.0:
         return f"energy must lie in (0, 1], got {d.energy!r}"
     return None
-
-# ---------------------------------------------------------------------- building races
-def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kwh: float | None = None,
-            reference: ReferenceFn | None = None) -> RaceSetup:
-    """Load the physics of a scenario once: frontier, lap model, batteries, chargers, ζ.
-
-    Args:
-        scenario: the validated scenario.
-        frontier: use this frontier instead of loading the track's (tests, what-ifs).
-        capacity_kwh: use this battery capacity for every car instead of the vehicle's.
-        reference: ζ's reference function instead of strategies.zeta's table.
-
-    Raises:
-        InputError: an unavailable lap model, an unknown vehicle, or mixed vehicles.
-    """
-    from lapmodel.transition import FreeAirLapModel
-
-    race, c = scenario.race, scenario.constants
-    for i, car in enumerate(scenario.cars):
-        if car.vehicle not in (None, race.vehicle):
-            raise InputError(f"{scenario.source}: cars[{i}].vehicle: a race of different cars is not "
-                             f"supported yet (one frontier per race), got {car.vehicle!r}")
-    if race.lap_model != "free":
-        raise InputError(f"{scenario.source}: race.lap_model: {race.lap_model!r} is not available yet "
-                         f"(it comes with the surrogate issue); use \"free\"")
-    if frontier is None:
-        from lapmodel.frontier import load_frontier
-
-        frontier = load_frontier(track=race.track, vehicle=race.vehicle)
-    if capacity_kwh is None:
-        from lapmodel.vehicle import load_vehicle
-
-        capacity_kwh = load_vehicle(race.vehicle).battery_capacity_kwh
-    ch = scenario.chargers
-    curve = ChargeCurve(capacity_kwh=capacity_kwh, p_max_kw=ch.power_kw, taper_soc=ch.taper_soc,
-                        p_min_frac=ch.p_min_frac, efficiency=ch.efficiency, overhead_s=ch.overhead_s)
-    lap_model = FreeAirLapModel(frontier)
-    info = RaceInfo(laps=race.laps, n_cars=len(scenario.cars), energy_bounds=(c.energy_min, c.energy_max),
-                    battery_reserve=c.battery_reserve, pit_loss_s=frontier.pit_loss_s,
-                    interaction_horizon_s=c.interaction_horizon_s, frontier=frontier,
-                    charge_curve=curve, lap_model=lap_model)
-    if reference is None:
-        reference = zeta_reference(info)
-    n = len(scenario.cars)
-    return RaceSetup(scenario, info, lap_model, frontier, (curve,) * n, (capacity_kwh,) * n, reference,
-                     FrontierInverse(frontier))
-
-
-def make_strategies(scenario: Scenario) -> list[Strategy]:
-    """Fresh strategies for the cars, by their registered names (or a state's plans)."""
-    if scenario.state is not None:
-        from racesim.fixed_plans import state_strategies
-
-        return state_strategies(scenario)
-    return [make_strategy(car.strategy) for car in scenario.cars]
-
 
 def run_race(setup: RaceSetup, seed: int | None = None,
              strategies: Sequence[Strategy] | None = None) -> RaceLog:
