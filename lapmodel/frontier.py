@@ -117,8 +117,10 @@ def compute_frontier(track: Track, vehicle: VehicleParams, ds: float | None = No
                      config: OCPConfig | None = None) -> Frontier:
     """Solve the free-air lap at each budget: one build, a warm-started sweep.
 
-    The flat-out lap comes from an unconstrained solve (budget 1.0); budgets at or above
-    its energy are dropped and the flat-out point closes the table. ``pit_loss_s`` is the
+    Budgets are solved in increasing order, each warm-started from the previous one, until
+    a budget no longer binds; the flat-out lap then comes from an unconstrained solve
+    (budget 1.0). Budgets at or above its energy are dropped and the flat-out point closes
+    the table. ``pit_loss_s`` is the
     pit road's drive time (``track.pit.drive_time_s()``) minus the flat-out lap's time on
     the track from ``pit.s_entry`` to ``pit.s_exit``. When ``s_exit < s_entry`` the span
     wraps through s = 0 (the lap starts between pit entry and exit): it is then the time
@@ -142,15 +144,19 @@ def compute_frontier(track: Track, vehicle: VehicleParams, ds: float | None = No
         if not 0.0 < float(b) <= 1.0:
             raise InputError(f"compute_frontier: budgets: each must be in (0, 1], got {b!r}")
     ocp = LapOCP(track, vehicle, config)
-    flat = ocp.solve(1.0)
-    below = sorted({float(b) for b in budgets if float(b) < flat.energy_used - 1e-6}, reverse=True)
-    energies, times, iters = [flat.energy_used], [flat.lap_time_s], [flat.iterations]
-    warm = flat
-    for b in below:  # descending, each warm-started from the previous, larger budget
+    # Ascending: each solution is feasible for the next, larger budget, so the warm start
+    # converges in about 20-35 iterations (descending it sometimes took 200).
+    binding, warm = [], None
+    for b in sorted({float(b) for b in budgets}):
         warm = ocp.solve(b, warm=warm)
-        energies.append(b)
-        times.append(warm.lap_time_s)
-        iters.append(warm.iterations)
+        if warm.energy_used < b - 1e-6:
+            break  # the budget no longer binds: the flat-out lap is reached
+        binding.append(warm)
+    flat = ocp.solve(1.0, warm=warm)
+    kept = [sol for sol in binding if sol.energy_budget < flat.energy_used - 1e-6]
+    energies = [sol.energy_budget for sol in kept] + [flat.energy_used]
+    times = [sol.lap_time_s for sol in kept] + [flat.lap_time_s]
+    iters = [sol.iterations for sol in kept] + [flat.iterations]
     order = np.argsort(energies)
     pit_loss = track.pit.drive_time_s() - flat.time_between(track.pit.s_entry, track.pit.s_exit)
     return Frontier(

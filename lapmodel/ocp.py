@@ -65,7 +65,8 @@ class OCPConfig:
             braking on the rear axle cost the same time); with it the flat-out energy is the
             least energy that reaches the minimum time (to about a millisecond).
         tol: IPOPT tolerance on the scaled problem.
-        max_iter: IPOPT iteration limit.
+        max_iter: IPOPT iteration limit (of the monotone retry).
+        adaptive_max_iter: iteration limit of the first, adaptive-barrier attempt.
         print_level: IPOPT verbosity (0 silent).
     """
 
@@ -78,6 +79,7 @@ class OCPConfig:
     energy_weight: float = 1e-3
     tol: float = 1e-8
     max_iter: int = 1000
+    adaptive_max_iter: int = 150
     print_level: int = 0
 
 
@@ -276,9 +278,9 @@ class LapOCP:
         t_start = time.perf_counter()
         self.nlp = build_car_nlp(track, vehicle, config)
         problem = {"x": self.nlp.w, "p": self.nlp.p, "f": self.nlp.objective, "g": self.nlp.g}
-        self._cold = ca.nlpsol("lap", "ipopt", problem, _ipopt_options(config, warm=False))
         self._problem = problem
-        self._warm: ca.Function | None = None
+        self._solver = ca.nlpsol("lap", "ipopt", problem, _ipopt_options(config, adaptive=True))
+        self._fallback: ca.Function | None = None
         self.build_time_s = time.perf_counter() - t_start
 
     def solve(self, budget: float, warm: LapSolution | None = None) -> LapSolution:
@@ -286,7 +288,7 @@ class LapOCP:
 
         Args:
             budget: energy budget, fraction of battery capacity, in (0, 1].
-            warm: a solution of this problem to start from (primal and multipliers).
+            warm: a solution of this problem to start from (its primal solution).
 
         Raises:
             InputError: the budget is outside (0, 1].
@@ -296,30 +298,38 @@ class LapOCP:
             raise InputError(f"energy budget: must be in (0, 1] (fraction of battery capacity), got {budget!r}")
         nlp = self.nlp
         p = nlp.p_value(float(budget))
-        args = {"p": p, "lbx": nlp.lbw, "ubx": nlp.ubw, "lbg": nlp.lbg, "ubg": nlp.ubg}
-        if warm is not None and warm.lam_g is not None:
-            if self._warm is None:
-                self._warm = ca.nlpsol("lap_warm", "ipopt", self._problem, _ipopt_options(nlp.config, warm=True))
-            solver = self._warm
-            args.update(x0=warm.w, lam_x0=warm.lam_w, lam_g0=warm.lam_g)
-        else:
-            solver = self._cold
-            args["x0"] = nlp.w0 if warm is None else warm.w
+        # A warm start is the previous primal solution: with IPOPT's adaptive barrier it
+        # takes about half the iterations of a cold start (measured: 21 vs 40 at ds = 5 m),
+        # and it needs no second solver (warm_start_init_point would: 2.5 s to create).
+        x0 = nlp.w0 if warm is None else warm.w
         t_start = time.perf_counter()
-        res = solver(**args)
-        elapsed = time.perf_counter() - t_start
-        stats = solver.stats()
-        ipopt_status = str(stats.get("return_status", "unknown"))
-        iterations = int(stats.get("iter_count", -1))
+        res, ipopt_status, iterations = self._run(self._solver, x0, p)
         if ipopt_status != "Solve_Succeeded":
-            raise SolveError(f"lap OCP on {nlp.track.name} at budget {budget:g} did not converge",
-                             status=ipopt_status, iterations=iterations)
+            # The adaptive barrier occasionally stalls (mu driven to its floor, seen on
+            # warm starts); IPOPT's monotone rule from the cold guess has not failed here.
+            if self._fallback is None:
+                self._fallback = ca.nlpsol("lap_monotone", "ipopt", self._problem,
+                                           _ipopt_options(nlp.config, adaptive=False))
+            first_status, first_iterations = ipopt_status, iterations
+            res, ipopt_status, iterations = self._run(self._fallback, nlp.w0, p)
+            if ipopt_status != "Solve_Succeeded":
+                raise SolveError(f"lap OCP on {nlp.track.name} at budget {budget:g} did not converge "
+                                 f"({first_status} after {first_iterations} adaptive iterations, then the "
+                                 f"monotone retry)", status=ipopt_status, iterations=iterations)
+            iterations += first_iterations
+        elapsed = time.perf_counter() - t_start
         return solution_from_vector(nlp, np.asarray(res["x"]).ravel(), p, ipopt_status=ipopt_status,
                                     iterations=iterations, solve_time_s=elapsed,
                                     lam_w=np.asarray(res["lam_x"]), lam_g=np.asarray(res["lam_g"]))
 
+    def _run(self, solver: ca.Function, x0: np.ndarray, p: np.ndarray) -> tuple[dict, str, int]:
+        nlp = self.nlp
+        res = solver(x0=x0, p=p, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
+        stats = solver.stats()
+        return res, str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
 
-def _ipopt_options(cfg: OCPConfig, warm: bool) -> dict:
+
+def _ipopt_options(cfg: OCPConfig, adaptive: bool) -> dict:
     opts = {
         "ipopt.linear_solver": "mumps",
         "ipopt.tol": cfg.tol,
@@ -328,8 +338,9 @@ def _ipopt_options(cfg: OCPConfig, warm: bool) -> dict:
         "ipopt.sb": "yes",
         "print_time": False,
     }
-    if warm:  # start close to the previous optimum instead of pushing into the interior
-        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
-                     "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
-                     "ipopt.warm_start_slack_bound_push": 1e-9})
+    if adaptive:
+        # Measured on Zandvoort: 20-45 iterations (cold and warm) against the monotone
+        # rule's 36-75, same optimum within 1e-6 s; it never needed more than about 60,
+        # so a stalled run is cut at adaptive_max_iter and retried with the monotone rule.
+        opts.update({"ipopt.mu_strategy": "adaptive", "ipopt.max_iter": min(cfg.adaptive_max_iter, cfg.max_iter)})
     return opts

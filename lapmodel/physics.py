@@ -15,7 +15,7 @@ from typing import Any
 from lapmodel.track import Track
 from lapmodel.vehicle import VehicleParams
 
-LAP_CODE_VERSION = "lap-ocp-1"
+LAP_CODE_VERSION = "lap-ocp-2"
 """Version of the lap model's equations and transcription; bump it whenever a change to
 lapmodel/vehicle.py or lapmodel/ocp.py changes a solved lap, so old caches are rebuilt."""
 
