@@ -100,6 +100,11 @@ class NashOptions:
         max_rounds: best-response rounds before ``ibr`` gives up.
         tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
         damping: step toward each best response (1 = plain Gauss-Seidel).
+        proximal: weight rho of ``0.5 rho |x_i - x_i_previous|^2`` added to each
+            best response of ``ibr`` (0 = none); it keeps rounds on one branch of
+            equilibria and vanishes at the fixed point. Checks never use it.
+        multistart: every ``ibr`` best response also starts cold from x0; the better
+            of the two answers is kept.
         taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
         ipopt_tol: IPOPT ``tol`` of every solve.
         max_iter: IPOPT iteration limit of one solve.
@@ -112,6 +117,8 @@ class NashOptions:
     max_rounds: int = 30
     tol: float = 1e-4
     damping: float = 1.0
+    proximal: float = 0.0
+    multistart: bool = False
     taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
     ipopt_tol: float = 1e-8
     max_iter: int = 3000
@@ -205,20 +212,27 @@ class NashSolver:
 
         A warm start from the previous answer can sit inside the rival's new collision
         region where IPOPT reports local infeasibility; a cold start re-enters from the
-        interior. Iterations of every attempt are counted.
+        interior. With ``multistart`` the cold start from x0 is always tried as well and
+        the better answer kept: a local solver started from the last answer stays in its
+        topology (behind the rival, say) when passing would be better. Iterations of every
+        attempt are counted.
         """
         responder, player = self.responders[i], self.game.players[i]
         attempts = [(current, current.lam_g is not None)]
         if current.lam_g is not None:
             attempts.append((current, False))
         attempts.append((PlayerPoint(player.x0, None, None, float("nan")), False))
-        used = 0
-        for start, warm in attempts:
-            br = responder.solve(rival_x, start, warm=warm)
+        used, best = 0, None
+        for k, (start, warm) in enumerate(attempts):
+            if best is not None and not (self.options.multistart and k == len(attempts) - 1):
+                continue
+            br = responder.solve(rival_x, start, warm=warm, rho=self.options.proximal)
             used += br.iterations
-            if br.success:
-                break
-        return BestResponse(br.point, br.success, br.status, used)
+            if br.success and (best is None or br.point.f < best.point.f):
+                best = br
+        if best is None:
+            return BestResponse(br.point, False, br.status, used)
+        return BestResponse(best.point, True, best.status, used)
 
     def solve_ibr(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Iterated best response (Gauss-Seidel, optionally damped) from ``init`` or x0."""

@@ -56,6 +56,8 @@ class GameParams:
     tol_energy: float = 2e-5
     max_rounds: int = 30
     damping: float = 1.0
+    proximal: float = 0.0
+    multistart: bool = True
     nash_tol_s: float = 0.01
     perturbation: float = 0.02
 
@@ -71,6 +73,7 @@ class GameParams:
     def nash_options(self, **overrides: Any) -> NashOptions:
         """Solver options for this game: ``tol`` 1 in units of :func:`change_scale`."""
         base = {"tol": 1.0, "max_rounds": self.max_rounds, "damping": self.damping,
+                "proximal": self.proximal, "multistart": self.multistart,
                 "nash_tol": self.nash_tol_s, "perturbation": self.perturbation}
         base.update(overrides)
         return NashOptions(**base)

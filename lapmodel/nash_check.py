@@ -78,7 +78,12 @@ class BestResponder:
         self.rival = game.rival(i)
         self.p_value = np.asarray(game.p_value, float).ravel()
         pl = self.player
-        self._nlp = {"x": pl.x, "p": ca.vertcat(self.rival.x, game.p), "f": pl.f, "g": pl.g}
+        # A proximal term 0.5 rho |x - anchor|^2 (rho and anchor are parameters, 0 in every
+        # check) lets iterated best response take small steps; it vanishes at a fixed point.
+        anchor, rho = ca.SX.sym("anchor", pl.x.numel()), ca.SX.sym("rho")
+        f_prox = pl.f + 0.5 * rho * ca.sumsqr(pl.x - anchor)
+        self._nlp = {"x": pl.x, "p": ca.vertcat(self.rival.x, game.p, anchor, rho),
+                     "f": f_prox, "g": pl.g}
         self._options = options
         self._solvers: dict[bool, ca.Function] = {}
         args = [pl.x, self.rival.x, game.p]
@@ -100,19 +105,25 @@ class BestResponder:
                                             self._nlp, {"ipopt": ipopt, "print_time": False})
         return self._solvers[warm]
 
-    def solve(self, rival_x: np.ndarray, start: PlayerPoint, warm: bool) -> BestResponse:
-        """Best response to ``rival_x`` from ``start`` (with its multipliers if ``warm``)."""
+    def solve(self, rival_x: np.ndarray, start: PlayerPoint, warm: bool,
+              rho: float = 0.0) -> BestResponse:
+        """Best response to ``rival_x`` from ``start`` (with its multipliers if ``warm``).
+
+        With ``rho > 0`` the objective gains ``0.5 rho |x - start.x|^2`` (proximal step);
+        the returned ``f`` is always the player's own objective without it.
+        """
         pl = self.player
         x0 = np.clip(start.x, pl.lbx, pl.ubx)
-        args = {"x0": x0, "p": np.concatenate([rival_x, self.p_value]),
+        args = {"x0": x0, "p": np.concatenate([rival_x, self.p_value, x0, [rho]]),
                 "lbx": pl.lbx, "ubx": pl.ubx, "lbg": pl.lbg, "ubg": pl.ubg}
         if warm and start.lam_g is not None:
             args.update({"lam_g0": start.lam_g, "lam_x0": start.lam_x})
         solver = self._solver(warm and start.lam_g is not None)
         sol = solver(**args)
         stats = solver.stats()
-        point = PlayerPoint(np.asarray(sol["x"]).ravel(), np.asarray(sol["lam_g"]).ravel(),
-                            np.asarray(sol["lam_x"]).ravel(), float(sol["f"]))
+        x = np.asarray(sol["x"]).ravel()
+        point = PlayerPoint(x, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel(),
+                            self.objective(x, rival_x))
         return BestResponse(point, bool(stats["success"]), str(stats["return_status"]),
                             int(stats["iter_count"]))
 

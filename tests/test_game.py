@@ -61,9 +61,10 @@ def test_cournot_with_capacity(method: str) -> None:
     assert sol.points[0].lam_g[0] == pytest.approx(1.5, abs=1e-3)
 
 
-@pytest.mark.parametrize("method", ["ibr", "kkt"])
+@pytest.mark.parametrize("method", ["ibr", "kkt", "proximal"])
 def test_cournot_free(method: str) -> None:
-    sol = NashSolver(cournot(10.0)).solve(method)
+    opts = NashOptions(proximal=1.0, tol=1e-7, max_rounds=200) if method == "proximal" else None
+    sol = NashSolver(cournot(10.0), opts).solve("ibr" if method == "proximal" else method)
     assert (sol.x[0][0], sol.x[1][0]) == pytest.approx((3.0, 3.0), abs=1e-4)
 
 

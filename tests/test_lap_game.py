@@ -120,3 +120,30 @@ def test_cli_bad_input_exit_2(capsys) -> None:
     err = capsys.readouterr().err
     assert err.count("\n") == 3 and "Traceback" not in err
     _ = json  # the JSON keys are checked by the slow CLI test
+
+
+def _check_solution(sol, track) -> None:
+    """Properties every solved two-car lap must have."""
+    a, b = sol.cars
+    # gap identity: gap_end = gap_start + T_B - T_A (t_A(0) = 0, t_B(0) = gap)
+    assert sol.gap_end_s == pytest.approx(sol.gap_start_s + b.lap_time_s - a.lap_time_s, abs=1e-6)
+    assert a.t[0] == pytest.approx(0.0, abs=1e-9) and b.t[0] == pytest.approx(sol.gap_start_s, abs=1e-9)
+    # eq. 3 holds along both solved trajectories (IPOPT's constraint tolerance)
+    assert min(float(np.min(m)) for m in sol.ellipse_margin) > -1e-5
+    # periodic flying laps: speed, line and heading close up
+    for car in sol.cars:
+        assert car.v[-1] == pytest.approx(car.v[0]) and car.y[-1] == pytest.approx(car.y[0])
+    assert sol.status == "solved"
+    assert sol.summary()["nash_gap_s"] <= 0.01
+
+
+@pytest.mark.slow
+def test_far_apart_coarse_game_matches_single_car() -> None:
+    """3 s apart nobody feels anybody: each lap equals its single-car optimum."""
+    track = load_track("zandvoort", 50.0)
+    sol = solve_game(track, load_vehicle("inmotion"), -3.0, 0.05, 0.05, method="ibr")
+    _check_solution(sol, track)
+    for car, free in zip(sol.cars, sol.free_air, strict=True):
+        assert car.lap_time_s == pytest.approx(free.lap_time_s, abs=0.05)
+    assert not sol.overtake
+    assert sol.gap_end_s == pytest.approx(-3.0, abs=0.05)
