@@ -199,6 +199,8 @@ class NashSolve:
     vehicle: str = "inmotion"
     ds: float = 20.0
     method: str = "ibr"
+    nash_overrides: tuple[tuple[str, float], ...] = ()
+    """Solver options that differ from game.toml's (``NashOptions`` fields), e.g. proximal."""
 
     def __call__(self, task: Task) -> dict[str, Any]:
         import dataclasses
@@ -211,8 +213,9 @@ class NashSolve:
             built = dataclasses.replace(built, params=params)
         t0 = time.perf_counter()
         try:
+            options = built.params.nash_options(**dict(self.nash_overrides))
             sol = solve_game(track, vehicle, task.gap_s, task.leader_energy, task.follower_energy,
-                             method=self.method, built=built)
+                             method=self.method, built=built, options=options)
         except RacesimError as exc:
             status = getattr(exc, "status", type(exc).__name__)
             return failed_row(task, f"error: {status}", str(exc)[:300], getattr(exc, "iterations", -1),

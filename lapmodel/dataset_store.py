@@ -124,6 +124,12 @@ def _done(out: Path, meta: dict[str, Any]) -> tuple[list[pa.Table], set[tuple[in
     return tables, keys
 
 
+def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any]) -> list[Task]:
+    """The tasks of a build that ``out`` (and its parts) does not hold yet."""
+    _, done = _done(Path(out), meta)
+    return [t for t in tasks if (t.sample_id, t.repeat) not in done]
+
+
 def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn: MapFn, *,
                   meta: dict[str, Any], chunk_size: int = 8,
                   on_row: Callable[[dict[str, Any]], None] | None = None) -> BuildReport:

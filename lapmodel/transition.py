@@ -121,3 +121,96 @@ class FreeAirLapModel:
         t_hi, t_lo = self._times[j - 1], self._times[j]   # t_hi > target >= t_lo
         w = (t_hi - target) / (t_hi - t_lo)
         return self._energies[j - 1] + w * self._step, False
+
+
+# --------------------------------------------------------------------------- issue 5
+# The surrogate and the exact Nash lap model. Both add the interaction (a residual against
+# two free-air laps) to the race's own free-air frontier, so the three models agree far
+# apart and differ only in how they treat two cars close together.
+
+class SurrogateLapModel:
+    """The neural surrogate of the Nash lap (:mod:`lapmodel.surrogate`) on a frontier.
+
+    ``lap`` adds the surrogate's residuals to the free-air laps of ``frontier``. Inputs
+    outside the trained domain are clamped into it for the residual (the free-air part
+    stays exact) and flagged; a gap beyond the domain's largest (past the interaction
+    horizon) is a free-air lap, not flagged. ``follower_energy_for`` inverts the model with
+    one batched call over ``candidates`` budgets, after forcing the gap change to fall with
+    the follower's budget (a cumulative minimum: more energy never loses time).
+
+    Args:
+        frontier: the race's free-air frontier.
+        surrogate: the trained network (``lapmodel.surrogate.load_surrogate()``).
+        candidates: budgets tried per inversion.
+    """
+
+    def __init__(self, frontier: Frontier, surrogate, candidates: int = 97) -> None:
+        self.free = FreeAirLapModel(frontier)
+        self.surrogate = surrogate
+        self._lo = [float(v) for v in surrogate.x_lo]
+        self._hi = [float(v) for v in surrogate.x_hi]
+        self._dt_lo, self._dt_hi = surrogate.dt_free_s
+        self._e_grid = np.asarray(self.free._energies)
+        self._t_grid = np.asarray(self.free._times)
+        self._cand = np.linspace(self._lo[2], self._hi[2], candidates)
+        self._cand_t = np.interp(self._cand, self._e_grid, self._t_grid)
+
+    def free_lap(self, energy: float) -> tuple[float, float]:
+        """(lap time s, energy used) of a free-air lap with budget ``energy``."""
+        return self.free.free_lap(energy)
+
+    def _follower_in_domain(self, t_lead: float, e_follow: np.ndarray | float):
+        """The follower budget moved inside the design's band of free-air time differences."""
+        t_f = np.interp(e_follow, self._e_grid, self._t_grid)
+        t_in = np.clip(t_f, t_lead + self._dt_lo, t_lead + self._dt_hi)
+        # lap times fall with energy: interpolate on the negated (ascending) times
+        return np.interp(-t_in, -self._t_grid, self._e_grid), t_in != t_f
+
+    def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:
+        """The pair's lap: free-air laps plus the surrogate's interaction residuals."""
+        lo, hi, free = self._lo, self._hi, self.free
+        if gap > hi[0]:
+            return free.lap(gap, leader_energy, follower_energy)
+        g = lo[0] if gap < lo[0] else gap
+        e_l = lo[1] if leader_energy < lo[1] else (hi[1] if leader_energy > hi[1] else leader_energy)
+        e_f = lo[2] if follower_energy < lo[2] else (hi[2] if follower_energy > hi[2] else follower_energy)
+        clamped = g != gap or e_l != leader_energy or e_f != follower_energy
+        dt = free._lap_time(e_f) - free._lap_time(e_l)
+        if not self._dt_lo <= dt <= self._dt_hi:  # outside the design's band: move onto its edge
+            edge = self._dt_lo if dt < self._dt_lo else self._dt_hi
+            e_f = free.follower_energy_for(0.0, e_l, edge)[0]
+            clamped = True
+        r = self.surrogate.residual_one(g, e_l, e_f)
+        r0, r1, r2, r3 = r.tolist()
+        t_l, u_l = free.free_lap(leader_energy)
+        t_f, u_f = free.free_lap(follower_energy)
+        t_l += r0
+        t_f += r1
+        # a lap never uses more than its budget (the game's energy constraint)
+        u_l = min(max(u_l + r2, 0.0), leader_energy)
+        u_f = min(max(u_f + r3, 0.0), follower_energy)
+        return LapOutcome((t_l, t_f), (u_l, u_f), gap + t_f - t_l, clamped)
+
+    def gap_changes(self, gap: float, leader_energy: float) -> tuple[np.ndarray, np.ndarray]:
+        """(candidate budgets, raw predicted gap change per budget): one batched call."""
+        g = min(max(gap, self._lo[0]), self._hi[0])
+        e_l = min(max(leader_energy, self._lo[1]), self._hi[1])
+        t_lead = self.free._lap_time(max(leader_energy, self.free._e_min))
+        e_in, _ = self._follower_in_domain(self.free._lap_time(e_l), self._cand)
+        x = np.column_stack([np.full(e_in.size, g), np.full(e_in.size, e_l), e_in])
+        r = self.surrogate.residuals(x)
+        t_l = t_lead + r[:, 0]
+        return self._cand, self._cand_t + r[:, 1] - t_l
+
+    def follower_energy_for(self, gap: float, leader_energy: float, gap_change: float) -> tuple[float, bool]:
+        """The follower budget whose predicted gap change is ``gap_change`` (clamped to reach)."""
+        if gap > self._hi[0]:
+            return self.free.follower_energy_for(gap, leader_energy, gap_change)
+        cand, change = self.gap_changes(gap, leader_energy)
+        change = np.minimum.accumulate(change)  # enforce: more energy, never a larger gap
+        if gap_change >= change[0]:
+            return float(cand[0]), gap_change > change[0]
+        if gap_change <= change[-1]:
+            return float(cand[-1]), gap_change < change[-1]
+        # change falls along cand; interpolate on its negation (ascending, ties kept in order)
+        return float(np.interp(-gap_change, -change, cand)), False

@@ -1,0 +1,200 @@
+"""`racesim lapmodel build-dataset | train-surrogate | validate`: the lap-to-lap transition.
+
+``build-dataset`` samples boundary conditions and solves each as a Nash game (resumable: run
+it again to continue); ``train-surrogate`` fits the MLP to a dataset; ``validate`` prints
+the surrogate's held-out figures (``--json`` for the keys the issue checks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from lapmodel.errors import InputError
+
+SHIPPED_DATASET = "zandvoort_inmotion_nash.parquet"
+"""The shipped dataset in ``lapmodel/data/datasets/``."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``lapmodel`` group to the racesim command line."""
+    p = sub.add_parser("lapmodel", help="the lap-to-lap transition: Nash dataset, surrogate")
+    lsub = p.add_subparsers(dest="lapmodel_command", metavar="SUBCOMMAND", required=True)
+
+    b = lsub.add_parser("build-dataset", help="solve sampled two-car laps as Nash games (resumable)")
+    b.add_argument("--samples", type=int, required=True, help="training-design samples")
+    b.add_argument("--test-samples", type=int, default=None,
+                   help="samples of the independent test design (default: a third of --samples)")
+    b.add_argument("--repeats", type=int, default=None,
+                   help="training samples solved again from other warm starts (default: 1 in 20)")
+    b.add_argument("--workers", type=int, default=1, help="parallel solves")
+    b.add_argument("--ray", action="store_true", help="run the solves on Ray (a local instance)")
+    b.add_argument("--ray-address", default=None, help="join a running Ray cluster at ADDR")
+    b.add_argument("--seed", type=int, default=0, help="seed of the sampling designs")
+    b.add_argument("--ds", type=float, default=20.0, help="grid step of the game, m (default 20)")
+    b.add_argument("--track", default="zandvoort")
+    b.add_argument("--vehicle", default="inmotion")
+    b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
+    b.add_argument("--proximal", type=float, default=None,
+                   help="proximal weight of the best responses (default: game.toml's)")
+    b.add_argument("--out", required=True, help="dataset Parquet file")
+    b.set_defaults(func=cmd_build)
+
+    t = lsub.add_parser("train-surrogate", help="fit the surrogate MLP to a dataset")
+    t.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
+    t.add_argument("--out", required=True, help="weights stem: writes STEM.safetensors and STEM.json")
+    t.add_argument("--epochs", type=int, default=4000)
+    t.add_argument("--hidden", default="32,32", help="hidden layer widths, comma-separated")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--json", action="store_true", help="print the training report as JSON")
+    t.set_defaults(func=cmd_train)
+
+    v = lsub.add_parser("validate", help="held-out figures of a surrogate against its dataset")
+    v.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
+    v.add_argument("--weights", default=None, help="weights stem or file (default: the shipped surrogate)")
+    v.add_argument("--json", action="store_true", help="print one JSON object")
+    v.add_argument("--plots", default=None, help="directory for predicted-vs-exact PNGs")
+    v.set_defaults(func=cmd_validate)
+
+
+def _count(value: int, flag: str, minimum: int = 0) -> int:
+    if value < minimum:
+        raise InputError(f"{flag}: must be an integer >= {minimum}, got {value}")
+    return value
+
+
+def shipped_dataset_path() -> Path:
+    """Where the shipped dataset lives (``lapmodel/data/datasets/``)."""
+    from importlib import resources
+
+    return Path(str(resources.files("lapmodel"))) / "data" / "datasets" / SHIPPED_DATASET
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    """Build (or continue) a dataset with a progress bar; print what was done."""
+    from rich import progress as rp
+
+    from lapmodel.dataset import Design, NashSolve, dataset_physics_hash, make_tasks
+    from lapmodel.dataset_store import build_dataset, pending
+    from lapmodel.frontier import load_frontier
+    from lapmodel.track import load_track
+    from lapmodel.vehicle import load_vehicle
+    from racesim.parallel import make_executor
+
+    n = _count(args.samples, "--samples", 1)
+    n_test = _count(args.test_samples if args.test_samples is not None else max(1, n // 3), "--test-samples")
+    n_rep = _count(args.repeats if args.repeats is not None else max(1, n // 20), "--repeats")
+    _count(args.seed, "--seed")
+    _count(args.chunk_size, "--chunk-size", 1)
+    if not (math.isfinite(args.ds) and args.ds > 0):
+        raise InputError(f"--ds: must be a positive number of metres, got {args.ds}")
+    track = load_track(args.track, args.ds)
+    vehicle = load_vehicle(args.vehicle)
+    design = Design()
+    # the design's free-air band comes from the frontier on the game's own grid
+    frontier = load_frontier(track, vehicle, args.ds)
+    tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
+    overrides = () if args.proximal is None else (("proximal", float(args.proximal)),)
+    solve = NashSolve(args.track, args.vehicle, float(args.ds), "ibr", overrides)
+    meta = {"physics_hash": dataset_physics_hash(args.track, args.vehicle, args.ds),
+            "build": {"design": _design_dict(design), "seed": args.seed, "ds": float(args.ds),
+                      "track": track.name.lower(), "vehicle": vehicle.name, "method": "ibr",
+                      "nash_overrides": dict(overrides)}}
+    columns = (rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn(),
+               rp.TextColumn("{task.fields[fails]} failed"), rp.TimeElapsedColumn(), rp.TimeRemainingColumn())
+    todo = pending(args.out, tasks, meta)
+    with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
+            rp.Progress(*columns) as progress:
+        # the ETA counts only this run's solves: done rows start the bar, not its clock
+        bar = progress.add_task("Nash solves", total=len(todo), fails=0)
+        fails = [0]
+
+        def on_row(row: dict) -> None:
+            fails[0] += row["status"] != "solved"
+            progress.update(bar, advance=1, fails=fails[0])
+
+        report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
+                               on_row=on_row)
+    print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
+                      "already_done": report.already_done, "failed": report.failed}))
+    return 0
+
+
+def _design_dict(design) -> dict:
+    from dataclasses import asdict
+
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(design).items()}
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train on a dataset and write the weights and sidecar."""
+    from lapmodel.dataset_store import read_rows
+    from lapmodel.surrogate import surrogate_to_files
+    from lapmodel.surrogate_train import TrainConfig, train_surrogate
+
+    try:
+        hidden = tuple(int(h) for h in args.hidden.split(","))
+    except ValueError:
+        raise InputError(f"--hidden: must be comma-separated integers, got {args.hidden!r}") from None
+    if not hidden or min(hidden) < 1:
+        raise InputError(f"--hidden: widths must be >= 1, got {args.hidden!r}")
+    _count(args.epochs, "--epochs", 1)
+    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    table, meta = read_rows(path)
+    build = meta.get("build", {})
+    domain = {k: tuple(v) for k, v in build.get("design", {}).items() if isinstance(v, list)}
+    if set(domain) < {"gap_s", "leader_energy", "follower_energy", "dt_free_s"}:
+        raise InputError(f"{path}: build.design: missing the domain, got {sorted(domain)}")
+    provenance = {"track": build.get("track"), "vehicle": build.get("vehicle"), "ds": build.get("ds"),
+                  "dataset_physics_hash": meta.get("physics_hash"), "dataset": path.name}
+    config = TrainConfig(hidden=hidden, epochs=args.epochs, seed=args.seed)
+    surrogate, report = train_surrogate(table, domain, config, provenance)
+    files = surrogate_to_files(surrogate, args.out)
+    report = {**report, "files": [str(f) for f in files]}
+    print(json.dumps(report, indent=None if args.json else 1))
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Held-out figures of the surrogate on its dataset's test design."""
+    from lapmodel.dataset_store import read_rows
+    from lapmodel.surrogate import load_surrogate
+    from lapmodel.surrogate_check import validation_report
+
+    surrogate = load_surrogate(args.weights)
+    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    table, meta = read_rows(path)
+    if meta.get("physics_hash") != surrogate.meta.get("dataset_physics_hash"):
+        raise InputError(f"{path}: physics_hash: the surrogate was trained on another dataset "
+                         f"({str(surrogate.meta.get('dataset_physics_hash'))[:12]} vs {str(meta.get('physics_hash'))[:12]})")
+    report = validation_report(surrogate, table)
+    report["monotone_violations"] = _monotone(surrogate)
+    if args.plots:
+        from lapmodel.surrogate_plots import write_validation_plots
+
+        report["plots"] = [str(p) for p in write_validation_plots(surrogate, table, Path(args.plots))]
+    if args.json:
+        print(json.dumps(report, indent=1))
+    else:
+        for k, v in report.items():
+            print(f"{k:28s} {v}")
+    return 0
+
+
+def _monotone(surrogate) -> int:
+    """Raw violations on a dense (gap, leader budget) grid, each with the full budget sweep."""
+    import numpy as np
+
+    from lapmodel.frontier import load_frontier
+    from lapmodel.surrogate_check import monotone_violations
+    from lapmodel.transition import SurrogateLapModel
+
+    meta = surrogate.meta
+    model = SurrogateLapModel(load_frontier(meta.get("track") or "zandvoort", meta.get("vehicle") or "inmotion"),
+                              surrogate, candidates=401)
+
+    gaps = np.linspace(surrogate.x_lo[0], surrogate.x_hi[0], 25)
+    leads = np.linspace(surrogate.x_lo[1], surrogate.x_hi[1], 25)
+    return monotone_violations(model.gap_changes, gaps, leads)

@@ -1,0 +1,181 @@
+"""The surrogate: training, numpy inference, artifact checks, the lap model and its inversion.
+
+Trained here on the closed-form stand-in of tests/lap_standin.py (a few seconds), so these
+tests check the machinery; the shipped surrogate's figures come from
+``racesim lapmodel validate`` (docs/surrogate.md).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+from lap_standin import StandinSolve, standin_frontier, standin_lap_time
+
+from lapmodel.dataset import Design, make_tasks
+from lapmodel.dataset_store import build_dataset, read_rows
+from lapmodel.errors import ArtifactError
+from lapmodel.surrogate import load_surrogate, surrogate_to_files
+from lapmodel.surrogate_check import monotone_violations, validation_report
+from lapmodel.surrogate_train import TrainConfig, train_surrogate
+from lapmodel.transition import FreeAirLapModel, LapModel, SurrogateLapModel
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("surrogate")
+    out = root / "d.parquet"
+    tasks = make_tasks(Design(), standin_lap_time, 160, 100, 6, 0)
+    build_dataset(out, tasks, StandinSolve(fail_every=37), map, meta={"physics_hash": "p" * 64, "build": {}})
+    table, _ = read_rows(out)
+    s, report = train_surrogate(table, asdict(Design()), TrainConfig(epochs=1500, hidden=(24, 24)),
+                                {"vehicle": "inmotion", "dataset_physics_hash": "p" * 64})
+    return s, report, table, root
+
+
+def test_training_splits_by_id_and_learns(trained):
+    s, report, table, _ = trained
+    solved_train = sum(1 for st, sp, r in zip(table["status"].to_pylist(), table["split"].to_pylist(),
+                                              table["repeat"].to_pylist(), strict=True)
+                       if st == "solved" and sp == "train" and r == 0)
+    assert report["n_train"] + report["n_val"] == solved_train
+    assert report["n_val"] > 0
+    v = validation_report(s, table)
+    assert v["n_test"] >= 95 and v["n_failed"] > 0
+    # the stand-in's interaction is ~0.4 s at the closest gaps: the surrogate must do far
+    # better than the free-air answer (which ignores it)
+    assert v["heldout_rmse_gap_s"] < 0.2 * v["free_air_rmse_gap_s"]
+    assert v["heldout_mae_lap_time_s"] < 0.02
+    assert v["overtake_accuracy"] >= 0.95
+    assert v["repeat_solve_noise_s"] == pytest.approx(0.001, rel=1e-6)
+
+
+def test_numpy_forward_matches_batch_and_round_trips(trained, tmp_path):
+    s, _, _, _ = trained
+    x = np.array([[0.3, 0.05, 0.06], [1.2, 0.08, 0.07], [2.0, 0.03, 0.035]])
+    batch = s.residuals(x)
+    for row, want in zip(x, batch, strict=True):
+        np.testing.assert_allclose(s.residual_one(*row), want, rtol=1e-12, atol=1e-12)
+    files = surrogate_to_files(s, tmp_path / "w")
+    again = load_surrogate(tmp_path / "w")
+    np.testing.assert_array_equal(again.residuals(x), batch)
+    assert again.meta["vehicle"] == "inmotion"
+    assert [f.suffix for f in files] == [".safetensors", ".json"]
+
+
+def test_torch_and_numpy_agree(trained):
+    torch = pytest.importorskip("torch")
+    s, _, _, _ = trained
+    layers = []
+    for i, (w, b) in enumerate(s.weights):
+        lin = torch.nn.Linear(w.shape[1], w.shape[0], dtype=torch.float64)
+        lin.weight.data, lin.bias.data = torch.tensor(w), torch.tensor(b)
+        layers += [lin] + ([torch.nn.Tanh()] if i < len(s.weights) - 1 else [])
+    x = np.array([[0.4, 0.06, 0.065]])
+    xs = (x - 0.5 * (s.x_hi + s.x_lo)) / (0.5 * (s.x_hi - s.x_lo))
+    y = torch.nn.Sequential(*layers)(torch.tensor(xs)).detach().numpy() * s.y_std + s.y_mean
+    np.testing.assert_allclose(s.residuals(x), y, rtol=1e-10, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def model(trained):
+    return SurrogateLapModel(standin_frontier(), trained[0])
+
+
+def test_far_apart_is_free_air_exactly(model):
+    free = FreeAirLapModel(standin_frontier())
+    assert isinstance(model, LapModel)
+    out = model.lap(3.0, 0.06, 0.07)
+    assert out == free.lap(3.0, 0.06, 0.07) and not out.clamped
+    assert model.follower_energy_for(3.0, 0.06, -0.5) == free.follower_energy_for(3.0, 0.06, -0.5)
+
+
+def test_close_lap_gets_the_slipstream(model):
+    out = model.lap(0.3, 0.06, 0.06)
+    free = FreeAirLapModel(standin_frontier()).lap(0.3, 0.06, 0.06)
+    # stand-in: follower gains 0.4 exp(-0.3/0.6) = 0.243 s, leader loses 0.05 exp(-1) = 0.018 s
+    assert out.gap_after - free.gap_after == pytest.approx(-0.261, abs=0.02)
+    assert not out.clamped
+    assert out.energy_used[0] <= 0.06 and out.energy_used[1] <= 0.06
+
+
+def test_outside_domain_clamps_and_flags(model):
+    assert model.lap(0.05, 0.06, 0.06).clamped           # closer than the design's gaps
+    assert model.lap(0.5, 0.10, 0.10).clamped            # leader above 9 %
+    assert model.lap(0.5, 0.03, 0.11).clamped            # 38 s faster: beyond the dt band
+    out = model.lap(0.5, 0.03, 0.11)
+    free = FreeAirLapModel(standin_frontier()).lap(0.5, 0.03, 0.11)
+    assert abs(out.gap_after - free.gap_after) < 1.0    # the free-air part stays exact
+
+
+def test_inversion_hits_its_target_and_is_monotone(model):
+    for gap, lead, change in ((0.4, 0.06, -0.3), (1.0, 0.05, 0.5), (0.2, 0.08, -0.1)):
+        e, clamped = model.follower_energy_for(gap, lead, change)
+        assert not clamped
+        out = model.lap(gap, lead, e)
+        assert out.gap_after - gap == pytest.approx(change, abs=0.01)
+    e, clamped = model.follower_energy_for(0.4, 0.06, -30.0)
+    assert clamped and e == pytest.approx(model.surrogate.x_hi[2])
+    gaps, leads = np.linspace(0.15, 2.5, 6), np.linspace(0.03, 0.09, 6)
+    assert monotone_violations(model.gap_changes, gaps, leads) == 0
+
+
+def test_monotone_enforcement_on_a_bumpy_model(model):
+    class Bumpy:
+        """A model whose raw gap change rises once with the follower's energy."""
+
+        def __init__(self, inner):
+            self.inner = inner
+
+        def __call__(self, gap, lead):
+            cand, change = self.inner(gap, lead)
+            change = change.copy()
+            change[40:45] += 2.0
+            return cand, change
+
+    bumpy = Bumpy(model.gap_changes)
+    assert monotone_violations(bumpy, np.array([0.5]), np.array([0.06])) == 1
+    real = model.gap_changes
+    model.gap_changes = bumpy
+    try:
+        e1, _ = model.follower_energy_for(0.5, 0.06, -0.2)
+        e2, _ = model.follower_energy_for(0.5, 0.06, -0.4)
+        assert e2 >= e1
+    finally:
+        model.gap_changes = real
+
+
+def test_bad_artifacts_are_artifact_errors(trained, tmp_path):
+    s, _, _, _ = trained
+    surrogate_to_files(s, tmp_path / "w")
+    with pytest.raises(ArtifactError, match="sidecar"):
+        load_surrogate(tmp_path / "missing")
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(ArtifactError, match="not JSON"):
+        load_surrogate(tmp_path / "bad")
+    doc = json.loads((tmp_path / "w.json").read_text())
+    (tmp_path / "w.json").write_text(json.dumps({**doc, "schema": "other/1"}))
+    with pytest.raises(ArtifactError, match="schema"):
+        load_surrogate(tmp_path / "w")
+    (tmp_path / "w.json").write_text(json.dumps({**doc, "x_lo": [0.1, 0.2]}))
+    with pytest.raises(ArtifactError, match="x_lo"):
+        load_surrogate(tmp_path / "w")
+    (tmp_path / "w.json").write_text(json.dumps(doc))
+    (tmp_path / "w.safetensors").write_bytes(b"garbage")
+    with pytest.raises(ArtifactError, match="weights"):
+        load_surrogate(tmp_path / "w")
+
+
+def test_weights_for_another_input_size_are_refused(trained, tmp_path):
+    from safetensors.numpy import save_file
+
+    s, _, _, _ = trained
+    surrogate_to_files(s, tmp_path / "w")
+    tensors = {f"layer{i}.weight": w for i, (w, _) in enumerate(s.weights)}
+    tensors.update({f"layer{i}.bias": b for i, (_, b) in enumerate(s.weights)})
+    tensors["layer0.weight"] = np.zeros((s.weights[0][0].shape[0], 5))
+    save_file(tensors, str(tmp_path / "w.safetensors"))
+    with pytest.raises(ArtifactError, match="inputs"):
+        load_surrogate(tmp_path / "w")
