@@ -49,6 +49,12 @@ DEFAULT_NOISE = NoiseSpec(lap_time_sigma_s=0.15)
 estimate of scenarios/tournament.toml. Without noise every rollout would be the same race."""
 
 
+SAME_ENERGY = 1e-3
+"""Budgets (and gap targets, in s) closer than this are one candidate: 0.1 % of the battery."""
+SAME_CHARGE = 5e-3
+"""Charges closer than this are one candidate (half a percent: a few seconds at the charger)."""
+
+
 @dataclass(frozen=True)
 class RolloutJob:
     """One worker's share: the prepared race, the car, every candidate, some seeds (picklable)."""
@@ -205,10 +211,10 @@ def _assemble(obs, setup: RaceSetup, zeta: LapChoice, view: PolicyView,
 
 def _same(a: LapChoice, b: LapChoice) -> bool:
     def close(x: float | None, y: float | None) -> bool:
-        return (x is None and y is None) or (x is not None and y is not None and abs(x - y) < 1e-6)
+        return (x is None and y is None) or (x is not None and y is not None and abs(x - y) < SAME_ENERGY)
 
     return (a.pit == b.pit and close(a.energy, b.energy) and close(a.gap_target, b.gap_target)
-            and (not a.pit or abs(a.charge - b.charge) < 1e-6))
+            and (not a.pit or abs(a.charge - b.charge) < SAME_CHARGE))
 
 
 def _run(setup: RaceSetup, ego: int, choices: list[LapChoice], seeds: list[int],
