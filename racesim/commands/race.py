@@ -37,6 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the race, write its logs, print the summary."""
+    from rich.console import Console
+
     from racesim.log import ensure_dir, write_text
     from racesim.race import prepare, run_race
     from racesim.scenario import load_scenario
@@ -47,7 +49,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise InputError(f"--seed: must be >= 0, got {args.seed}")
         scenario = scenario.with_seed(args.seed)
     out = ensure_dir(args.out)
-    log = run_race(prepare(scenario))
+    # The race itself takes milliseconds; loading (or, the first time, computing) the
+    # frontier and ζ's table can take seconds, so show what is going on unless --json.
+    console = Console(stderr=True, quiet=args.json)
+    with console.status("loading the frontier and ζ's table ..."):
+        setup = prepare(scenario)
+    with console.status("racing ..."):
+        log = run_race(setup)
     files = log.write(out)
     files.append(write_text(Path(args.scenario).read_text(encoding="utf-8"), out / "scenario.toml"))
     for hook in POST_RUN_WRITERS:
@@ -100,32 +108,46 @@ def cmd_tournament(args: argparse.Namespace) -> int:
 
 
 def _print_run(summary: dict[str, Any], capacity_kwh: float) -> None:
+    from rich import box
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{summary['scenario']} — winner: {summary['winner'] or 'none'}")
-    for col in ("pos", "car", "strategy", "status", "race time", "stops", "charged", "final SoC", "laps"):
-        table.add_column(col, justify="left" if col in ("car", "strategy", "status") else "right")
+    table = Table(title=f"{summary['scenario']} — winner: {summary['winner'] or 'none'}",
+                  box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, collapse_padding=True)
+    for col in ("pos", "car", "strategy", "race time", "stops", "charged", "final SoC", "laps"):
+        table.add_column(col, justify="left" if col in ("car", "strategy") else "right", no_wrap=True)
+    notes = []
     for c in summary["cars"]:
         t = c["race_time_s"]
-        status = c["status"] if c["status"] == "finished" else f"retired: {c['reason']}"
-        table.add_row(str(c["position"]), c["name"], c["strategy"], status,
-                      "—" if t is None else f"{int(t // 60)}:{t % 60:06.3f}",
-                      str(c["pit_stops"]),
-                      f"{100 * c['energy_charged']:.1f} % ({c['energy_charged_kwh']:.2f} kWh)",
-                      f"{100 * c['final_soc']:.1f} % ({c['final_energy_kwh']:.2f} kWh)",
+        if c["status"] != "finished":
+            notes.append(f"{c['name']} retired: {c['reason']}")
+        table.add_row(str(c["position"]), c["name"], c["strategy"],
+                      "retired" if t is None else _clock(t), str(c["pit_stops"]),
+                      f"{100 * c['energy_charged']:.0f} % {c['energy_charged_kwh']:.1f} kWh",
+                      f"{100 * c['final_soc']:.0f} % {c['final_energy_kwh']:.1f} kWh",
                       str(c["laps"]))
     console = Console()
     console.print(table)
+    for note in notes:
+        console.print(note)
     console.print(f"logs: {', '.join(summary['files'])}")
 
 
+def _clock(seconds: float) -> str:
+    """h:mm:ss.s"""
+    h, rest = divmod(seconds, 3600.0)
+    m, sec = divmod(rest, 60.0)
+    return f"{int(h)}:{int(m):02d}:{sec:04.1f}"
+
+
 def _print_matrix(result: dict[str, Any]) -> None:
+    from rich import box
     from rich.console import Console
     from rich.table import Table
 
     names = result["strategies"]
-    table = Table(title=f"win rate, row beats column ({result['races_per_pair']} races per pair, Wilson 95 %)")
+    table = Table(title=f"win rate, row beats column ({result['races_per_pair']} races per pair, Wilson 95 %)",
+                  box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, collapse_padding=True)
     table.add_column("")
     for n in names:
         table.add_column(n, justify="center")
