@@ -247,3 +247,40 @@ def test_a_car_following_zeta_takes_the_time_zeta_predicts():
     predicted = setup.reference(1.0, 45).time_remaining
     assert log.cars[0]["pit_stops"] >= 1
     assert log.cars[0]["race_time_s"] == pytest.approx(predicted, abs=0.5)
+
+
+class _Slipstream:
+    """A toy interacting lap model: the pair's leader gains 0.2 s, its follower 0.5 s."""
+
+    def __init__(self, free: FreeAirLapModel) -> None:
+        self.free = free
+
+    def free_lap(self, energy):
+        return self.free.free_lap(energy)
+
+    def lap(self, gap, leader_energy, follower_energy):
+        from lapmodel.transition import LapOutcome
+
+        (t_l, u_l), (t_f, u_f) = self.free_lap(leader_energy), self.free_lap(follower_energy)
+        t_l, t_f = t_l - 0.2, t_f - 0.5
+        return LapOutcome((t_l, t_f), (u_l, u_f), gap + t_f - t_l, False)
+
+    def follower_energy_for(self, gap, leader_energy, gap_change):
+        return self.free.follower_energy_for(gap, leader_energy, gap_change)
+
+
+def test_an_interacting_lap_model_moves_the_trains_head_and_resolves_front_to_back():
+    import dataclasses
+
+    setup = setup_for(scenario_dict(n_cars=3, laps=1, gaps=[0.0, 1.0, 1.0]), fixed_reference(pit_threshold=0.0))
+    setup = dataclasses.replace(setup, lap_model=_Slipstream(setup.lap_model))
+    log = Race(setup, [Constant(0.06), Constant(0.06), Constant(0.06)]).run()
+    rows = {r["car"]: r for r in _laps(log)}
+    free = setup.lap_model.free_lap(0.06)[0]
+    assert not rows["C0"]["interacting"] and rows["C1"]["leader"] == "C0" and rows["C2"]["leader"] == "C1"
+    # the head's crossing was moved by its pair (an interrupt), once: not again by C2
+    assert rows["C0"]["lap_time_s"] == pytest.approx(free - 0.2)
+    # each follower's crossing follows from its leader's: gap_after = 1.0 - 0.3 = 0.7
+    assert rows["C1"]["end_s"] == pytest.approx(rows["C0"]["end_s"] + 0.7)
+    assert rows["C2"]["end_s"] == pytest.approx(rows["C1"]["end_s"] + 0.7)
+    assert rows["C2"]["gap_ahead_s"] == pytest.approx(0.7)
