@@ -1,22 +1,20 @@
-"""Rerun recordings of a race (from a run's output directory) and of a single-lap game.
+"""Rerun recording of a race, from a run's output directory (``racesim replay DIR``).
 
-Entity layout, the same for both (``rerun rrd print FILE`` lists it):
+Entity layout (``rerun rrd print FILE`` lists it):
 
-* ``world/track/{centreline,left_edge,right_edge,pit_lane,measurement_points}``: the static map;
+* ``world/track/{centreline,left_edge,right_edge,pit_lane,measurement_points,corners}``: the
+  static map;
 * ``world/cars/<car>``: a moving point in the car's colour on the ``race_time`` timeline;
-* ``metrics/...``: time series (state of charge, gap to the car ahead, energy per lap, chargers
-  in use; for a lap game speed, power and gap over distance);
+* ``metrics/{soc,gap_ahead,energy_budget}/<car>`` and ``metrics/chargers_in_use``: time series
+  (per-lap ones also on the ``lap`` timeline);
 * ``events/<car>``: pit stops, charging, overtakes and retirements as text on the timeline.
 
-The map uses Rerun's 2D convention (y grows downwards), so y is negated once, in
-:func:`_screen`, to keep north up.
+The single-lap game's recording is :func:`racesim.lap_replay.record_lap_game` (re-exported here).
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,16 +25,25 @@ from lapmodel.track import Track, load_track
 from racesim.car_colours import car_colour
 from racesim.car_motion import CarTrack, sample_car
 from racesim.lap_profile import LapProfile, estimated_profile
+from racesim.lap_replay import LapGameCar, lap_game_cars, record_lap_game
+from racesim.rerun_scene import (
+    APPLICATION_ID,
+    MAP_GREY,
+    RACE_TIME,
+    log_car_marker,
+    log_track_map,
+    save_atomically,
+    screen,
+    whole_range_series,
+)
 from racesim.run_output import Laps, RaceEvent, RunOutput, read_run
 
-APPLICATION_ID = "racesim"
-RACE_TIME = "race_time"
+__all__ = ["APPLICATION_ID", "LapGameCar", "build_recording", "charger_occupancy",
+           "lap_game_cars", "log_track_map", "race_blueprint", "record_lap_game",
+           "save_race_recording"]
+
 LAP_SEQUENCE = "lap"
-DISTANCE = "distance_m"
 DEFAULT_TRACK = "zandvoort"
-_MAP_GREY = (150, 150, 150)
-_PIT_GREY = (110, 110, 110)
-_MARKER_POINTS = 9.0  # car marker radius in screen points, visible at any zoom
 _RETIRED_SHOWN_S = 5.0  # a retired car stays visible this long after it stopped
 
 # The race log's event kinds, grouped by what the replay does with them.
@@ -76,16 +83,16 @@ def build_recording(run_dir: str | Path, recording: rr.RecordingStream | None = 
 def save_race_recording(run_dir: str | Path, out_rrd: str | Path, **kwargs: object) -> Path:
     """Write a race's recording to ``out_rrd`` (atomically); kwargs go to :func:`build_recording`."""
     read_run(run_dir)  # fail on bad input before any file is created
-    return _save_atomically(out_rrd, lambda rec: build_recording(run_dir, rec, **kwargs))
+    return save_atomically(out_rrd, lambda rec: build_recording(run_dir, rec, **kwargs))
 
 
 def race_blueprint() -> rrb.Blueprint:
     """The default layout: the circuit on the left, time series and events on the right."""
     series = [
-        _whole_race_series("metrics/soc", "State of charge (%)"),
-        _whole_race_series("metrics/gap_ahead", "Gap to the car ahead (s)"),
-        _whole_race_series("metrics/energy_budget", "Energy per lap (%)"),
-        _whole_race_series("metrics/chargers_in_use", "Chargers in use"),
+        whole_range_series("metrics/soc", "State of charge (%)"),
+        whole_range_series("metrics/gap_ahead", "Gap to the car ahead (s)"),
+        whole_range_series("metrics/energy_budget", "Energy per lap (%)"),
+        whole_range_series("metrics/chargers_in_use", "Chargers in use"),
     ]
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -96,39 +103,6 @@ def race_blueprint() -> rrb.Blueprint:
         rrb.TimePanel(timeline=RACE_TIME, state="collapsed"),
         collapse_panels=True,
     )
-
-
-def _whole_race_series(origin: str, name: str) -> rrb.TimeSeriesView:
-    """A time-series view showing the whole race, not only a window around the time cursor."""
-    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
-                          end=rrb.TimeRangeBoundary.infinite())
-    return rrb.TimeSeriesView(origin=origin, name=name, axis_x=rrb.TimeAxis(view_range=whole))
-
-
-def log_track_map(rec: rr.RecordingStream, track: Track) -> None:
-    """Log the circuit as static geometry under ``world/track``."""
-    left, right = track.edges()
-    centre = np.column_stack([track.x, track.y])
-    rec.log("world/track/centreline", rr.LineStrips2D([_screen(centre)], colors=[_MAP_GREY],
-                                                        radii=rr.Radius.ui_points(0.5)), static=True)
-    for name, edge in (("left_edge", left), ("right_edge", right)):
-        rec.log(f"world/track/{name}", rr.LineStrips2D([_screen(edge)], colors=[_MAP_GREY],
-                                                         radii=rr.Radius.ui_points(1.5)), static=True)
-    rec.log("world/track/pit_lane", rr.LineStrips2D([_screen(np.asarray(track.pit.xy))],
-                                                     colors=[_PIT_GREY],
-                                                     radii=rr.Radius.ui_points(1.5)), static=True)
-    mp = np.asarray(track.measurement_points, dtype=float)
-    mx, my = track.xy_at(mp)
-    rec.log("world/track/measurement_points",
-            rr.Points2D(_screen(np.column_stack([mx, my])), colors=[_MAP_GREY],
-                        radii=rr.Radius.ui_points(3.0),
-                        labels=[f"s={v:.0f} m" for v in mp], show_labels=False), static=True)
-    if track.corners:
-        names = list(track.corners)
-        cx, cy = track.xy_at(np.array([track.corners[k] for k in names], dtype=float))
-        rec.log("world/track/corners", rr.Points2D(_screen(np.column_stack([cx, cy])),
-                                                    radii=rr.Radius.ui_points(0.1), labels=names,
-                                                    colors=[_MAP_GREY]), static=True)
 
 
 def _log_race(rec: rr.RecordingStream, run: RunOutput, track: Track, profile: LapProfile,
@@ -153,11 +127,10 @@ def _log_race(rec: rr.RecordingStream, run: RunOutput, track: Track, profile: La
 def _log_car_motion(rec: rr.RecordingStream, car: str, colour: tuple[int, int, int],
                     motion: CarTrack, retired_at: float | None = None) -> None:
     path = f"world/cars/{car}"
-    rec.log(path, rr.Points2D.from_fields(colors=[colour], radii=rr.Radius.ui_points(_MARKER_POINTS),
-                                          labels=[car], show_labels=True), static=True)
+    log_car_marker(rec, path, car, colour)
     if motion.t.size:
         rec.send_columns(path, indexes=[rr.TimeColumn(RACE_TIME, duration=motion.t)],
-                         columns=rr.Points2D.columns(positions=_screen(motion.xy)))
+                         columns=rr.Points2D.columns(positions=screen(motion.xy)))
     if retired_at is not None:
         # A retired car stays where it stopped for a few seconds, then leaves the map.
         last = float(motion.t[-1]) if motion.t.size else retired_at
@@ -204,7 +177,7 @@ def _send_series(rec: rr.RecordingStream, path: str, name: str, colour: tuple[in
 
 def _log_charger_occupancy(rec: rr.RecordingStream, events: Sequence[RaceEvent]) -> None:
     t, in_use = charger_occupancy(events)
-    _send_series(rec, "metrics/chargers_in_use", "chargers in use", _MAP_GREY, t, in_use,
+    _send_series(rec, "metrics/chargers_in_use", "chargers in use", MAP_GREY, t, in_use,
                  step=True)
 
 
@@ -228,7 +201,7 @@ def _log_events(rec: rr.RecordingStream, events: Sequence[RaceEvent],
             f"events/{car}", indexes=[rr.TimeColumn(RACE_TIME, duration=[e.time for e in mine])],
             columns=rr.TextLog.columns(text=[describe_event(e) for e in mine],
                                        level=[_LEVELS.get(e.kind, "INFO") for e in mine],
-                                       color=[colours.get(car, _MAP_GREY) for _ in mine]))
+                                       color=[colours.get(car, MAP_GREY) for _ in mine]))
 
 
 def describe_event(event: RaceEvent) -> str:
@@ -262,116 +235,3 @@ def _pit_boxes(events: Sequence[RaceEvent], cars: Sequence[str]) -> dict[str, in
         if e.kind in _CHARGE_START and e.charger is not None and e.car in boxes:
             boxes[e.car] = e.charger
     return boxes
-
-
-def _screen(xy: np.ndarray) -> np.ndarray:
-    xy = np.asarray(xy, dtype=float)
-    return np.column_stack([xy[:, 0], -xy[:, 1]])
-
-
-def _save_atomically(out_rrd: str | Path,
-                     log: Callable[[rr.RecordingStream], object]) -> Path:
-    """Log into a new recording saved to a temporary file, then rename it to ``out_rrd``."""
-    out = Path(out_rrd)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    rec = rr.RecordingStream(APPLICATION_ID)
-    try:
-        rec.save(tmp)
-        log(rec)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return out
-
-
-@dataclass(frozen=True, eq=False)
-class LapGameCar:
-    """One car's solved lap in a single-lap game, all arrays over the same increasing s (m)."""
-
-    name: str
-    s: np.ndarray
-    t: np.ndarray
-    """Time since the lap start (s)."""
-    lateral: np.ndarray
-    """Offset from the centreline (m, > 0 left)."""
-    v: np.ndarray
-    """Speed (m/s)."""
-    power_kw: np.ndarray
-    """Electric motor power (kW, < 0 regenerating)."""
-
-
-def record_lap_game(track: Track, cars: Sequence[LapGameCar], out_rrd: str | Path | None = None,
-                    recording: rr.RecordingStream | None = None,
-                    rate_hz: float = 20.0) -> rr.RecordingStream | Path:
-    """Record a single-lap game: both racing lines, moving cars, speed, power and gap over s.
-
-    The gap is ``t_second - t_first`` at each s of the first car's grid (``t_B - t_A`` when
-    the cars are given as A, B).
-
-    Args:
-        track: the circuit.
-        cars: the players' solved laps (two for the paper's game).
-        out_rrd: write the recording here (atomically) and return the path; else log into
-            ``recording`` (or a new in-memory one) and return it.
-        recording: a stream whose sink is already set (serve, spawn), when out_rrd is None.
-        rate_hz: car positions per second of lap time.
-    """
-    if len(cars) == 0:
-        raise ValueError("record_lap_game: no cars given")
-
-    def log(rec: rr.RecordingStream) -> rr.RecordingStream:
-        log_track_map(rec, track)
-        for i, car in enumerate(cars):
-            _log_lap_game_car(rec, track, car, car_colour(i), rate_hz)
-        if len(cars) >= 2:
-            gap = np.interp(cars[0].s, cars[1].s, cars[1].t) - cars[0].t
-            _send_distance_series(rec, "metrics/gap", f"t_{cars[1].name} - t_{cars[0].name}",
-                                  _MAP_GREY, cars[0].s, gap)
-        rec.send_blueprint(_lap_game_blueprint())
-        return rec
-
-    if out_rrd is not None:
-        return _save_atomically(out_rrd, log)
-    return log(recording or rr.RecordingStream(APPLICATION_ID))
-
-
-def _log_lap_game_car(rec: rr.RecordingStream, track: Track, car: LapGameCar,
-                      colour: tuple[int, int, int], rate_hz: float) -> None:
-    x, y = track.xy_at(car.s, car.lateral)
-    line = np.column_stack([x, y])
-    rec.log(f"world/lines/{car.name}", rr.LineStrips2D([_screen(line)], colors=[colour],
-                                                       radii=rr.Radius.ui_points(1.0)), static=True)
-    t = np.arange(0.0, float(car.t[-1]), 1.0 / rate_hz)
-    s = np.interp(t, car.t, car.s)
-    at = np.column_stack(track.xy_at(s, np.interp(s, car.s, car.lateral)))
-    path = f"world/cars/{car.name}"
-    rec.log(path, rr.Points2D.from_fields(colors=[colour], radii=rr.Radius.ui_points(_MARKER_POINTS),
-                                          labels=[car.name], show_labels=True), static=True)
-    rec.send_columns(path, indexes=[rr.TimeColumn(RACE_TIME, duration=t)],
-                     columns=rr.Points2D.columns(positions=_screen(at)))
-    _send_distance_series(rec, f"metrics/speed/{car.name}", car.name, colour, car.s, 3.6 * car.v)
-    _send_distance_series(rec, f"metrics/power/{car.name}", car.name, colour, car.s, car.power_kw)
-
-
-def _send_distance_series(rec: rr.RecordingStream, path: str, name: str,
-                          colour: tuple[int, int, int], s: np.ndarray, values: np.ndarray) -> None:
-    rec.log(path, rr.SeriesLines(colors=[colour], names=[name]), static=True)
-    # Sequence timelines are integers: distance in whole metres, duplicates dropped.
-    metres, first = np.unique(np.round(np.asarray(s)).astype(np.int64), return_index=True)
-    rec.send_columns(path, indexes=[rr.TimeColumn(DISTANCE, sequence=metres)],
-                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)[first]))
-
-
-def _lap_game_blueprint() -> rrb.Blueprint:
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial2DView(origin="world", name="Racing lines"),
-            rrb.Vertical(rrb.TimeSeriesView(origin="metrics/speed", name="Speed (km/h)"),
-                         rrb.TimeSeriesView(origin="metrics/power", name="Motor power (kW)"),
-                         rrb.TimeSeriesView(origin="metrics/gap", name="Time gap (s)")),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )

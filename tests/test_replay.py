@@ -6,6 +6,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pyarrow as pa
@@ -17,7 +18,7 @@ from lapmodel.track import load_track
 from racesim.car_motion import sample_car
 from racesim.cli import main
 from racesim.lap_profile import estimated_profile, profile_from_times
-from racesim.replay import LapGameCar, charger_occupancy, record_lap_game
+from racesim.replay import charger_occupancy, lap_game_cars, record_lap_game
 from racesim.run_output import RaceEvent, laps_from_table, read_run
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
@@ -187,18 +188,25 @@ def test_solved_profile_moves_the_car_by_its_times(track) -> None:
 
 def test_lap_game_recording(tmp_path: Path, track) -> None:
     s = np.asarray(track.s)
-    v = np.full(s.size, 50.0)
-    cars = [LapGameCar("A", s, s / 50.0 + 0.2, np.full(s.size, 1.0), v, np.full(s.size, 200.0)),
-            LapGameCar("B", s, s / 50.5, np.full(s.size, -1.0), v, np.full(s.size, 190.0))]
+    # The shape of lapmodel.lap_game.LapGameSolution: .cars, each a LapSolution; B leads by 0.2 s.
+    lap = SimpleNamespace(s=s, v=np.full(s.size, 50.0), P_motor=np.full(s.size, 2e5))
+    solution = SimpleNamespace(cars=(
+        SimpleNamespace(**vars(lap), t=s / 50.0, y=np.full(s.size, 1.0)),
+        SimpleNamespace(**vars(lap), t=s / 50.5 - 0.2, y=np.full(s.size, -1.0))))
+    cars = lap_game_cars(solution)
+    assert [c.name for c in cars] == ["A", "B"] and cars[0].power_kw[0] == pytest.approx(200.0)
     out = record_lap_game(track, cars, out_rrd=tmp_path / "lap.rrd")
     verify(out)
     entities = rrd_entities(out)
+    assert MAP <= set(entities)
     for car in "AB":
         assert "LineStrips2D:strips" in entities[f"world/lines/{car}"]
         assert "Points2D:positions" in entities[f"world/cars/{car}"]
         assert "Scalars:scalars" in entities[f"metrics/speed/{car}"]
         assert "Scalars:scalars" in entities[f"metrics/power/{car}"]
     assert "Scalars:scalars" in entities["metrics/gap"]
+    with pytest.raises(ValueError):
+        record_lap_game(track, [], out_rrd=tmp_path / "none.rrd")
 
 
 def test_charger_handover_counts_one_charger_in_use() -> None:
