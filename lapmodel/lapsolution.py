@@ -12,6 +12,7 @@ PROFILE_UNITS: dict[str, str] = {
     "s": "m", "v": "m/s", "y": "m", "psi": "rad", "t": "s", "energy": "fraction",
     "E_b": "fraction", "F_em": "N", "F_brake_f": "N", "F_brake_r": "N", "F_lat": "N",
     "P_motor": "W", "P_brake": "W", "P_batt": "W", "grip_front": "-", "grip_rear": "-",
+    "F_drag": "N", "F_roll": "N",
 }
 """Units of the profiles, as written to Parquet metadata."""
 
@@ -30,6 +31,7 @@ class LapSolution:
         P_brake: friction-brake power, W (>= 0).
         P_batt: battery power including powertrain and battery losses, W.
         grip_front, grip_rear: friction-circle usage per axle (1 at the limit).
+        F_drag, F_roll: aerodynamic drag and rolling resistance, N.
         status: ``"solved"`` (a non-converged solve raises instead).
         ipopt_status: IPOPT's return status.
         iterations: IPOPT iterations.
@@ -56,6 +58,8 @@ class LapSolution:
     P_batt: np.ndarray
     grip_front: np.ndarray
     grip_rear: np.ndarray
+    F_drag: np.ndarray
+    F_roll: np.ndarray
     status: str
     ipopt_status: str
     iterations: int
@@ -114,6 +118,32 @@ class LapSolution:
         t_to = float(np.interp(s_to % length, self.s, self.t))
         dt = t_to - t_from
         return dt if s_to % length >= s_from % length else dt + self.lap_time_s
+
+    def energy_breakdown_kwh(self) -> dict[str, float]:
+        """Where the lap's energy goes, kWh (trapezoidal integrals over the lap).
+
+        Over a periodic lap the motor's net work at the wheels equals drag + rolling
+        resistance + friction braking (kinetic and potential energy return to their start
+        values); the battery supplies that plus the powertrain and battery losses.
+        """
+        dt = np.diff(self.t)
+
+        def over_time(p: np.ndarray) -> float:
+            return float(np.sum(0.5 * (p[1:] + p[:-1]) * dt)) / 3.6e6
+
+        def over_path(f: np.ndarray) -> float:  # drag and rolling act along the car's path
+            path = (self.v[1:] + self.v[:-1]) * 0.5 * dt
+            return float(np.sum(0.5 * (f[1:] + f[:-1]) * path)) / 3.6e6
+
+        return {
+            "battery": self.energy_used_kwh,
+            "motor_drive": over_time(np.maximum(self.P_motor, 0.0)),
+            "regenerated": -over_time(np.minimum(self.P_motor, 0.0)),
+            "drag": over_path(self.F_drag),
+            "rolling": over_path(self.F_roll),
+            "friction_brakes": over_time(self.P_brake),
+            "losses": over_time(self.P_batt - self.P_motor),
+        }
 
     def profiles(self) -> dict[str, np.ndarray]:
         """Every profile by name (for tables and plots)."""

@@ -178,8 +178,8 @@ def build_car_nlp(track: Track, vehicle: VehicleParams, config: OCPConfig = OCPC
     lbw, ubw = _bounds(track, vehicle, config, n)
     p = ca.vertcat(budget, t0, drag_factor, down_factor)
     w = ca.vec(W)
-    p_motor, p_brake, p_batt, _, _ = model.signals.map(n)(X, U, trk, fac)
-    aux = ca.vertcat(p_motor, p_brake, p_batt, grip_f, grip_r)
+    p_motor, p_brake, p_batt, _, _, f_drag, f_roll = model.signals.map(n)(X, U, trk, fac)
+    aux = ca.vertcat(p_motor, p_brake, p_batt, grip_f, grip_r, f_drag, f_roll)
     profiles = ca.vertcat(ca.horzcat(vyp, vyp[:, 0]), t0 + t_nodes, e_nodes, ca.horzcat(U, U[:, 0]),
                           ca.horzcat(aux, aux[:, 0]))
     signals = ca.Function("profiles", [w, p], [profiles])
@@ -257,7 +257,7 @@ def solution_from_vector(nlp: CarNLP, w: np.ndarray, p: np.ndarray, *, status: s
         s=np.asarray(nlp.track.s, dtype=float).copy(), v=prof[0], y=prof[1], psi=prof[2], t=t,
         energy=prof[4], F_em=prof[5], F_brake_f=prof[6], F_brake_r=prof[7], F_lat=prof[8],
         P_motor=prof[9], P_brake=prof[10], P_batt=prof[11], grip_front=np.sqrt(np.maximum(prof[12], 0)),
-        grip_rear=np.sqrt(np.maximum(prof[13], 0)), status=status, ipopt_status=ipopt_status,
+        grip_rear=np.sqrt(np.maximum(prof[13], 0)), F_drag=prof[14], F_roll=prof[15], status=status, ipopt_status=ipopt_status,
         iterations=int(iterations), solve_time_s=float(solve_time_s), lap_time_s=float(t[-1] - t[0]),
         energy_used=float(prof[4][-1]), energy_budget=float(p[0]),
         battery_capacity_kwh=nlp.vehicle.battery_capacity_kwh, w=np.asarray(w, dtype=float).ravel().copy(),

@@ -244,7 +244,7 @@ class NodeModel:
     ``rates(x, u, trk, fac)`` returns ``dx/ds`` (5); ``limits(x, u, trk, fac)`` returns
     ``(grip_front, grip_rear, power_ratio)``: friction-circle usage per axle (<= 1) and motor
     power over its maximum (in ``[-regen/max, 1]``); ``signals(...)`` returns profiles for
-    output: ``(P_motor, P_brake, P_batt, Fz_front, Fz_rear)`` in W and N. Here
+    output: ``(P_motor, P_brake, P_batt, Fz_front, Fz_rear, F_drag, F_roll)`` in W and N. Here
     ``trk = (kappa, banking, slope)`` and ``fac = (drag_factor, downforce_factor)``.
     """
 
@@ -303,6 +303,6 @@ def build_node_model(vp: VehicleParams) -> NodeModel:
         rates=ca.Function("rates", args, [rates], names, ["dxds"]),
         limits=ca.Function("limits", args, [grip_f, grip_r, p_motor / vp.motor_power_max], names,
                            ["grip_f", "grip_r", "power_ratio"]),
-        signals=ca.Function("signals", args, [p_motor, (f_bf + f_br) * v, p_batt, fz_f, fz_r], names,
-                            ["p_motor", "p_brake", "p_batt", "fz_f", "fz_r"]),
+        signals=ca.Function("signals", args, [p_motor, (f_bf + f_br) * v, p_batt, fz_f, fz_r, f_drag, f_roll],
+                            names, ["p_motor", "p_brake", "p_batt", "fz_f", "fz_r", "f_drag", "f_roll"]),
     )

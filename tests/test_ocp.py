@@ -132,3 +132,13 @@ def test_zandvoort_physical_sense_and_grid_independence():
     assert five.energy_used == pytest.approx(0.05, rel=1e-5)
     assert five.lap_time_s > flat10.lap_time_s + 1.0
     assert abs(fine.solve(0.05).lap_time_s - five.lap_time_s) < 0.3
+
+
+def test_energy_balance_over_a_periodic_lap(flat):
+    parts = flat.energy_breakdown_kwh()
+    net_motor = parts["motor_drive"] - parts["regenerated"]
+    sinks = parts["drag"] + parts["rolling"] + parts["friction_brakes"]
+    # kinetic energy returns to its start value, potential too (closed loop): work = sinks
+    assert net_motor == pytest.approx(sinks, rel=0.02)
+    assert parts["battery"] == pytest.approx(net_motor + parts["losses"], rel=0.01)
+    assert parts["losses"] > 0 and parts["drag"] > 0 and parts["friction_brakes"] > 0

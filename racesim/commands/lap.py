@@ -109,6 +109,7 @@ def solution_summary(sol: LapSolution, track: Track, vehicle: VehicleParams) -> 
         "energy_budget": sol.energy_budget, "battery_capacity_kwh": sol.battery_capacity_kwh,
         "iterations": sol.iterations, "solve_time_s": sol.solve_time_s, "v_max_mps": sol.v_max_mps,
         "v_min_mps": float(sol.v.min()), "ipopt_status": sol.ipopt_status,
+        "energy_breakdown_kwh": sol.energy_breakdown_kwh(),
     }
 
 
@@ -123,6 +124,8 @@ def _print_summary(summary: dict) -> None:
     table.add_row("energy used", f"{100 * summary['energy_used']:.2f} % = {summary['energy_used_kwh']:.3f} kWh "
                                  f"(budget {100 * summary['energy_budget']:.2f} %)")
     table.add_row("speed", f"{3.6 * summary['v_min_mps']:.0f} to {3.6 * summary['v_max_mps']:.0f} km/h")
+    parts = summary["energy_breakdown_kwh"]
+    table.add_row("energy flow (kWh)", ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in parts.items()))
     table.add_row("grid", f"ds = {summary['ds']:.3f} m")
     for path in summary.get("outputs", []):
         table.add_row("wrote", path)
