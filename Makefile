@@ -9,7 +9,7 @@ OUT     ?= out/zandvoort-45
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	OMP_NUM_THREADS=1 $(BIN)/pip install --quiet -e '.[dev]'
+	OMP_NUM_THREADS=1 $(BIN)/pip install --quiet -e '.[dev,ray]'
 	touch $(STAMP)
 
 ## run: the main job (creates .venv, installs, runs it)

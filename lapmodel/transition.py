@@ -214,3 +214,89 @@ class SurrogateLapModel:
             return float(cand[-1]), gap_change < change[-1]
         # change falls along cand; interpolate on its negation (ascending, ties kept in order)
         return float(np.interp(-gap_change, -change, cand)), False
+
+
+class NashLapModel:
+    """The exact lap model: each interacting lap solved as the Nash game, cached on disk.
+
+    A pair closer than ``gap_max`` is solved by ``solve`` (a :class:`lapmodel.dataset.NashSolve`)
+    at its inputs rounded to ``decimals`` (gap s, leader budget, follower budget); the
+    result is the game's residual against its own free-air laps added to ``frontier``'s,
+    exactly as the surrogate does, so the two differ only in the residual. Solved (and
+    failed) laps are kept as one JSON file per rounded input in ``cache_dir``. A solve that
+    fails raises :class:`~lapmodel.errors.SolveError`, or, with ``fallback``, takes that
+    model's lap flagged as clamped and is counted in ``failures``. Gaps below ``gap_min``
+    are solved at ``gap_min`` and flagged. Budgets for a gap-change target come from
+    ``inverse`` (the surrogate, or free air): inverting exact solves would cost dozens.
+    """
+
+    def __init__(self, frontier: Frontier, solve, cache_dir, *, gap_min: float = 0.15,
+                 gap_max: float = 2.5, inverse: LapModel | None = None,
+                 fallback: LapModel | None = None, decimals: tuple[int, int, int] = (3, 4, 4)) -> None:
+        from pathlib import Path
+
+        self.free = FreeAirLapModel(frontier)
+        self.solve = solve
+        self.cache_dir = Path(cache_dir)
+        self.gap_min, self.gap_max = gap_min, gap_max
+        self.inverse = inverse or self.free
+        self.fallback = fallback
+        self.decimals = decimals
+        self.solves = self.hits = self.failures = 0
+
+    def free_lap(self, energy: float) -> tuple[float, float]:
+        """(lap time s, energy used) of a free-air lap with budget ``energy``."""
+        return self.free.free_lap(energy)
+
+    def follower_energy_for(self, gap: float, leader_energy: float, gap_change: float) -> tuple[float, bool]:
+        """The budget for a gap-change target, from ``inverse``."""
+        return self.inverse.follower_energy_for(gap, leader_energy, gap_change)
+
+    def _row(self, gap: float, e_l: float, e_f: float) -> dict:
+        import json
+        import os
+        import tempfile
+
+        from lapmodel.dataset import Task
+
+        path = self.cache_dir / f"lap_{gap:.{self.decimals[0]}f}_{e_l:.{self.decimals[1]}f}_{e_f:.{self.decimals[2]}f}.json"
+        if path.is_file():
+            try:
+                row = json.loads(path.read_text(encoding="utf-8"))
+                self.hits += 1
+                return row
+            except (OSError, json.JSONDecodeError):
+                pass  # a damaged cache entry is solved again
+        row = self.solve(Task(-1, 0, "race", gap, e_l, e_f))
+        self.solves += 1
+        self.cache_dir.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=self.cache_dir)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(row, fh)
+        os.replace(tmp, path)
+        return row
+
+    def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:
+        """The pair's lap from the exact game (cached), on the frontier's free-air laps."""
+        from lapmodel.errors import SolveError
+
+        if gap > self.gap_max:
+            return self.free.lap(gap, leader_energy, follower_energy)
+        g = max(gap, self.gap_min)
+        d = self.decimals
+        row = self._row(round(g, d[0]), round(leader_energy, d[1]), round(follower_energy, d[2]))
+        if row["status"] != "solved":
+            self.failures += 1
+            if self.fallback is None:
+                raise SolveError(f"nash lap model: the lap at gap {g:.3f} s, budgets {leader_energy:.4f} "
+                                 f"/ {follower_energy:.4f} did not solve ({row.get('message', '')})",
+                                 str(row["status"]), int(row.get("iterations", -1)))
+            out = self.fallback.lap(gap, leader_energy, follower_energy)
+            return LapOutcome(out.lap_time, out.energy_used, out.gap_after, True)
+        t_l, u_l = self.free.free_lap(leader_energy)
+        t_f, u_f = self.free.free_lap(follower_energy)
+        t_l += row["lap_time_leader_s"] - row["free_lap_time_leader_s"]
+        t_f += row["lap_time_follower_s"] - row["free_lap_time_follower_s"]
+        u_l = min(max(u_l + row["energy_used_leader"] - row["free_energy_used_leader"], 0.0), leader_energy)
+        u_f = min(max(u_f + row["energy_used_follower"] - row["free_energy_used_follower"], 0.0), follower_energy)
+        return LapOutcome((t_l, t_f), (u_l, u_f), gap + t_f - t_l, g != gap)

@@ -1,8 +1,10 @@
-"""One interface for running independent jobs: in this process or in a local process pool.
+"""One interface for running independent jobs: in this process, a local process pool, or Ray.
 
-Tournaments (and later advise rollouts) hand an :class:`Executor` a picklable function and
-a list of items; results come back in submission order, so a run is deterministic whatever
-the number of workers. A Ray backend can be added behind the same two methods.
+Tournaments, advise rollouts and dataset builds hand an :class:`Executor` a picklable
+function and a list of items; results come back in submission order, so a run is
+deterministic whatever the number of workers or the backend. Ray is an optional extra
+(``pip install -e '.[ray]'``): :class:`RayExecutor` starts a lean local instance (no
+dashboard, workers' logs not forwarded) or joins a cluster at ``address``.
 
 >>> with make_executor(1) as ex:
 ...     list(ex.map(abs, [-1, 2, -3]))
@@ -13,6 +15,8 @@ from __future__ import annotations
 
 import concurrent.futures
 import multiprocessing
+import os
+import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
@@ -70,12 +74,70 @@ class ProcessPoolExecutor(Executor):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
-def make_executor(workers: int) -> Executor:
-    """In-process for one worker, a local process pool for more.
+class RayExecutor(Executor):
+    """Runs jobs as Ray tasks, ``workers`` at a time; results in submission order.
+
+    Joins the running Ray instance if there is one; else connects to ``address`` or starts
+    a local instance with ``workers`` CPUs, without the dashboard and without forwarding
+    the workers' logs. It shuts down on close only the instance it started.
 
     Raises:
-        InputError: ``workers`` is below 1.
+        InputError: Ray is not installed, or ``address`` cannot be reached.
+    """
+
+    def __init__(self, workers: int, address: str | None = None) -> None:
+        try:
+            import ray
+        except ModuleNotFoundError:
+            raise InputError("--ray: Ray is not installed; pip install -e '.[ray]'") from None
+        self.workers = workers
+        self._ray = ray
+        self._started = False
+        if not ray.is_initialized():
+            try:
+                if address:
+                    ray.init(address=address, log_to_driver=False)
+                else:
+                    # workers import job functions by module, like a spawned process pool:
+                    # give them this process's import path
+                    env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+                    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                             runtime_env=env)
+            except ConnectionError as exc:
+                raise InputError(f"--ray-address: cannot connect to {address!r} ({exc})") from None
+            self._started = True
+
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        """Submit every item now; yield the results in submission order."""
+        remote = self._ray.remote(num_cpus=1)(_call)
+        fn_ref = self._ray.put(fn)
+        refs = [remote.remote(fn_ref, item) for item in items]
+        return (self._ray.get(ref) for ref in refs)
+
+    def close(self) -> None:
+        """Shut down the Ray instance if this executor started it."""
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._started = False
+
+
+def _call(fn: Callable[[T], R], item: T) -> R:
+    return fn(item)
+
+
+def make_executor(workers: int, *, ray: bool = False, ray_address: str | None = None) -> Executor:
+    """In-process for one worker, a local process pool for more, or Ray when asked.
+
+    Args:
+        workers: parallel jobs (Ray: CPUs of a local instance).
+        ray: run on Ray (``--ray``).
+        ray_address: a running Ray cluster to join (``--ray-address``; implies ``ray``).
+
+    Raises:
+        InputError: ``workers`` is below 1, or Ray is asked for but unavailable.
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers: must be an integer >= 1, got {workers!r}")
+    if ray or ray_address:
+        return RayExecutor(workers, ray_address)
     return InProcessExecutor() if workers == 1 else ProcessPoolExecutor(workers)

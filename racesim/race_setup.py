@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
-from lapmodel.transition import FreeAirLapModel, LapModel
+from lapmodel.transition import LapModel
 from racesim.charging import ChargeCurve
+from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
 from strategies.base import RaceInfo, Strategy, make_strategy
@@ -61,9 +62,6 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
         if car.vehicle not in (None, race.vehicle):
             raise InputError(f"{scenario.source}: cars[{i}].vehicle: a race of different cars is not "
                              f"supported yet (one frontier per race), got {car.vehicle!r}")
-    if race.lap_model != "free":
-        raise InputError(f"{scenario.source}: race.lap_model: {race.lap_model!r} is not available yet "
-                         f"(it comes with the surrogate issue); use \"free\"")
     if frontier is None:
         from lapmodel.frontier import load_frontier
 
@@ -75,7 +73,7 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
     ch = scenario.chargers
     curve = ChargeCurve(capacity_kwh=capacity_kwh, p_max_kw=ch.power_kw, taper_soc=ch.taper_soc,
                         p_min_frac=ch.p_min_frac, efficiency=ch.efficiency, overhead_s=ch.overhead_s)
-    lap_model = FreeAirLapModel(frontier)
+    lap_model = make_lap_model(scenario, frontier)  # racesim/lap_models.py: free, surrogate, nash
     info = RaceInfo(laps=race.laps, n_cars=len(scenario.cars), energy_bounds=(c.energy_min, c.energy_max),
                     battery_reserve=c.battery_reserve, pit_loss_s=frontier.pit_loss_s,
                     interaction_horizon_s=c.interaction_horizon_s, frontier=frontier,

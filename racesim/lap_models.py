@@ -1,0 +1,74 @@
+"""The race's lap model, chosen by ``race.lap_model`` in the scenario.
+
+* ``"free"``: the frontier alone (no interaction).
+* ``"surrogate"``: the shipped neural surrogate of the Nash lap, on the race's frontier.
+* ``"nash"``: every interacting lap solved as the Nash game (slow, cached on disk under
+  :func:`lapmodel.frontier.cache_dir`), budgets for gap targets from the surrogate.
+
+The surrogate is refused, with the reason, when the race's car or track is not the one it
+was trained for, or when the physics it was trained with has changed since.
+"""
+
+from __future__ import annotations
+
+from lapmodel.errors import ArtifactError, InputError
+from lapmodel.frontier import Frontier, cache_dir
+from lapmodel.transition import FreeAirLapModel, LapModel, NashLapModel, SurrogateLapModel
+from racesim.scenario import Scenario
+
+
+def load_checked_surrogate(scenario: Scenario):
+    """The shipped surrogate, after checking it fits the scenario's track, car and physics.
+
+    Raises:
+        InputError: the scenario's vehicle or track is not the surrogate's (naming both).
+        ArtifactError: the weights are missing or unreadable, or the physics changed.
+    """
+    from lapmodel.dataset import dataset_physics_hash
+    from lapmodel.surrogate import load_surrogate
+
+    race = scenario.race
+    s = load_surrogate()
+    meta = s.meta
+    for i, car in enumerate(scenario.cars):
+        if car.vehicle not in (None, meta.get("vehicle")):
+            raise InputError(f"{scenario.source}: cars[{i}].vehicle: the surrogate was trained for "
+                             f"{meta.get('vehicle')!r} only, got {car.vehicle!r}; use lap_model = \"free\"")
+    if race.vehicle != meta.get("vehicle"):
+        raise InputError(f"{scenario.source}: race.vehicle: the surrogate was trained for {meta.get('vehicle')!r}, "
+                         f"got {race.vehicle!r}; use lap_model = \"free\"")
+    if race.track.lower() != str(meta.get("track")).lower():
+        raise InputError(f"{scenario.source}: race.track: the surrogate was trained on {meta.get('track')!r}, "
+                         f"got {race.track!r}; use lap_model = \"free\"")
+    want = dataset_physics_hash(race.track, race.vehicle, float(meta["ds"]))
+    if meta.get("dataset_physics_hash") != want:
+        raise ArtifactError(f"lapmodel/data/surrogate: physics_hash: the surrogate was trained with other physics "
+                            f"({str(meta.get('dataset_physics_hash'))[:12]} vs {want[:12]}); rebuild the dataset "
+                            f"and retrain (docs/surrogate.md)")
+    return s
+
+
+def make_lap_model(scenario: Scenario, frontier: Frontier, *, nash_fallback: bool = False) -> LapModel:
+    """The lap model the scenario asks for.
+
+    Args:
+        scenario: the validated scenario.
+        frontier: the race's free-air frontier.
+        nash_fallback: with "nash", a lap whose game does not solve takes the surrogate's
+            lap (flagged as clamped) instead of stopping the race.
+    """
+    kind = scenario.race.lap_model
+    if kind == "free":
+        return FreeAirLapModel(frontier)
+    s = load_checked_surrogate(scenario)
+    surrogate = SurrogateLapModel(frontier, s)
+    if kind == "surrogate":
+        return surrogate
+    from lapmodel.dataset import NashSolve, dataset_physics_hash
+
+    race, ds = scenario.race, float(s.meta["ds"])
+    h = dataset_physics_hash(race.track, race.vehicle, ds)
+    solve = NashSolve(race.track, race.vehicle, ds)
+    return NashLapModel(frontier, solve, cache_dir() / f"nash_laps_{h[:16]}", gap_min=float(s.x_lo[0]),
+                        gap_max=float(s.x_hi[0]), inverse=surrogate,
+                        fallback=surrogate if nash_fallback else None)
