@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 from pathlib import Path
 
 import pytest
@@ -103,9 +104,9 @@ def test_cli_gives_one_line_and_exit_status_2(tmp_path, capsys, text, field):
     assert not (tmp_path / "out").exists()
 
 
-def test_cli_missing_file_and_unavailable_lap_model(tmp_path, capsys):
+def test_cli_missing_file_and_every_lap_model_parses(tmp_path, capsys):
     assert main(["run", str(tmp_path / "none.toml"), "--out", str(tmp_path)]) == 2
     assert "cannot read scenario" in capsys.readouterr().err
-    path = _write(tmp_path, GOOD.replace('lap_model = "free"', 'lap_model = "nash"'))
-    assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
-    assert "race.lap_model: 'nash' is not available yet" in capsys.readouterr().err
+    for kind in ("free", "surrogate", "nash"):  # issue 5: all three are available
+        path = _write(tmp_path, re.sub(r'lap_model = "\w+"', f'lap_model = "{kind}"', GOOD))
+        assert load_scenario(path).race.lap_model == kind
