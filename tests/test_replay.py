@@ -68,18 +68,15 @@ def test_saved_replay_verifies_and_lists_map_cars_and_series(tmp_path: Path) -> 
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
-def test_replay_of_a_real_run(tmp_path: Path) -> None:
+def test_replay_of_a_real_run(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out_dir = tmp_path / "z45"
     scenario = Path(__file__).parents[1] / "scenarios" / "zandvoort-45.toml"
-    done = subprocess.run([RACESIM, "run", str(scenario), "--out", str(out_dir)],
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    assert main(["run", str(scenario), "--out", str(out_dir)]) == 0
     assert (out_dir / "race.png").is_file()
     rrd = out_dir / "race.rrd"
-    done = subprocess.run([RACESIM, "replay", str(out_dir), "--save", str(rrd)],
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert "flying lap solved" in done.stdout  # the default: cars follow the solved lap
+    capsys.readouterr()
+    assert main(["replay", str(out_dir), "--save", str(rrd)]) == 0
+    assert "flying lap solved" in capsys.readouterr().out  # default: cars follow the solved lap
     verify(rrd)
     entities = rrd_entities(rrd)
     laps = read_run(out_dir).laps

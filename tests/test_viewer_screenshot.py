@@ -104,7 +104,7 @@ def _shoot(url: str, cars: list[tuple[int, int, int]], out: Path) -> np.ndarray:
         drawn = _map_pixels(image) > _MAP_DRAWN
         return drawn and all(_pixels_like(image, c) > _CAR_SEEN for c in cars)
 
-    image = screenshot_when(url, loaded, wait_s=90.0)
+    image = screenshot_when(url, loaded, wait_s=90.0, poll_s=1.0)
     from PIL import Image
     Image.fromarray(image).save(out)
     return image
