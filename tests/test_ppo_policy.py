@@ -1,0 +1,131 @@
+"""The ppo:<path> strategy: numpy forward = torch forward, clear errors, physics check, sampling."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from ppo_fixtures import constant_policy
+from racesim_fixtures import scenario_dict, setup_for
+
+from lapmodel.errors import ArtifactError
+from racesim.race import Race
+from strategies.base import make_strategy
+from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
+from strategies.ppo.networks import HeadsPolicy, SeparateHeads, architecture, export_actor
+from strategies.ppo.policy import actor_from_arrays, load_policy, load_policy_strategy
+from strategies.ppo.spaces import Codec
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return setup_for(scenario_dict(laps=6, noise=(0.2, 0.0)))
+
+
+def _policy(setup, **kw) -> HeadsPolicy:
+    env = PoolRaceEnv(RaceParallelEnv(setup), lambda rng: ("zeta", make_strategy("zeta")))
+    return HeadsPolicy(env.observation_space, env.action_space, lambda _: 3e-4,
+                       trunk=(16, 8), head_hidden=5, **kw)
+
+
+def test_heads_are_separate_networks_on_a_shared_trunk(setup):
+    torch.manual_seed(0)
+    pol = _policy(setup, optimizer_class=torch.optim.Adam,
+                  optimizer_kwargs={"betas": (0.99, 0.99), "eps": 1e-8})
+    assert isinstance(pol.action_net, SeparateHeads) and len(pol.action_net.heads) == 3
+    assert pol.pi_features_extractor is pol.vf_features_extractor      # one trunk, actor and critic
+    group = pol.optimizer.param_groups[0]
+    assert group["betas"] == (0.99, 0.99) and group["eps"] == 1e-8
+    optimised = {id(p) for g in pol.optimizer.param_groups for p in g["params"]}
+    assert all(id(p) in optimised for p in pol.action_net.parameters())
+    # a gradient through head 0 touches no other head
+    pol.zero_grad()
+    pol.action_net(torch.randn(4, 8))[:, 0].sum().backward()
+    assert pol.action_net.heads[1][0].weight.grad is None or not pol.action_net.heads[1][0].weight.grad.any()
+
+
+def test_numpy_actor_matches_the_torch_policy(setup):
+    torch.manual_seed(1)
+    pol = _policy(setup)
+    with torch.no_grad():  # make the heads non-trivial (SB3 initialises outputs near zero)
+        for p in pol.action_net.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    actor = actor_from_arrays(export_actor(pol), architecture(pol), "test")
+    x = np.random.default_rng(0).uniform(-1, 1, (32, 9)).astype(np.float32)
+    with torch.no_grad():
+        want = pol.get_distribution(torch.as_tensor(x)).distribution.mean.numpy()
+    assert np.allclose(actor.mean(x), want, atol=1e-5)
+
+
+def test_a_policy_races_deterministically_and_samples_with_the_strategy_rng(tmp_path, setup):
+    codec = Codec.for_race(setup.info)
+    path = constant_policy(tmp_path / "p", (0.1, 0.0, 0.0), codec, "synthetic", log_std=-0.5)
+    strategies = lambda: [load_policy_strategy(str(path)), make_strategy("zeta")]  # noqa: E731
+    a = Race(setup, strategies(), seed=3).run().lap_table()
+    b = Race(setup, strategies(), seed=3).run().lap_table()
+    assert a.equals(b)
+    budgets = [r["budget"] for r in a.to_pylist() if r["car"] == "C0"]
+    assert len(set(np.round(budgets, 12))) == 1                       # the mean: the same each lap
+    sampled = lambda: [load_policy_strategy(f"{path}?sample"), make_strategy("zeta")]  # noqa: E731
+    s1 = Race(setup, sampled(), seed=3).run().lap_table()
+    s2 = Race(setup, sampled(), seed=3).run().lap_table()
+    assert s1.equals(s2)                                               # the race's rng: reproducible
+    assert len({round(r["budget"], 9) for r in s1.to_pylist() if r["car"] == "C0"}) > 1
+
+
+@pytest.mark.parametrize("content", [b"not a policy at all", b"\x00" * 64])
+def test_a_file_that_is_not_a_policy_is_refused_by_name(tmp_path, content):
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(content)
+    with pytest.raises(ArtifactError, match="bad.json.*missing"):
+        load_policy(bad)
+    (tmp_path / "bad.json").write_text(json.dumps({"hello": 1}))
+    with pytest.raises(ArtifactError, match="schema"):
+        load_policy(bad)
+
+
+def test_damaged_weights_and_missing_arrays_are_refused(tmp_path, setup):
+    codec = Codec.for_race(setup.info)
+    good = constant_policy(tmp_path / "p", (0, 0, 0), codec, "synthetic")
+    sidecar = good.with_suffix(".json")
+    (tmp_path / "q.json").write_text(sidecar.read_text())
+    (tmp_path / "q.safetensors").write_bytes(b"garbage" * 10)
+    with pytest.raises(ArtifactError, match="q.safetensors: not a safetensors file"):
+        load_policy(tmp_path / "q")
+    doc = json.loads(sidecar.read_text())
+    doc["architecture"]["trunk"] = [9]
+    (tmp_path / "r.json").write_text(json.dumps(doc))
+    (tmp_path / "r.safetensors").write_bytes(good.read_bytes())
+    with pytest.raises(ArtifactError, match=r"trunk.0.weight: expected finite array of shape \(9, 9\)"):
+        load_policy(tmp_path / "r")
+    with pytest.raises(ArtifactError, match="unknown option"):
+        load_policy_strategy(f"{good}?fast")
+
+
+def test_a_policy_made_with_other_physics_is_refused_at_the_start(tmp_path, setup):
+    codec = Codec.for_race(setup.info)
+    path = constant_policy(tmp_path / "other", (0, 0, 0), codec, "f" * 64)
+    with pytest.raises(ArtifactError, match="physics_hash: the policy was trained on other physics"):
+        Race(setup, [load_policy_strategy(str(path)), make_strategy("zeta")])
+
+
+def test_a_policy_for_another_race_length_is_refused(tmp_path, setup):
+    other = setup_for(scenario_dict(laps=9))
+    path = constant_policy(tmp_path / "nine", (0, 0, 0), Codec.for_race(other.info), "synthetic")
+    with pytest.raises(ArtifactError, match="laps 9 != race's 6"):
+        Race(setup, [load_policy_strategy(str(path)), make_strategy("zeta")])
+
+
+def test_the_cli_prints_one_line_and_exits_2_for_a_bad_policy(tmp_path, capsys):
+    from racesim.cli import main
+
+    (tmp_path / "x.safetensors").write_bytes(b"nope")
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(f'[race]\ntrack = "zandvoort"\nlaps = 5\n\n[[cars]]\nname = "A"\n'
+                        f'strategy = "ppo:{tmp_path / "x.safetensors"}"\n\n[[cars]]\nname = "B"\n'
+                        f'strategy = "zeta"\nstart_gap_s = 0.5\n')
+    assert main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "x.json" in err[0] and "not a policy" in err[0]

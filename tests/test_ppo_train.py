@@ -1,0 +1,168 @@
+"""Training: pool sampling, the training file, a tiny real run (improves on random), resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+from ppo_fixtures import RandomActions
+from racesim_fixtures import scenario_dict, setup_for
+
+import strategies.base
+from lapmodel.errors import InputError
+from strategies.ppo.config import load_train_config, train_config_from_dict
+from strategies.ppo.policy import PolicyStrategy, load_policy
+from strategies.ppo.pool import Member, OpponentPool, evaluate, sampling_probabilities
+from strategies.ppo.train import train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ---------------------------------------------------------------------- the pool
+def test_sampling_is_proportional_to_win_rate_with_a_floor():
+    p = sampling_probabilities([0.8, 0.4, 0.0, 0.05], floor=0.1)
+    assert p.sum() == pytest.approx(1.0)
+    assert p[0] / p[1] == pytest.approx(2.0)            # proportional above the floor
+    assert p[2] == p[3] == pytest.approx(0.1 / 1.4)     # floored, never zero
+    assert sampling_probabilities([0.0, 0.0], floor=0.1).tolist() == [0.5, 0.5]
+    with pytest.raises(InputError, match="floor"):
+        sampling_probabilities([0.5], floor=0.0)
+
+
+def test_pool_draws_follow_the_probabilities():
+    pool = OpponentPool.initial(floor=0.1, names=["zeta", "draft", "constant"])
+    assert [m.name for m in pool.members] == ["zeta", "draft", "constant"]
+    assert np.allclose(pool.probabilities(), 1 / 3)        # never evaluated: all strong
+    pool.win_rates.update({"zeta": 0.9, "draft": 0.3, "constant": 0.0})
+    rng = np.random.default_rng(0)
+    counts = {"zeta": 0, "draft": 0, "constant": 0}
+    for _ in range(6000):
+        name, strategy = pool.sample(rng)
+        counts[name] += 1
+    expected = np.array([0.9, 0.3, 0.1]) / 1.3
+    assert np.allclose(np.array(list(counts.values())) / 6000, expected, atol=0.02)
+    assert strategy.name == name or name == "constant"
+
+
+def test_the_initial_pool_is_zeta_and_every_heuristic():
+    names = [m.name for m in OpponentPool.initial().members]
+    assert {"zeta", "draft", "push-early", "early-pit", "constant"} <= set(names)
+
+
+# ---------------------------------------------------------------------- the training file
+def test_the_shipped_training_file_is_valid():
+    cfg = load_train_config(ROOT / "scenarios" / "train.toml")
+    assert cfg.scenario_path.is_file()
+    assert (cfg.ppo.adam_beta1, cfg.ppo.adam_beta2) == (0.99, 0.99)
+    assert 0 < cfg.reward.gamma <= 1
+
+
+@pytest.mark.parametrize("data, message", [
+    ({}, "train: missing section"),
+    ({"train": {"scenario": "x", "seed": -1}}, "train.seed: must be >= 0, got -1"),
+    ({"train": {"scenario": "x"}, "ppo": {"trunk": "big"}}, "ppo.trunk: must be a list of integers"),
+    ({"train": {"scenario": "x"}, "reward": {"gamma": 1.5}}, "reward.gamma: must lie in"),
+    ({"train": {"scenario": "x"}, "pool": {"floor": 0}}, "pool.floor"),
+    ({"train": {"scenario": "x"}, "pool": {"colour": 1}}, "pool.colour: unknown key"),
+    ({"train": {"scenario": "x"}, "ppo": {"n_steps": 64, "batch_size": 128}}, "ppo.batch_size"),
+])
+def test_bad_training_files_name_the_field(data, message):
+    with pytest.raises(InputError, match=message.replace("(", r"\(")):
+        train_config_from_dict(data, source="t.toml")
+
+
+def test_cli_train_with_a_bad_file_exits_2(tmp_path, capsys):
+    from racesim.cli import main
+
+    bad = tmp_path / "t.toml"
+    bad.write_text('[train]\nscenario = "x.toml"\ntotal_timesteps = 0\n')
+    assert main(["train", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "train.total_timesteps: must be > 0, got 0" in err
+
+
+# ---------------------------------------------------------------------- a real (tiny) run
+def _tiny(total: int, seed: int = 0):
+    return train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": seed, "total_timesteps": total},
+        "ppo": {"n_steps": 256, "batch_size": 64, "n_epochs": 5, "learning_rate": 1e-3},
+        "pool": {"strategies": ["zeta"], "eval_interval": 1000, "eval_seeds": 3},
+    })
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    setup = setup_for(scenario_dict(laps=12, noise=(0.1, 0.05)))
+    out = tmp_path_factory.mktemp("train")
+    result = train(_tiny(3000), out, setup=setup)
+    return setup, out, result
+
+
+def test_a_tiny_training_completes_and_beats_random_actions_against_zeta(tiny_run):
+    setup, out, result = tiny_run
+    assert result.stopped == "budget" and result.timesteps >= 3000
+    policy = load_policy(out / "policy")
+    seeds = list(range(100, 115))
+    zeta = Member("zeta", "zeta")
+    trained = evaluate(setup, lambda: PolicyStrategy(policy), zeta, seeds)
+    random = evaluate(setup, lambda: RandomActions(policy.codec), zeta, seeds)
+    # the finishing gap T_zeta - T_learner over 30 races from both seats
+    assert trained.mean_gap_s > random.mean_gap_s + 10.0
+    assert trained.learner_wins >= random.learner_wins
+
+
+def test_training_writes_curves_and_code_free_checkpoints(tiny_run):
+    _, out, result = tiny_run
+    curves = pq.read_table(out / "curves.parquet").to_pylist()
+    assert [r["timesteps"] for r in curves][:3] == [1000, 2000, 3000]   # every eval_interval
+    assert {r["opponent"] for r in curves} == {"zeta"}
+    assert (out / "curves.png").stat().st_size > 1000
+    step = out / "checkpoint" / json.loads((out / "checkpoint" / "latest.json").read_text())["step"]
+    state = torch.load(step / "optimizer.pt", weights_only=True)   # no code runs on load
+    assert state["param_groups"][0]["betas"] == (0.99, 0.99)
+    from safetensors.torch import load_file
+
+    assert "log_std" in load_file(str(step / "policy.safetensors"))
+
+
+def test_training_resumes_from_its_checkpoint(tiny_run):
+    setup, out, first = tiny_run
+    result = train(_tiny(3500), out, setup=setup)
+    assert result.timesteps >= 3500 and result.timesteps - first.timesteps < 1000
+    steps = [r["timesteps"] for r in pq.read_table(out / "curves.parquet").to_pylist()]
+    assert steps[: len(steps) - 1] == sorted(steps[: len(steps) - 1]) and steps[-1] == result.timesteps
+
+
+class _Retires:
+    """Raises at its first lap start: its car retires, so the learner wins every race."""
+
+    name = "test-retires"
+
+    def reset(self, car, race, rng) -> None:
+        pass
+
+    def decide(self, obs):
+        raise RuntimeError("retire")
+
+
+def test_beating_every_member_admits_a_frozen_learner_that_races_as_ppo(tmp_path, monkeypatch):
+    monkeypatch.setitem(strategies.base._REGISTRY, "test-retires", _Retires)  # this test only
+    setup = setup_for(scenario_dict(laps=6))
+    cfg = train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": 2, "total_timesteps": 600},
+        "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+        "pool": {"strategies": ["test-retires"], "eval_interval": 256, "eval_seeds": 2}})
+    result = train(cfg, tmp_path, setup=setup)
+    assert result.pool[:2] == ("test-retires", "pool-1")
+    frozen = load_policy(tmp_path / "pool" / "pool-1")
+    assert frozen.physics_hash == "synthetic" and frozen.meta["timesteps"] == 256
+    rows = pq.read_table(tmp_path / "curves.parquet").to_pylist()
+    assert rows[0]["admitted"] and rows[0]["learner_win_rate"] == 1.0
+    # the frozen learner is an opponent like any other: sampled, it races (sampling actions)
+    member = Member("pool-1", f"ppo:{tmp_path / 'pool' / 'pool-1.safetensors'}?sample")
+    assert member.make().sample
+    assert evaluate(setup, lambda: PolicyStrategy(frozen), member, [1]).races == 2
