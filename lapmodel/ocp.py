@@ -60,7 +60,7 @@ class OCPConfig:
             objective, at ds = 10 m (scaled as 1/ds); damps the trapezoidal rule's odd-even
             control oscillation at a cost of about 20 ms of lap time.
         energy_weight: objective weight of the energy used (fraction), against the lap
-            time in units of 100 s: 1e-4 values a whole battery at 0.01 s. Without it a lap
+            time in units of 100 s: 1e-3 values a whole battery at 0.1 s (1 ms per 1 %). Without it a lap
             whose budget does not bind has no preferred energy (regenerating and friction
             braking on the rear axle cost the same time); with it the flat-out energy is the
             least energy that reaches the minimum time (to about a millisecond).
