@@ -39,7 +39,7 @@ from racesim.candidates import (
     zeta_choice,
 )
 from racesim.fixed_plans import FirstLook, ForcedFirstLap, LapChoice
-from racesim.parallel import make_executor
+from racesim.parallel import Executor, make_executor
 from racesim.race import Race, RaceSetup, make_strategies, prepare
 from racesim.scenario import NoiseSpec, Scenario
 from racesim.tournament import Z95, tournament_seeds, wilson
@@ -108,7 +108,8 @@ def run_rollouts(job: RolloutJob) -> RolloutResult:
 
 def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | str] | None = None,
            rollouts: int = 200, workers: int = 1, seed: int | None = None,
-           policy: str | None = None, setup: RaceSetup | None = None) -> Advice:
+           policy: str | None = None, setup: RaceSetup | None = None,
+           executor: Executor | None = None) -> Advice:
     """The odds of each decision open to ``car`` at the lap start of the scenario's state.
 
     Args:
@@ -123,12 +124,24 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
         policy: a strategy spec (e.g. ``"ppo:policy.safetensors"``) whose decision is also
             evaluated; None: the shipped policy if one exists.
         setup: the prepared race (built here if None; reuse it across calls).
+        executor: run the rollouts here and leave it open (a pit wall keeps its workers
+            warm from lap to lap); None: a fresh one of ``workers`` processes, closed after.
 
     Raises:
         InputError: no state, an unknown car, rollouts < 1, workers < 1, a bad candidate
             or policy.
     """
     started = time.perf_counter()
+    if executor is not None:
+        return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, executor, started)
+    with make_executor(workers) as ex:
+        ex.map(_warm_up, range(ex.workers if ex.workers > 1 else 0))  # boot while we prepare
+        return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, ex, started)
+
+
+def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | str] | None,
+            rollouts: int, seed: int | None, policy: str | None, setup: RaceSetup | None,
+            executor: Executor, started: float) -> Advice:
     scenario, noise_note = _with_noise(state_scenario)
     if scenario.state is None:
         raise InputError(f"{scenario.source}: state: missing section; advise needs a mid-race state")
@@ -148,7 +161,7 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
         candidates = [next(parsed) if isinstance(c, str) else c for c in candidates]
     choices, tags = _assemble(obs, setup, zeta, view, candidates)
     seeds = tournament_seeds(scenario.race.seed if seed is None else int(seed), rollouts)
-    result = _run(setup, ego, choices, seeds, workers)
+    result = _run(setup, ego, choices, seeds, executor)
     rivals = [c.name for i, c in enumerate(scenario.cars) if i != ego]
     odds = tuple(_odds(ch, tg, result, c, rivals) for c, (ch, tg) in enumerate(zip(choices, tags, strict=True)))
     best, runner_up = _ranking(odds)
@@ -159,7 +172,7 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
         candidates=odds, recommended=best,
         confidence=_confidence(result, best, runner_up, odds),
         zeta=_index_of(tags, "zeta"), policy=_index_of(tags, "policy"), policy_spec=view.spec,
-        policy_reason=view.reason, rollouts=rollouts, workers=workers, seeds_from=seeds[0] if seeds else 0,
+        policy_reason=view.reason, rollouts=rollouts, workers=executor.workers, seeds_from=seeds[0] if seeds else 0,
         noise=noise_note, wall_time_s=time.perf_counter() - started)
 
 
@@ -218,16 +231,20 @@ def _same(a: LapChoice, b: LapChoice) -> bool:
 
 
 def _run(setup: RaceSetup, ego: int, choices: list[LapChoice], seeds: list[int],
-         workers: int) -> RolloutResult:
+         ex: Executor) -> RolloutResult:
     """Split the seeds into one job per worker (the setup travels once per worker)."""
-    with make_executor(workers) as ex:
-        chunks = [tuple(seeds[w::ex.workers]) for w in range(ex.workers)]
-        jobs = [RolloutJob(setup, ego, tuple(choices), c) for c in chunks if c]
-        parts = list(ex.map(run_rollouts, jobs))
+    chunks = [tuple(seeds[w::ex.workers]) for w in range(ex.workers)]
+    jobs = [RolloutJob(setup, ego, tuple(choices), c) for c in chunks if c]
+    parts = list(ex.map(run_rollouts, jobs))
     order = np.argsort(np.concatenate([np.arange(len(seeds))[w::len(jobs)] for w in range(len(jobs))]))
     return RolloutResult(np.concatenate([p.ahead for p in parts], axis=1)[:, order],
                          np.concatenate([p.margin for p in parts], axis=1)[:, order],
                          np.concatenate([p.retired for p in parts], axis=1)[:, order])
+
+
+def _warm_up(i: int) -> int:
+    """Nothing: unpickling this function makes a fresh worker import the race code."""
+    return i
 
 
 def _odds(choice: LapChoice, tags: tuple[str, ...], result: RolloutResult, c: int,
