@@ -109,15 +109,21 @@ def policy_choice(spec: str | None, setup: RaceSetup, ego: int, obs: Observation
     Raises:
         InputError: ``spec`` names an unknown strategy or a policy file that cannot be loaded.
     """
-    if spec is None:
+    shipped = spec is None
+    if shipped:
         spec, reason = shipped_policy()
         if spec is None:
             return PolicyView(None, None, reason)
-    strategy = make_strategy(spec)
     sc = setup.scenario
     car = sc.cars[ego]
-    strategy.reset(CarInfo(car.name, ego, car.vehicle or sc.race.vehicle, setup.capacities_kwh[ego]),
-                   setup.info, np.random.default_rng(sc.race.seed))
+    try:
+        strategy = make_strategy(spec)
+        strategy.reset(CarInfo(car.name, ego, car.vehicle or sc.race.vehicle, setup.capacities_kwh[ego]),
+                       setup.info, np.random.default_rng(sc.race.seed))
+    except InputError as exc:  # one asked for is an error; the shipped one is only unusable here
+        if not shipped:
+            raise
+        return PolicyView(spec, None, f"the shipped policy cannot race here: {exc}")
     try:
         d = strategy.decide(obs)
         return PolicyView(spec, LapChoice.of(obs, d))
