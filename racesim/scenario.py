@@ -34,7 +34,7 @@ class RaceSpec:
     vehicle: str = "inmotion"
     seed: int = 0
     lap_model: str = "free"
-    """"free" (the frontier, no interaction); "surrogate" and "nash" come with issue 5."""
+    """"free" (the frontier, no interaction), "surrogate" or "nash" (racesim/lap_models.py)."""
 
 
 @dataclass(frozen=True)
