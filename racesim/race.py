@@ -252,6 +252,7 @@ class Race:
             return self._retire(car, f"invalid decision: {problem}")
         car.decision = d
         soc = car.soc
+        # eqs. 10-11: E_charge = Ê_charge + ΔE_charge, E_pit = Ê_pit + ΔE_pit (deviations from ζ)
         charge = min(max(obs.ref_charge + d.charge_delta, 0.0), 1.0 - soc)
         car.pitted = soc < obs.ref_pit_threshold + d.pit_threshold_delta and charge > 0.0
         car.charged = charge if car.pitted else 0.0
@@ -267,7 +268,7 @@ class Race:
             else:
                 budget, car.clamped = self._model.follower_energy_for(now - lead.lap_start, lead.budget,
                                                                       d.gap_target)
-            outcome = self._model.lap(now - lead.lap_start, lead.budget, budget)
+            outcome = self._model.lap(now - lead.lap_start, lead.budget, budget)  # ρ, eq. 6
             used = outcome.energy_used[1]
             car.clamped = car.clamped or outcome.clamped
         else:
@@ -278,7 +279,7 @@ class Race:
                 budget, car.clamped = self._model.follower_energy_for(gap_ahead, ref.budget, d.gap_target)
             else:
                 return self._retire(car, "invalid decision: gap_target given with no car ahead")
-            clipped = min(max(budget, self._lo), self._hi)
+            clipped = min(max(budget, self._lo), self._hi)  # eq. 8: ΔE_min <= ΔE_b <= ΔE_max
             car.clipped, budget = clipped != budget, clipped
             lap_time, used = self._model.free_lap(budget)
         after = soc + car.charged
