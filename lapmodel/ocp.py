@@ -4,8 +4,9 @@ A flying lap: speed, lateral offset and heading are periodic (the lap ends in th
 started in), ``t(0) = t0`` (0 unless the game sets it), and the battery energy used over the
 lap is at most ``budget`` (fraction of capacity): ``E_b(0) - E_b(s_lap) <= budget * E_cap``.
 Minimise ``t(s_lap) - t0``, which is what Problem 1's objective ``Δp(s_lap) + t(s_lap)/w_pos``
-reduces to with no other car (Δp constant), subject to the car's dynamics (:mod:`lapmodel.vehicle`), the track edges minus half the car's width, grip
-per axle and the motor's force and power limits.
+reduces to with no other car (Δp constant), subject to the car's dynamics
+(:mod:`lapmodel.vehicle`), the track edges minus half the car's width, grip per axle and the
+motor's force and power limits.
 
 The problem is declared in one fixed order, like rockit: states and controls, dynamics,
 constraints, objective, and the discretisation from :class:`OCPConfig`. The dynamics are
