@@ -285,12 +285,16 @@ class LapOCP:
         self._fallback: ca.Function | None = None
         self.build_time_s = time.perf_counter() - t_start
 
-    def solve(self, budget: float, warm: LapSolution | None = None) -> LapSolution:
+    def solve(self, budget: float, warm: LapSolution | None = None, *, t0: float = 0.0,
+              drag: float | np.ndarray = 1.0, down: float | np.ndarray = 1.0) -> LapSolution:
         """Minimum-time lap with at most ``budget`` (fraction of capacity) of battery energy.
 
         Args:
             budget: energy budget, fraction of battery capacity, in (0, 1].
             warm: a solution of this problem to start from (its primal solution).
+            t0: clock at the lap start, s.
+            drag, down: drag and downforce factors, scalar or one per node (1: free air);
+                e.g. a best response to another car's fixed slipstream.
 
         Raises:
             InputError: the budget is outside (0, 1].
@@ -299,7 +303,7 @@ class LapOCP:
         if not (isinstance(budget, int | float) and 0.0 < budget <= 1.0):
             raise InputError(f"energy budget: must be in (0, 1] (fraction of battery capacity), got {budget!r}")
         nlp = self.nlp
-        p = nlp.p_value(float(budget))
+        p = nlp.p_value(float(budget), t0, drag, down)
         # A warm start is the previous primal solution: with IPOPT's adaptive barrier it
         # takes about half the iterations of a cold start (measured: 21 vs 40 at ds = 5 m),
         # and it needs no second solver (warm_start_init_point would: 2.5 s to create).

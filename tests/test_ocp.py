@@ -142,3 +142,9 @@ def test_energy_balance_over_a_periodic_lap(flat):
     assert net_motor == pytest.approx(sinks, rel=0.02)
     assert parts["battery"] == pytest.approx(net_motor + parts["losses"], rel=0.01)
     assert parts["losses"] > 0 and parts["drag"] > 0 and parts["friction_brakes"] > 0
+
+
+def test_solve_takes_fixed_factors_and_start_clock(ocp, flat):
+    towed = ocp.solve(1.0, t0=2.0, drag=np.full(ocp.nlp.n, 0.6))
+    assert towed.t[0] == pytest.approx(2.0)
+    assert towed.lap_time_s < flat.lap_time_s - 0.05
