@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -133,6 +134,21 @@ def test_cli_exit_status_is_2_in_a_real_process(tmp_path: Path) -> None:
                           capture_output=True, text=True)
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_serving_on_a_busy_port_is_an_input_error(tmp_path: Path, capsys) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        _one_line_error(capsys, ["replay", str(run), "--serve", "--lap", "estimate",
+                                 "--grpc-port", str(port)], f"--grpc-port: port {port} is in use")
+
+
+def test_bad_rate(tmp_path: Path, capsys) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    _one_line_error(capsys, ["replay", str(run), "--rate", "0"], "--rate: must be > 0")
 
 
 def test_bad_save_name(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -64,10 +65,13 @@ def _serving(argv: list[str]) -> Iterator[str]:
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, start_new_session=True)
     try:
-        ready, _, _ = select.select([proc.stdout], [], [], 60)
-        line = proc.stdout.readline() if ready else ""
+        line, deadline = "", time.monotonic() + 60
+        while "http://" not in line and time.monotonic() < deadline:
+            ready, _, _ = select.select([proc.stdout], [], [], 1)
+            line = proc.stdout.readline() if ready else line
+            if proc.poll() is not None:
+                break
         if "http://" not in line:
-            proc.kill()
             raise AssertionError(f"no viewer address printed: {line!r} {proc.stderr.read()}")
         yield line[line.index("http://"):].split()[0]
     finally:

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
+import socket
+import subprocess
 import sys
+import tempfile
 import time
 import urllib.parse
 from pathlib import Path
@@ -12,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from lapmodel.errors import InputError, SolveError
+from lapmodel.errors import InputError, RacesimError, SolveError
 from lapmodel.track import Track, load_track
 from racesim.lap_profile import LapProfile, estimated_profile, profile_from_parquet, solved_profile
 from racesim.replay import (
@@ -26,6 +30,8 @@ from racesim.run_output import RunOutput, read_run
 
 DEFAULT_RRD = "race.rrd"
 DEFAULT_VEHICLE = "inmotion"
+_LOCALHOST = "127.0.0.1"
+_SERVER_START_S = 30.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -84,21 +90,71 @@ def run_replay(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace, kwargs: dict) -> int:
-    """Serve the recording over gRPC plus the web viewer, until interrupted."""
-    rec = rr.RecordingStream(APPLICATION_ID)
-    grpc_url = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=race_blueprint())
-    rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=grpc_url)
-    build_recording(args.run_dir, rec, **kwargs)
-    rec.flush()
-    address = (f"http://localhost:{args.web_port}/?url="
-               f"{urllib.parse.quote(grpc_url, safe='')}")
-    print(f"racesim: serving the replay at {address} (Ctrl-C stops)", flush=True)
-    try:
-        while True:
-            time.sleep(3600)
-    except KeyboardInterrupt:
-        print("racesim: stopped serving", file=sys.stderr)
+    """Serve the recording and Rerun's web viewer on localhost, until interrupted.
+
+    The bundled ``rerun`` binary serves a saved file; unlike ``rr.serve_grpc`` it can bind to
+    127.0.0.1 only, so the replay is not offered to the whole network.
+    """
+    for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
+        _require_free_port(option, port)
+    with tempfile.TemporaryDirectory(prefix="racesim-replay-") as tmp:
+        rrd = save_race_recording(args.run_dir, Path(tmp) / DEFAULT_RRD, **kwargs)
+        server = subprocess.Popen(
+            [str(_rerun_binary()), "--serve-web", str(rrd), "--bind", _LOCALHOST,
+             "--port", str(args.grpc_port), "--web-viewer-port", str(args.web_port)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        # A SIGTERM (e.g. from a test or a service manager) stops serving like Ctrl-C does.
+        previous = signal.signal(signal.SIGTERM, _interrupt)
+        try:
+            _wait_until_listening(server, args.web_port)
+            grpc_url = f"rerun+http://{_LOCALHOST}:{args.grpc_port}/proxy"
+            address = (f"http://{_LOCALHOST}:{args.web_port}/?url="
+                       f"{urllib.parse.quote(grpc_url, safe='')}")
+            print(f"racesim: serving the replay at {address} (Ctrl-C stops)", flush=True)
+            server.wait()
+        except KeyboardInterrupt:
+            print("racesim: stopped serving", file=sys.stderr)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            server.terminate()
+            server.wait()
     return 0
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _require_free_port(option: str, port: int) -> None:
+    if not 0 < port < 65536:
+        raise InputError(f"{option}: must be a port number in 1..65535, got {port}")
+    with socket.socket() as probe:
+        try:
+            probe.bind((_LOCALHOST, port))
+        except OSError:
+            raise InputError(f"{option}: port {port} is in use; pick another") from None
+
+
+def _wait_until_listening(server: subprocess.Popen, port: int) -> None:
+    """Wait until the web viewer accepts connections; a server that died is an error."""
+    deadline = time.monotonic() + _SERVER_START_S
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            last = (server.stderr.read().strip().splitlines() or ["no message"])[-1]
+            raise RacesimError(f"the Rerun web viewer did not start: {last}")
+        with socket.socket() as probe:
+            if probe.connect_ex((_LOCALHOST, port)) == 0:
+                return
+        time.sleep(0.2)
+    raise RacesimError(f"the Rerun web viewer did not open port {port} within "
+                       f"{_SERVER_START_S:.0f} s")
+
+
+def _rerun_binary() -> Path:
+    """The viewer binary bundled with rerun-sdk (what `.venv/bin/rerun` runs)."""
+    import rerun_cli
+
+    return Path(rerun_cli.__file__).with_name("rerun")
 
 
 def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> LapProfile:
