@@ -70,7 +70,7 @@ class FreeAirLapModel:
         resolution: grid points of the dense table.
     """
 
-    def __init__(self, frontier: Frontier, resolution: int = 4097) -> None:
+    def __init__(self, frontier: Frontier, resolution: int = 32769) -> None:
         self.frontier = frontier
         self._e_min = frontier.min_energy
         self._e_top = min(frontier.flat_out_energy, float(frontier.energies[-1]))
@@ -78,7 +78,7 @@ class FreeAirLapModel:
         grid = np.linspace(self._e_min, self._e_top, resolution)
         self._step = (self._e_top - self._e_min) / (resolution - 1)
         self._inv_step = 1.0 / self._step if self._step > 0 else 0.0
-        self._times = [frontier.lap_time(float(e)) for e in grid]
+        self._times = frontier.lap_times_at(grid).tolist()  # one spline call, same values
         self._energies = grid.tolist()
         self._t_slowest = self._times[0]
         self._t_fastest = self._times[-1]

@@ -284,3 +284,14 @@ def test_an_interacting_lap_model_moves_the_trains_head_and_resolves_front_to_ba
     assert rows["C1"]["end_s"] == pytest.approx(rows["C0"]["end_s"] + 0.7)
     assert rows["C2"]["end_s"] == pytest.approx(rows["C1"]["end_s"] + 0.7)
     assert rows["C2"]["gap_ahead_s"] == pytest.approx(0.7)
+
+
+def test_free_air_table_matches_the_shipped_frontier():
+    from lapmodel.frontier import load_frontier
+
+    f = load_frontier()
+    m = FreeAirLapModel(f)
+    top = min(f.flat_out_energy, float(f.energies[-1]))
+    grid = np.linspace(f.min_energy, top, 401)
+    err = max(abs(m.free_lap(float(e))[0] - f.lap_time(float(e))) for e in grid)
+    assert err < 1e-6
