@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from lap_standin import StandinSolve, standin_frontier, standin_lap_time
 
-from lapmodel.dataset import Design, make_tasks
+from lapmodel.dataset import Design, Task, make_tasks
 from lapmodel.dataset_store import build_dataset, read_rows
 from lapmodel.errors import ArtifactError
 from lapmodel.surrogate import load_surrogate, surrogate_to_files
@@ -179,3 +179,48 @@ def test_weights_for_another_input_size_are_refused(trained, tmp_path):
     save_file(tensors, str(tmp_path / "w.safetensors"))
     with pytest.raises(ArtifactError, match="inputs"):
         load_surrogate(tmp_path / "w")
+
+
+class _CountingSolve:
+    """The stand-in solve, counting calls; fails on leader budgets above 8 %."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, task):
+        from lapmodel.dataset import failed_row
+
+        self.calls += 1
+        if task.leader_energy > 0.08:
+            return failed_row(task, "error: Maximum_Iterations_Exceeded", "stand-in", 3000, 0.0)
+        return StandinSolve()(task)
+
+
+def test_nash_model_caches_on_disk_and_matches_its_solve(tmp_path):
+    from lapmodel.transition import NashLapModel
+
+    solve = _CountingSolve()
+    m = NashLapModel(standin_frontier(), solve, tmp_path / "cache")
+    a = m.lap(0.4, 0.06, 0.062)
+    b = m.lap(0.40001, 0.06, 0.062)   # the same rounded inputs: a cache hit
+    assert solve.calls == 1 and m.hits == 1 and a.lap_time == pytest.approx(b.lap_time, abs=1e-12)
+    fresh = NashLapModel(standin_frontier(), solve, tmp_path / "cache")
+    assert fresh.lap(0.4, 0.06, 0.062) == a and solve.calls == 1   # read back from disk
+    row = StandinSolve()(Task(-1, 0, "race", 0.4, 0.06, 0.062))
+    # the frontier's table stands in for the closed form to 1e-5 s
+    assert a.gap_after == pytest.approx(0.4 + row["lap_time_follower_s"] - row["lap_time_leader_s"], abs=1e-4)
+    far = m.lap(3.0, 0.06, 0.062)
+    assert solve.calls == 1 and far == FreeAirLapModel(standin_frontier()).lap(3.0, 0.06, 0.062)
+
+
+def test_nash_model_failure_raises_or_falls_back(tmp_path, model):
+    from lapmodel.errors import SolveError
+    from lapmodel.transition import NashLapModel
+
+    strict = NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "c1")
+    with pytest.raises(SolveError, match="did not solve"):
+        strict.lap(0.4, 0.085, 0.08)
+    lenient = NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "c2", fallback=model)
+    out = lenient.lap(0.4, 0.085, 0.08)
+    assert out.clamped and lenient.failures == 1
+    assert out.gap_after == model.lap(0.4, 0.085, 0.08).gap_after

@@ -1,0 +1,90 @@
+"""Surrogate speed: microseconds per forward call, per lap and per batched inversion (numpy,
+one BLAS thread), and the two-car 45-lap race with the surrogate beside the free-air model.
+
+Baselines, measured in the same run: the free-air lap model's lap and inversion (a table
+look-up), and the same race on the free-air model. The race is measured as in
+benchmarks/race_throughput.py: racesim.race.Race with its in-memory log, no file writes, no
+plots; the best of several batches is reported (least disturbed by other jobs).
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/surrogate.py [--weights STEM]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads: one BLAS thread
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from lapmodel.frontier import load_frontier  # noqa: E402
+from lapmodel.surrogate import load_surrogate  # noqa: E402
+from lapmodel.transition import FreeAirLapModel, SurrogateLapModel  # noqa: E402
+from racesim.race import Race, make_strategies, prepare  # noqa: E402
+from racesim.scenario import load_scenario  # noqa: E402
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "zandvoort-45.toml"
+
+
+def _best_us(fn, n: int, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best * 1e6
+
+
+def _race_us_per_car_lap(scenario, races: int, repeats: int) -> tuple[float, int, int]:
+    setup = prepare(scenario)
+    log = Race(setup, make_strategies(scenario)).run()
+    car_laps = len(log.laps["car"])
+    interacting = sum(1 for v in log.laps.get("interacting", []) if v)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for i in range(races):
+            Race(setup, make_strategies(scenario), seed=i).run()
+        best = min(best, (time.perf_counter() - t0) / races)
+    return best * 1e6 / car_laps, car_laps, interacting
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", default=None, help="surrogate stem (default: the shipped one)")
+    ap.add_argument("--calls", type=int, default=20000, help="calls per timed batch")
+    ap.add_argument("--races", type=int, default=30, help="races per timed batch")
+    ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
+    args = ap.parse_args()
+
+    s = load_surrogate(args.weights)
+    frontier = load_frontier(s.meta.get("track") or "zandvoort", s.meta.get("vehicle") or "inmotion")
+    sur, free = SurrogateLapModel(frontier, s), FreeAirLapModel(frontier)
+    n, r = args.calls, args.repeats
+    layers = [int(s.weights[0][0].shape[1])] + [int(w.shape[0]) for w, _ in s.weights]
+    fwd = _best_us(lambda: s.residual_one(0.5, 0.06, 0.061), n, r)
+    lap_s = _best_us(lambda: sur.lap(0.5, 0.06, 0.061), n, r)
+    lap_f = _best_us(lambda: free.lap(0.5, 0.06, 0.061), n, r)
+    inv_s = _best_us(lambda: sur.follower_energy_for(0.5, 0.06, -0.3), n // 10, r)
+    inv_f = _best_us(lambda: free.follower_energy_for(0.5, 0.06, -0.3), n // 10, r)
+    print(f"surrogate MLP {layers}, tanh; numpy, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(f"forward call, batch 1:            {fwd:7.2f} us   (target <= 10 us)")
+    print(f"surrogate lap():                  {lap_s:7.2f} us   free-air lap(): {lap_f:6.2f} us   ratio {lap_s / lap_f:5.1f}")
+    print(f"batched inversion ({sur._cand.size} budgets):  {inv_s:7.2f} us   free-air inversion: {inv_f:6.2f} us   "
+          f"ratio {inv_s / inv_f:5.1f}")
+    base = load_scenario(SCENARIO)
+    rows = []
+    for kind in ("free", "surrogate"):
+        sc = dataclasses.replace(base, race=dataclasses.replace(base.race, lap_model=kind))
+        rows.append((kind, *_race_us_per_car_lap(sc, args.races, r)))
+    for kind, us, laps, inter in rows:
+        print(f"race {SCENARIO.name} ({laps} car-laps, {inter} interacting), lap_model={kind:9s}: {us:6.2f} us/car-lap")
+    print(f"ratio surrogate race / free-air race: {rows[1][1] / rows[0][1]:.2f}   (target: <= 40 us/car-lap)")
+
+
+if __name__ == "__main__":
+    main()
