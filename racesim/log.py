@@ -149,6 +149,9 @@ class RaceLog:
     def event_table(self) -> pa.Table:
         """events.parquet as a table (schema EVENT_SCHEMA), in time order."""
         table = pa.Table.from_pydict(self.events, schema=EVENT_SCHEMA)
+        t = self.events["time_s"]
+        if all(a <= b for a, b in zip(t, t[1:], strict=False)):
+            return table  # the race logs at env.now, so this is the rule, not the exception
         # stable: simultaneous events keep the order they happened in
         return table.take(pc.sort_indices(table, [("time_s", "ascending")]))
 
