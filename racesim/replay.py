@@ -36,7 +36,18 @@ from racesim.rerun_scene import (
     screen,
     whole_range_series,
 )
-from racesim.run_output import Laps, RaceEvent, RunOutput, read_run
+from racesim.run_output import (
+    CHARGER_END,
+    CHARGER_START,
+    OVERTAKE,
+    PIT_ENTRY,
+    PIT_EXIT,
+    RETIRED,
+    Laps,
+    RaceEvent,
+    RunOutput,
+    read_run,
+)
 
 __all__ = ["APPLICATION_ID", "LapGameCar", "build_recording", "charger_occupancy",
            "lap_game_cars", "log_track_map", "race_blueprint", "record_lap_game",
@@ -46,13 +57,7 @@ LAP_SEQUENCE = "lap"
 DEFAULT_TRACK = "zandvoort"
 _RETIRED_SHOWN_S = 5.0  # a retired car stays visible this long after it stopped
 
-# The race log's event kinds, grouped by what the replay does with them.
-_CHARGE_START = ("charge_start", "charger_start", "charging_start")
-_CHARGE_END = ("charge_end", "charger_end", "charging_end")
-_RETIRE = ("retire", "retirement", "retired")
-_PIT_ENTRY = ("pit_entry",)
-_PIT_EXIT = ("pit_exit",)
-_LEVELS = {"overtake": "WARN", **{k: "ERROR" for k in _RETIRE}}
+_LEVELS = {OVERTAKE: "WARN", RETIRED: "ERROR"}
 
 
 def build_recording(run_dir: str | Path, recording: rr.RecordingStream | None = None, *,
@@ -109,16 +114,16 @@ def _log_race(rec: rr.RecordingStream, run: RunOutput, track: Track, profile: La
               rate_hz: float) -> None:
     boxes = _pit_boxes(run.events, run.laps.cars)
     span = (float(run.laps.t_start.min()), float(run.laps.t_end.max()))
-    retired = {e.car: e.time for e in run.events if e.kind in _RETIRE}
+    retired = {e.car: e.time for e in run.events if e.kind == RETIRED}
     for i, car in enumerate(run.laps.cars):
         laps = run.laps.of(car)
         colour = car_colour(i)
         motion = sample_car(track, profile, laps, rate_hz, boxes[car], race_span=span,
                             cool_down=car not in retired,
-                            pit_windows=_windows(run.events, car, _PIT_ENTRY, _PIT_EXIT))
+                            pit_windows=_windows(run.events, car, PIT_ENTRY, PIT_EXIT))
         _log_car_motion(rec, car, colour, motion, retired.get(car))
         _log_car_series(rec, car, colour, laps,
-                        _windows(run.events, car, _CHARGE_START, _CHARGE_END),
+                        _windows(run.events, car, CHARGER_START, CHARGER_END),
                         float(profile.at(track.pit.s_entry)))
     _log_charger_occupancy(rec, run.events)
     _log_events(rec, run.events, {car: car_colour(i) for i, car in enumerate(run.laps.cars)})
@@ -183,8 +188,8 @@ def _log_charger_occupancy(rec: rr.RecordingStream, events: Sequence[RaceEvent])
 
 def charger_occupancy(events: Sequence[RaceEvent]) -> tuple[np.ndarray, np.ndarray]:
     """Times (s) at which the number of chargers in use changes, and the number after it."""
-    changes = [(e.time, +1 if e.kind in _CHARGE_START else -1) for e in events
-               if e.kind in _CHARGE_START + _CHARGE_END]
+    changes = [(e.time, +1 if e.kind == CHARGER_START else -1) for e in events
+               if e.kind in (CHARGER_START, CHARGER_END)]
     t = np.array([0.0] + [c[0] for c in changes])
     in_use = np.cumsum([0] + [c[1] for c in changes]).astype(float)
     # One charger handed from car to car is an end and a start at one instant; keep the
@@ -205,7 +210,7 @@ def _log_events(rec: rr.RecordingStream, events: Sequence[RaceEvent],
 
 
 def describe_event(event: RaceEvent) -> str:
-    """One line for the event log, e.g. ``"A: charge start (charger 1)"``."""
+    """One line for the event log, e.g. ``"A: charger start (charger 1): soc 0.08 -> 0.65"``."""
     text = f"{event.car}: {event.kind.replace('_', ' ')}"
     if event.other:
         text += f" {event.other}"
@@ -216,11 +221,11 @@ def describe_event(event: RaceEvent) -> str:
     return text
 
 
-def _windows(events: Sequence[RaceEvent], car: str, opens: tuple[str, ...],
-             closes: tuple[str, ...]) -> list[tuple[float, float]]:
+def _windows(events: Sequence[RaceEvent], car: str, opens: str,
+             closes: str) -> list[tuple[float, float]]:
     """(start, end) times of a car's paired events, e.g. charger start and end."""
-    starts = [e.time for e in events if e.car == car and e.kind in opens]
-    ends = [e.time for e in events if e.car == car and e.kind in closes]
+    starts = [e.time for e in events if e.car == car and e.kind == opens]
+    ends = [e.time for e in events if e.car == car and e.kind == closes]
     return list(zip(starts, ends, strict=False))
 
 
@@ -232,6 +237,6 @@ def _pit_boxes(events: Sequence[RaceEvent], cars: Sequence[str]) -> dict[str, in
     """Each car stops at the box of the first charger it used (its team's box), else 0."""
     boxes = dict.fromkeys(cars, 0)
     for e in reversed(events):
-        if e.kind in _CHARGE_START and e.charger is not None and e.car in boxes:
+        if e.kind == CHARGER_START and e.charger is not None and e.car in boxes:
             boxes[e.car] = e.charger
     return boxes

@@ -47,6 +47,14 @@ EVENT_ALIASES: dict[str, tuple[str, ...]] = {
     "charger": ("charger_id",),
     "other": ("other_car",),
 }
+# The event kinds the replay reacts to, as racesim.log writes them.
+PIT_ENTRY = "pit_entry"
+PIT_EXIT = "pit_exit"
+CHARGER_START = "charger_start"
+CHARGER_END = "charger_end"
+OVERTAKE = "overtake"
+RETIRED = "retired"
+
 _LAP_REQUIRED = ("car", "lap", "t_start", "t_end", "energy_start", "energy_used", "energy_end",
                  "pitted")
 _EVENT_REQUIRED = ("time", "car", "kind")

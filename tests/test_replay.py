@@ -258,3 +258,28 @@ def test_cars_drive_the_profiles_racing_line(track) -> None:
     assert np.linalg.norm(motion.xy[k] - expected) < 1e-6
     centre = np.array(track.xy_at(s_k)).ravel()
     assert np.linalg.norm(motion.xy[k] - centre) == pytest.approx(3.0, abs=0.05)
+
+
+def test_a_retired_car_leaves_the_map(tmp_path: Path) -> None:
+    laps, events = synthetic_tables(n_laps=4, pit_lap=99)
+    keep = [not (c == "A" and lap > 2) for c, lap in zip(laps.column("car").to_pylist(),
+                                                          laps.column("lap").to_pylist(),
+                                                          strict=True)]
+    laps = laps.filter(pa.array(keep))
+    retired = {name: [None] for name in events.column_names}
+    retired.update(time_s=[200.5], car=["A"], kind=["retired"], lap=[2], detail=["strategy"])
+    events = pa.concat_tables([events, pa.table(retired, schema=events.schema)])
+    run = tmp_path / "run"
+    run.mkdir()
+    pq.write_table(laps, run / "laps.parquet")
+    pq.write_table(events, run / "events.parquet")
+    out = tmp_path / "race.rrd"
+    assert main(["replay", str(run), "--save", str(out), "--lap", "estimate"]) == 0
+    printed = subprocess.run([RERUN, "rrd", "print", str(out)], capture_output=True, text=True,
+                             check=True).stdout
+    rows = {car: [int(n) for n in re.findall(
+        rf"with (\d+) rows \([^)]*\) - /world/cars/{car} - data columns: \[Points2D:positions\]",
+        printed)] for car in "AB"}
+    # A: its positions until it retired, then one empty row that clears its marker.
+    assert 1 in rows["A"] and len(rows["A"]) == 2, rows
+    assert rows["B"] and 1 not in rows["B"], rows
