@@ -108,8 +108,9 @@ def _parts_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
 
-def _done(out: Path, meta: dict[str, Any]) -> tuple[list[pa.Table], set[tuple[int, int]]]:
-    """Tables already written (the merged file and chunk files) and their (id, repeat) keys."""
+def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False) -> tuple[list[pa.Table], set[tuple[int, int]]]:
+    """Tables already written (the merged file, then chunk files in order) and the (id, repeat)
+    keys that are done (with ``retry_failed``, only the solved ones)."""
     tables: list[pa.Table] = []
     files = ([out] if out.is_file() else []) + sorted(_parts_dir(out).glob("chunk_*.parquet"))
     for f in files:
@@ -120,19 +121,22 @@ def _done(out: Path, meta: dict[str, Any]) -> tuple[list[pa.Table], set[tuple[in
                                     f"{meta.get(key)!r}); use another --out or the same settings")
         tables.append(pq.read_table(f).select([n for n, _ in COLUMNS]).cast(SCHEMA))
     keys = {(int(i), int(r)) for t in tables
-            for i, r in zip(t["sample_id"].to_pylist(), t["repeat"].to_pylist(), strict=True)}
+            for i, r, s in zip(t["sample_id"].to_pylist(), t["repeat"].to_pylist(), t["status"].to_pylist(),
+                               strict=True)
+            if not retry_failed or s == "solved"}
     return tables, keys
 
 
-def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any]) -> list[Task]:
+def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any], retry_failed: bool = False) -> list[Task]:
     """The tasks of a build that ``out`` (and its parts) does not hold yet."""
-    _, done = _done(Path(out), meta)
+    _, done = _done(Path(out), meta, retry_failed)
     return [t for t in tasks if (t.sample_id, t.repeat) not in done]
 
 
 def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn: MapFn, *,
                   meta: dict[str, Any], chunk_size: int = 8,
-                  on_row: Callable[[dict[str, Any]], None] | None = None) -> BuildReport:
+                  on_row: Callable[[dict[str, Any]], None] | None = None,
+                  retry_failed: bool = False) -> BuildReport:
     """Solve every task not yet in ``out``, chunk by chunk, and merge into ``out``.
 
     Args:
@@ -144,12 +148,14 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
             a resume must match them.
         chunk_size: solves per chunk file (the most a kill can lose).
         on_row: called with each finished row (progress bars).
+        retry_failed: solve again the tasks whose rows failed (e.g. after a solver fix);
+            the new row replaces the old one.
 
     Raises:
         ArtifactError: existing rows were made with other physics or settings.
     """
     target = Path(out)
-    tables, done = _done(target, meta)
+    tables, done = _done(target, meta, retry_failed)
     todo = [t for t in tasks if (t.sample_id, t.repeat) not in done]
     parts = _parts_dir(target)
     next_chunk = len(list(parts.glob("chunk_*.parquet"))) if parts.is_dir() else 0
@@ -181,7 +187,7 @@ def _merge(tables: list[pa.Table], meta: dict[str, Any]) -> pa.Table:
         return _with_meta(SCHEMA.empty_table(), meta)
     table = pa.concat_tables([t.replace_schema_metadata(None) for t in tables])
     rows: dict[tuple[int, int], dict[str, Any]] = {}
-    for row in table.to_pylist():  # a key can only repeat after a crash between chunk and merge
-        rows.setdefault((row["sample_id"], row["repeat"]), row)
+    for row in table.to_pylist():  # oldest first: a retried solve replaces its failed row
+        rows[(row["sample_id"], row["repeat"])] = row
     ordered = [rows[k] for k in sorted(rows)]
     return _with_meta(pa.Table.from_pylist(ordered, schema=SCHEMA), meta)

@@ -169,3 +169,14 @@ def test_unreadable_and_wrong_schema_files(tmp_path):
         read_rows(other)
     with pytest.raises(ArtifactError, match="not found"):
         read_rows(tmp_path / "missing.parquet")
+
+
+def test_retry_failed_replaces_failed_rows(tmp_path):
+    out = tmp_path / "d.parquet"
+    tasks = _tasks(10, 0, 0)
+    build_dataset(out, tasks, StandinSolve(fail_every=3), map, meta=META)
+    failed = sum(1 for s in read_rows(out)[0]["status"].to_pylist() if s != "solved")
+    assert failed > 0
+    report = build_dataset(out, tasks, StandinSolve(), map, meta=META, retry_failed=True)
+    table = read_rows(out)[0]
+    assert report.solved_now == failed and report.failed == 0 and table.num_rows == len(tasks)

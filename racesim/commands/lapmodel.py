@@ -39,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
     b.add_argument("--proximal", type=float, default=None,
                    help="proximal weight of the best responses (default: game.toml's)")
+    b.add_argument("--retry-failed", action="store_true", help="solve again the samples whose solve failed")
     b.add_argument("--out", required=True, help="dataset Parquet file")
     b.set_defaults(func=cmd_build)
 
@@ -104,7 +105,7 @@ def cmd_build(args: argparse.Namespace) -> int:
                       "nash_overrides": dict(overrides)}}
     columns = (rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn(),
                rp.TextColumn("{task.fields[fails]} failed"), rp.TimeElapsedColumn(), rp.TimeRemainingColumn())
-    todo = pending(args.out, tasks, meta)
+    todo = pending(args.out, tasks, meta, args.retry_failed)
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
             rp.Progress(*columns) as progress:
         # the ETA counts only this run's solves: done rows start the bar, not its clock
@@ -116,7 +117,7 @@ def cmd_build(args: argparse.Namespace) -> int:
             progress.update(bar, advance=1, fails=fails[0])
 
         report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
-                               on_row=on_row)
+                               on_row=on_row, retry_failed=args.retry_failed)
     print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
                       "already_done": report.already_done, "failed": report.failed}))
     return 0
