@@ -3,8 +3,8 @@
 The race log gives only lap start and end times (and pit, queue and charge times). Inside a
 lap a car follows a :class:`~racesim.lap_profile.LapProfile` (the fraction of the lap time
 spent reaching each s, and the racing line), scaled so the car crosses the line exactly when
-the log says. A pit lap leaves the track at the pit entry,
-drives the pit road, stands at its box while queueing and charging, and rejoins at the exit.
+the log says. A pit lap leaves the track at the pit entry, drives the pit road, stands at its
+box while queueing and charging, and rejoins at the exit.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
     """Sample one car's position over its race at a fixed rate of race time.
 
     Before its first lap starts the car is on its rolling-start approach, behind the line by
-    its gap; after its last lap (unless it retired) it circulates slowly until the race ends, so cars
-    stay apart in the picture instead of piling up on the line.
+    its gap; after its last lap (unless it retired) it circulates slowly until the race ends,
+    so cars stay apart in the picture instead of piling up on the line.
 
     Args:
         track: the circuit (centreline, pit road polyline, pit entry and exit s).
@@ -64,18 +64,9 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
     ref_lap_time = float(np.median(laps.lap_time[free] if free.any() else laps.lap_time))
     for k in range(laps.lap.size):
         inside = (t >= laps.t_start[k]) & (t <= laps.t_end[k])
-        if not inside.any():
-            continue
-        tau = t[inside] - laps.t_start[k]
-        duration = laps.t_end[k] - laps.t_start[k]
-        if laps.pitted[k]:
-            stopped = laps.queue_time[k] + laps.charge_time[k]
-            logged = next(((a - laps.t_start[k], b - laps.t_start[k]) for a, b in pit_windows
-                           if laps.t_start[k] <= a <= b <= laps.t_end[k]), None)
-            phases = pit_phases(track, profile, duration, stopped, ref_lap_time, logged)
-            xy[inside] = _pit_lap_xy(track, profile, tau, phases, box_index)
-        else:
-            xy[inside] = _on_line(track, profile, profile.s_at(tau / max(duration, 1e-9)))
+        if inside.any():
+            xy[inside] = _lap_xy(track, profile, laps, k, t[inside] - laps.t_start[k],
+                                 ref_lap_time, box_index, pit_windows)
     before = t < first
     xy[before] = _on_line(track, profile, profile.s_at(1.0 + (t[before] - first) / ref_lap_time))
     after = t > last
@@ -84,8 +75,22 @@ def sample_car(track: Track, profile: LapProfile, laps: Laps, rate_hz: float = 5
     return CarTrack(t=t, xy=xy)
 
 
+def _lap_xy(track: Track, profile: LapProfile, laps: Laps, k: int, tau: np.ndarray,
+            ref_lap_time: float, box_index: int,
+            pit_windows: Sequence[tuple[float, float]]) -> np.ndarray:
+    """Positions during lap ``k`` at times tau after its start, flying or through the pits."""
+    duration = laps.t_end[k] - laps.t_start[k]
+    if not laps.pitted[k]:
+        return _on_line(track, profile, profile.s_at(tau / max(duration, 1e-9)))
+    stopped = laps.queue_time[k] + laps.charge_time[k]
+    logged = next(((a - laps.t_start[k], b - laps.t_start[k]) for a, b in pit_windows
+                   if laps.t_start[k] <= a <= b <= laps.t_end[k]), None)
+    phases = pit_phases(track, profile, duration, stopped, ref_lap_time, logged)
+    return _pit_lap_xy(track, profile, tau, phases, box_index)
+
+
 def _race_clock(start: float, end: float, rate_hz: float) -> np.ndarray:
-    """Sample times from start to end inclusive, on a grid shared by every car."""
+    """Sample times from start to end: a grid shared by every car, clipped to the ends."""
     step = 1.0 / rate_hz
     t = np.arange(np.floor(start * rate_hz) / rate_hz, end + 0.5 * step, step)
     return np.unique(np.clip(t, start, end))

@@ -129,7 +129,8 @@ def read_run(run_dir: str | Path) -> RunOutput:
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise InputError(f"{run_dir}: not a run output directory (it does not exist)")
+        why = "it is a file" if run_dir.exists() else "it does not exist"
+        raise InputError(f"{run_dir}: not a run output directory ({why})")
     laps_table = _read_table(run_dir / LAPS_FILE)
     events_table = _read_table(run_dir / EVENTS_FILE)
     return RunOutput(laps=laps_from_table(laps_table, source=str(run_dir / LAPS_FILE)),

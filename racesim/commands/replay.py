@@ -62,9 +62,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_replay(args: argparse.Namespace) -> int:
     """Save, serve or show the replay of ``args.run_dir``; returns the exit status."""
+    # Options first: a typo should not cost a lap solve.
     if args.rate <= 0:
         raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
     save_to = _rrd_path(args.save) if args.save else None
+    if args.serve:
+        for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
+            _require_free_port(option, port)
     run = read_run(args.run_dir)
     track_name = args.track or run.track_name or DEFAULT_TRACK
     track = load_track(track_name)
@@ -77,15 +81,20 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.serve:
         return _serve(args, kwargs)
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
-        rec = rr.RecordingStream(APPLICATION_ID)
-        rec.spawn(default_blueprint=race_blueprint())
-        build_recording(args.run_dir, rec, **kwargs)
-        rec.flush()
-        print("racesim: sent the replay to the Rerun viewer")
-        return 0
+        return _spawn_viewer(args, kwargs)
     out = save_race_recording(args.run_dir, Path(args.run_dir) / DEFAULT_RRD, **kwargs)
     print(f"racesim: no display found; wrote {out} (open it with `rerun {out}`, "
           f"or `racesim replay {args.run_dir} --serve` for a browser)")
+    return 0
+
+
+def _spawn_viewer(args: argparse.Namespace, kwargs: dict) -> int:
+    """Send the recording to a native Rerun viewer (started if none is running)."""
+    rec = rr.RecordingStream(APPLICATION_ID)
+    rec.spawn(default_blueprint=race_blueprint())
+    build_recording(args.run_dir, rec, **kwargs)
+    rec.flush()
+    print("racesim: sent the replay to the Rerun viewer")
     return 0
 
 
@@ -95,8 +104,6 @@ def _serve(args: argparse.Namespace, kwargs: dict) -> int:
     The bundled ``rerun`` binary serves a saved file; unlike ``rr.serve_grpc`` it can bind to
     127.0.0.1 only, so the replay is not offered to the whole network.
     """
-    for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
-        _require_free_port(option, port)
     with tempfile.TemporaryDirectory(prefix="racesim-replay-") as tmp:
         rrd = save_race_recording(args.run_dir, Path(tmp) / DEFAULT_RRD, **kwargs)
         server = subprocess.Popen(
