@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -68,35 +69,50 @@ def race_figure(laps: Laps, title: str | None = None) -> Figure:
     fig = Figure(figsize=_SIZE_IN, dpi=_DPI, layout="constrained")
     energy_ax, gap_ax, budget_ax = fig.subplots(3, 1, sharex=True)
     for i, car in enumerate(laps.cars):
-        mine = laps.of(car)
-        colour = car_colour_mpl(i)
-        lap_axis = np.concatenate([[mine.lap[0] - 1], mine.lap])
-        energy = 100 * np.concatenate([[mine.energy_start[0]], mine.energy_end])
-        style = _LINE_STYLES[i % len(_LINE_STYLES)]
-        energy_ax.plot(lap_axis, energy, color=colour, ls=style, label=car, lw=1.6)
-        budget_ax.step(mine.lap, 100 * mine.budget, where="mid", color=colour, ls=style,
-                       label=car, lw=1.4)
-        for lap, charged in zip(mine.lap[mine.pitted], mine.energy_charged[mine.pitted],
-                                strict=True):
-            for ax in (energy_ax, gap_ax, budget_ax):
-                ax.axvline(lap, color=colour, ls=":", lw=1.0)
-            energy_ax.annotate(f"pit {car}: +{100 * charged:.1f} %", (lap, 0.04 + 0.09 * i),
-                               xycoords=("data", "axes fraction"), xytext=(3, 0),
-                               textcoords="offset points", fontsize=7, color=colour)
-    _draw_gaps(gap_ax, laps)
+        _draw_car(energy_ax, budget_ax, laps.of(car), i)
+        _mark_pit_stops((energy_ax, gap_ax, budget_ax), laps.of(car), i)
+    if laps.cars:
+        _draw_gaps(gap_ax, laps)
+        energy_ax.legend(loc="upper right", fontsize=8, ncols=min(len(laps.cars), 4))
+    else:
+        energy_ax.text(0.5, 0.5, "no car completed a lap", ha="center", va="center",
+                       transform=energy_ax.transAxes)
     energy_ax.set_ylabel("battery energy (%)")
     budget_ax.set_ylabel("energy per lap (%)")
     budget_ax.set_xlabel("lap")
     for ax in (energy_ax, gap_ax, budget_ax):
         ax.grid(True, alpha=0.3)
-    energy_ax.legend(loc="upper right", fontsize=8, ncols=min(len(laps.cars), 4))
-    n_laps = int(laps.lap.max())
+    n_laps = int(laps.lap.max()) if laps.lap.size else 0
     fig.suptitle(title or f"{' vs '.join(laps.cars)}, {n_laps} laps (dotted: pit stops)",
                  fontsize=10)
     return fig
 
 
-def _draw_gaps(ax: object, laps: Laps) -> None:
+def _draw_car(energy_ax: Axes, budget_ax: Axes, mine: Laps, index: int) -> None:
+    """One car's battery energy (from the start line on) and its budget per lap, in %."""
+    colour = car_colour_mpl(index)
+    style = _LINE_STYLES[index % len(_LINE_STYLES)]
+    car = mine.cars[0]
+    lap_axis = np.concatenate([[mine.lap[0] - 1], mine.lap])
+    energy = 100 * np.concatenate([[mine.energy_start[0]], mine.energy_end])
+    energy_ax.plot(lap_axis, energy, color=colour, ls=style, label=car, lw=1.6)
+    budget_ax.step(mine.lap, 100 * mine.budget, where="mid", color=colour, ls=style,
+                   label=car, lw=1.4)
+
+
+def _mark_pit_stops(axes: tuple[Axes, ...], mine: Laps, index: int) -> None:
+    """A dotted line at each pit lap in every panel; the energy charged in the first."""
+    colour = car_colour_mpl(index)
+    for lap, charged in zip(mine.lap[mine.pitted], mine.energy_charged[mine.pitted],
+                            strict=True):
+        for ax in axes:
+            ax.axvline(lap, color=colour, ls=":", lw=1.0)
+        axes[0].annotate(f"pit {mine.cars[0]}: +{100 * charged:.1f} %",
+                         (lap, 0.04 + 0.09 * index), xycoords=("data", "axes fraction"),
+                         xytext=(3, 0), textcoords="offset points", fontsize=7, color=colour)
+
+
+def _draw_gaps(ax: Axes, laps: Laps) -> None:
     """``t_B - t_A`` at each line for two cars; each car's gap to the car ahead for more."""
     if len(laps.cars) == 2:
         a, b = sorted(laps.cars)

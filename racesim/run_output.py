@@ -133,6 +133,9 @@ def read_run(run_dir: str | Path) -> RunOutput:
         raise InputError(f"{run_dir}: not a run output directory ({why})")
     laps_table = _read_table(run_dir / LAPS_FILE)
     events_table = _read_table(run_dir / EVENTS_FILE)
+    if laps_table.num_rows == 0:
+        raise InputError(f"{run_dir / LAPS_FILE}: has no laps (no car completed one); "
+                         f"nothing to replay")
     return RunOutput(laps=laps_from_table(laps_table, source=str(run_dir / LAPS_FILE)),
                      events=events_from_table(events_table, source=str(run_dir / EVENTS_FILE)),
                      track_name=_race_setting(run_dir, laps_table, "track"),
@@ -171,8 +174,6 @@ def laps_from_table(table: pa.Table, source: str = "laps table") -> Laps:
         source: what to call the table in error messages (its file name).
     """
     cols = _canonical_columns(table, LAP_ALIASES, _LAP_REQUIRED, source)
-    if table.num_rows == 0:
-        raise InputError(f"{source}: has no laps")
     n = table.num_rows
     nan = np.full(n, np.nan)
     zero = np.zeros(n)

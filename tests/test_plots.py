@@ -68,3 +68,10 @@ def test_bad_table_is_an_input_error(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="'pitted' missing"):
         race_plot(table.drop(["pitted"]), tmp_path / "race.png")
     assert not (tmp_path / "race.png").exists()
+
+
+def test_a_race_without_laps_still_gets_its_plot(tmp_path: Path) -> None:
+    table, _ = synthetic_tables()
+    out = race_plot(table.slice(0, 0), tmp_path / "race.png")
+    assert out.is_file()
+    assert len(race_figure(laps_from_table(table.slice(0, 0))).axes) == 3

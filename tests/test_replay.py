@@ -119,6 +119,14 @@ def test_wrong_schema(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
                     "not a readable Parquet file")
 
 
+def test_a_run_without_laps_has_nothing_to_replay(tmp_path: Path, capsys) -> None:
+    run = write_synthetic_run(tmp_path / "run")
+    laps = pq.read_table(run / "laps.parquet")
+    pq.write_table(laps.slice(0, 0), run / "laps.parquet")
+    _one_line_error(capsys, ["replay", str(run), "--save", str(tmp_path / "x.rrd")],
+                    "has no laps")
+
+
 def test_energies_in_percent_are_rejected(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     run = write_synthetic_run(tmp_path / "run")
     laps = pq.read_table(run / "laps.parquet")
