@@ -123,7 +123,8 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
         seed: where the rollout seeds come from (default: the scenario's).
         policy: a strategy spec (e.g. ``"ppo:policy.safetensors"``) whose decision is also
             evaluated; None: the shipped policy if one exists.
-        setup: the prepared race (built here if None; reuse it across calls).
+        setup: the prepared race of this scenario (built here if None); reuse it from lap
+            to lap: only the state and the noise may differ.
         executor: run the rollouts here and leave it open (a pit wall keeps its workers
             warm from lap to lap); None: a fresh one of ``workers`` processes, closed after.
 
@@ -132,6 +133,12 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
             or policy.
     """
     started = time.perf_counter()
+    # Check what can be checked before any worker starts (a pool takes seconds to stop).
+    if state_scenario.state is None:
+        raise InputError(f"{state_scenario.source}: state: missing section; advise needs a mid-race state")
+    _car_index(state_scenario, car)
+    if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
+        raise InputError(f"--rollouts: must be an integer >= 1, got {rollouts!r}")
     if executor is not None:
         return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, executor, started)
     with make_executor(workers) as ex:
@@ -143,15 +150,13 @@ def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice |
             rollouts: int, seed: int | None, policy: str | None, setup: RaceSetup | None,
             executor: Executor, started: float) -> Advice:
     scenario, noise_note = _with_noise(state_scenario)
-    if scenario.state is None:
-        raise InputError(f"{scenario.source}: state: missing section; advise needs a mid-race state")
     ego = _car_index(scenario, car)
-    if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
-        raise InputError(f"--rollouts: must be an integer >= 1, got {rollouts!r}")
     if setup is None:
         setup = prepare(scenario)
     elif setup.scenario != scenario:
-        setup = dataclasses.replace(setup, scenario=scenario)
+        if dataclasses.replace(setup.scenario, state=scenario.state, noise=scenario.noise) != scenario:
+            raise ValueError("advise: setup was prepared for another race (only its state and noise may differ)")
+        setup = dataclasses.replace(setup, scenario=scenario)  # same physics, another moment
     obs = _observe(setup, ego)
     zeta = zeta_choice(obs)
     view = policy_choice(policy, setup, ego, obs)

@@ -173,3 +173,32 @@ def test_two_workers_give_the_same_advice(close_setup):
     for j in (one, two):
         j.pop("wall_time_s"), j.pop("workers")
     assert one == two
+
+
+def test_three_cars_odds_against_each_and_all():
+    data = {"race": {"track": "zandvoort", "laps": 45, "seed": 2}, "noise": {"lap_time_sigma_s": 0.3},
+            "chargers": {"count": 2},
+            "cars": [{"name": "A", "strategy": "zeta"}, {"name": "B", "strategy": "draft", "start_gap_s": 0.5},
+                     {"name": "C", "strategy": "push-early", "start_gap_s": 0.5}],
+            "state": {"cars": [{"name": "C", "laps": 41, "soc": 0.33, "pit_stops": 3},
+                               {"name": "A", "laps": 41, "soc": 0.34, "pit_stops": 3, "gap_s": 0.4},
+                               {"name": "B", "laps": 41, "soc": 0.35, "pit_stops": 3, "gap_s": 0.5}]}}
+    a = advise(scenario_from_dict(data, "three.toml"), "A", rollouts=60)
+    for o in a.candidates:
+        assert [v.rival for v in o.vs] == ["B", "C"]
+        assert o.win_prob <= min(v.win_prob for v in o.vs) + 1e-12
+    assert len(a.to_json()["candidates"][0]["vs"]) == 2
+
+
+def test_a_setup_is_reused_only_for_the_same_race(close_setup):
+    moved = scenario_from_dict({"race": {"track": "zandvoort", "laps": 45, "seed": 3},
+                                "noise": {"lap_time_sigma_s": 0.15},
+                                "cars": [{"name": "A", "strategy": "zeta"},
+                                         {"name": "B", "strategy": "zeta", "start_gap_s": 0.5}],
+                                "state": {"cars": [dict(c, laps=41) for c in CLOSE]}}, "state.toml")
+    assert advise(moved, "B", rollouts=3, candidates=[], setup=close_setup).lap == 42  # next lap, same physics
+    other = scenario_from_dict({"race": {"track": "zandvoort", "laps": 44, "seed": 3},
+                                "cars": [{"name": "A", "strategy": "zeta"}, {"name": "B", "strategy": "zeta"}],
+                                "state": {"cars": CLOSE}}, "other.toml")
+    with pytest.raises(ValueError, match="another race"):
+        advise(other, "B", rollouts=3, setup=close_setup)
