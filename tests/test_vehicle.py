@@ -89,10 +89,13 @@ def test_drag_factor_scales_drag_and_down_factor_scales_load():
     a = _eval(model.rates, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(1.0, 1.0))[0][0]
     b = _eval(model.rates, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(0.5, 1.0))[0][0]
     assert b > a  # less drag, less deceleration
-    *_, fz_f1, fz_r1 = _eval(model.signals, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(1.0, 1.0))
-    *_, fz_f2, fz_r2 = _eval(model.signals, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(1.0, 0.5))
+    fz_f1, fz_r1 = _eval(model.signals, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(1.0, 1.0))[3:5]
+    fz_f2, fz_r2 = _eval(model.signals, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(1.0, 0.5))[3:5]
     down = 0.5 * vp.air_density * vp.cla * 60**2
     assert (fz_f1 + fz_r1 - fz_f2 - fz_r2)[0] == pytest.approx(0.5 * down)
+    f_drag, f_roll = _eval(model.signals, [60, 0, 0, 0, 0], [0, 0, 0, 0], fac=(0.5, 1.0))[5:7]
+    assert f_drag[0] == pytest.approx(0.5 * 0.5 * vp.air_density * vp.cda * 60**2)
+    assert f_roll[0] == pytest.approx(vp.rolling_resistance * (vp.mass * G + down))
 
 
 def test_steady_left_turn_on_the_centreline_keeps_the_heading():
@@ -121,8 +124,8 @@ def test_offset_and_heading_kinematics():
 def test_braking_moves_load_forward_and_slope_costs_speed():
     vp = load_vehicle()
     model = build_node_model(vp)
-    *_, fz_f0, fz_r0 = _eval(model.signals, [40, 0, 0, 0, 0], [0, 0, 0, 0])
-    *_, fz_f1, fz_r1 = _eval(model.signals, [40, 0, 0, 0, 0], [0, 8000, 2000, 0])
+    fz_f0, fz_r0 = _eval(model.signals, [40, 0, 0, 0, 0], [0, 0, 0, 0])[3:5]
+    fz_f1, fz_r1 = _eval(model.signals, [40, 0, 0, 0, 0], [0, 8000, 2000, 0])[3:5]
     shift = vp.cg_height / vp.wheelbase * 10000
     assert (fz_f1 - fz_f0)[0] == pytest.approx(shift)
     assert (fz_r0 - fz_r1)[0] == pytest.approx(shift)
