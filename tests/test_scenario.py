@@ -26,7 +26,7 @@ def test_the_papers_race():
     s = load_scenario(SCENARIOS / "zandvoort-45.toml")
     assert s.race.laps == 45 and [c.soc for c in s.cars] == [1.0, 1.0]
     assert [c.start_gap_s for c in s.cars] == [0.0, 0.5]
-    assert (s.chargers.count, s.chargers.power_kw, s.chargers.taper_soc) == (1, 322.0, 0.80)
+    assert (s.chargers.count, s.chargers.power_kw, s.chargers.taper_soc) == (2, 322.0, 0.80)
     assert (s.constants.energy_min, s.constants.energy_max) == (0.03, 0.09)
     assert s.noise.lap_time_sigma_s == 0.0
 
@@ -92,7 +92,7 @@ GOOD = (SCENARIOS / "zandvoort-45.toml").read_text(encoding="utf-8")
     (GOOD.replace("laps = 45", "laps = 45\nlapz = 3"), "race.lapz: unknown key"),
     (GOOD.replace('strategy = "zeta"', 'strategy = "nope"', 1), "cars[0].strategy: unknown strategy"),
     (GOOD.replace("soc = 1.0", "soc = 1.5", 1), "cars[0].soc: must lie in [0, 1], got 1.5"),
-    (GOOD.replace("count = 1 ", "count = 0 "), "chargers.count: must be > 0, got 0"),
+    (GOOD.replace("count = 2 ", "count = 0 "), "chargers.count: must be > 0, got 0"),
 ])
 def test_cli_gives_one_line_and_exit_status_2(tmp_path, capsys, text, field):
     path = _write(tmp_path, text)
