@@ -50,12 +50,12 @@ class LapGameCar:
 
 
 def record_lap_game(track: Track, cars: Sequence[LapGameCar], out_rrd: str | Path | None = None,
-                    recording: rr.RecordingStream | None = None,
-                    rate_hz: float = 20.0) -> rr.RecordingStream | Path:
+                    recording: rr.RecordingStream | None = None, rate_hz: float = 20.0,
+                    gap: np.ndarray | None = None) -> rr.RecordingStream | Path:
     """Record a single-lap game: both racing lines, moving cars, speed, power and gap over s.
 
     The gap is ``t_second - t_first`` at each s of the first car's grid (``t_B - t_A`` when
-    the cars are given as A, B).
+    the cars are given as A, B), unless given.
 
     Args:
         track: the circuit.
@@ -64,9 +64,14 @@ def record_lap_game(track: Track, cars: Sequence[LapGameCar], out_rrd: str | Pat
             ``recording`` (or a new in-memory one) and return it.
         recording: a stream whose sink is already set (serve, spawn), when out_rrd is None.
         rate_hz: car positions per second of lap time.
+        gap: the time gap (s) at each s of the first car's grid, if the game reports its own
+            (e.g. as held at the measurement points); else computed from the cars' t.
     """
     if len(cars) == 0:
         raise ValueError("record_lap_game: no cars given")
+    if gap is not None and np.shape(gap) != np.shape(cars[0].s):
+        raise ValueError(f"record_lap_game: {np.size(gap)} gap values for "
+                         f"{np.size(cars[0].s)} s values of car {cars[0].name}")
 
     t0 = min(float(car.t[0]) for car in cars)  # the leader may start before 0
 
@@ -75,9 +80,10 @@ def record_lap_game(track: Track, cars: Sequence[LapGameCar], out_rrd: str | Pat
         for i, car in enumerate(cars):
             _log_lap_game_car(rec, track, car, car_colour(i), rate_hz, t0, cars[0])
         if len(cars) >= 2:
-            gap = np.interp(cars[0].s, cars[1].s, cars[1].t) - cars[0].t
+            shown = (np.interp(cars[0].s, cars[1].s, cars[1].t) - cars[0].t
+                     if gap is None else np.asarray(gap, dtype=float))
             _send_distance_series(rec, "metrics/gap", f"t_{cars[1].name} - t_{cars[0].name}",
-                                  MAP_GREY, cars[0].s, gap)
+                                  MAP_GREY, cars[0].s, shown)
         rec.send_blueprint(_lap_game_blueprint())
         return rec
 

@@ -228,6 +228,9 @@ def test_lap_game_recording(tmp_path: Path, track) -> None:
     assert "Scalars:scalars" in entities["metrics/gap"]
     with pytest.raises(ValueError):
         record_lap_game(track, [], out_rrd=tmp_path / "none.rrd")
+    with pytest.raises(ValueError, match="gap values"):
+        record_lap_game(track, cars, out_rrd=tmp_path / "bad.rrd", gap=np.zeros(3))
+    verify(record_lap_game(track, cars, out_rrd=tmp_path / "own.rrd", gap=np.zeros(s.size)))
 
 
 def test_charger_handover_counts_one_charger_in_use() -> None:
