@@ -224,3 +224,64 @@ def test_nash_model_failure_raises_or_falls_back(tmp_path, model):
     out = lenient.lap(0.4, 0.085, 0.08)
     assert out.clamped and lenient.failures == 1
     assert out.gap_after == model.lap(0.4, 0.085, 0.08).gap_after
+
+
+VALIDATE_KEYS = {"n_train", "n_test", "n_failed", "repeat_solve_noise_s", "heldout_rmse_gap_s",
+                 "heldout_rmse_gap_far_s", "overtake_accuracy", "heldout_mae_lap_time_s",
+                 "heldout_mae_energy", "monotone_violations"}
+
+
+@pytest.fixture(scope="module")
+def cli_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    design = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(Design()).items()}
+    out = root / "d.parquet"
+    tasks = make_tasks(Design(), standin_lap_time, 64, 30, 3, 1)
+    build_dataset(out, tasks, StandinSolve(fail_every=29), map,
+                  meta={"physics_hash": "q" * 64, "build": {"design": design, "track": "zandvoort",
+                                                            "vehicle": "inmotion", "ds": 20.0}})
+    return out
+
+
+def test_cli_train_and_validate(cli_dataset, tmp_path, capsys):
+    from racesim.cli import main
+
+    stem = tmp_path / "w"
+    assert main(["lapmodel", "train-surrogate", "--dataset", str(cli_dataset), "--out", str(stem),
+                 "--epochs", "300", "--hidden", "16,16", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["n_train"] + report["n_val"] == 64 - 3  # ids 0, 29, 58 failed
+    assert main(["lapmodel", "validate", "--dataset", str(cli_dataset), "--weights", str(stem), "--json",
+                 "--plots", str(tmp_path / "plots")]) == 0
+    v = json.loads(capsys.readouterr().out)
+    assert VALIDATE_KEYS <= set(v) and v["n_test"] == 29 and v["n_failed"] == 6  # 3 train, 2 repeats of id 0, 1 test
+    assert (tmp_path / "plots" / "surrogate_vs_exact.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("args,field", [
+    (["validate", "--dataset", "{bad}", "--weights", "{stem}"], "bad.parquet"),
+    (["validate", "--dataset", "{data}", "--weights", "{tmp}/none"], "none.json"),
+    (["train-surrogate", "--dataset", "{bad}", "--out", "{tmp}/x"], "bad.parquet"),
+    (["train-surrogate", "--dataset", "{data}", "--out", "{tmp}/x", "--hidden", "a,b"], "--hidden"),
+    (["build-dataset", "--samples", "0", "--out", "{tmp}/x.parquet"], "--samples"),
+])
+def test_cli_bad_input_is_one_line_exit_2(cli_dataset, tmp_path, capsys, args, field):
+    from racesim.cli import main
+
+    (tmp_path / "bad.parquet").write_text("nope")
+    stem = tmp_path / "w"
+    subs = {"bad": str(tmp_path / "bad.parquet"), "stem": str(stem), "data": str(cli_dataset), "tmp": str(tmp_path)}
+    if "{stem}" in args:
+        main(["lapmodel", "train-surrogate", "--dataset", str(cli_dataset), "--out", str(stem), "--epochs", "5"])
+        capsys.readouterr()
+    code = main(["lapmodel", *[a.format(**subs) for a in args]])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err and field in err
+
+
+def test_validate_refuses_weights_of_another_dataset(cli_dataset, tmp_path, capsys, trained):
+    from racesim.cli import main
+
+    surrogate_to_files(trained[0], tmp_path / "w")   # trained on physics "p...", not "q..."
+    assert main(["lapmodel", "validate", "--dataset", str(cli_dataset), "--weights", str(tmp_path / "w")]) == 2
+    assert "physics_hash" in capsys.readouterr().err
