@@ -115,6 +115,11 @@ def cmd_build(args: argparse.Namespace) -> int:
         def on_row(row: dict) -> None:
             fails[0] += row["status"] != "solved"
             progress.update(bar, advance=1, fails=fails[0])
+            if not progress.console.is_terminal:  # a log file (nohup): one plain line per solve
+                task = progress.tasks[0]
+                eta = task.time_remaining
+                print(f"[{int(task.completed)}/{len(todo)}] id {row['sample_id']} repeat {row['repeat']} "
+                      f"{row['status']} {row['solve_time_s']:.0f} s, eta {eta or float('nan'):.0f} s", flush=True)
 
         report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
                                on_row=on_row, retry_failed=args.retry_failed)
