@@ -12,12 +12,31 @@ import hashlib
 import json
 from typing import Any
 
+import numpy as np
+
 from lapmodel.track import Track
 from lapmodel.vehicle import VehicleParams
 
 LAP_CODE_VERSION = "lap-ocp-2"
 """Version of the lap model's equations and transcription; bump it whenever a change to
 lapmodel/vehicle.py or lapmodel/ocp.py changes a solved lap, so old caches are rebuilt."""
+
+
+_GEOMETRY_FIELDS = ("s", "curvature", "width_left", "width_right", "banking", "slope")
+
+
+def track_fingerprint(track: Track) -> str:
+    """sha256 of the grid the lap problem sees (s, curvature, widths, banking, slope).
+
+    ``track.source_hash`` covers the track's files and ds but not the code that smooths
+    them; hashing the arrays too means a change in that code also rebuilds caches. Values
+    are rounded to 9 decimals so last-bit differences between machines do not count.
+    """
+    digest = hashlib.sha256()
+    for name in _GEOMETRY_FIELDS:
+        digest.update(name.encode())
+        digest.update(np.ascontiguousarray(np.round(np.asarray(getattr(track, name), dtype=float), 9)).tobytes())
+    return digest.hexdigest()
 
 
 def vehicle_fingerprint(vehicle: VehicleParams, *, with_interaction: bool = True) -> dict[str, Any]:
@@ -36,10 +55,10 @@ def vehicle_fingerprint(vehicle: VehicleParams, *, with_interaction: bool = True
 
 def physics_hash(track: Track, vehicle: VehicleParams, ds: float, *, free_air: bool = True,
                  extra: dict[str, Any] | None = None) -> str:
-    """sha256 over the track's source hash, the vehicle parameters, ds and the code version.
+    """sha256 over the track (source hash and grid), the vehicle parameters, ds and the code version.
 
     Args:
-        track: the track (its ``source_hash`` covers the CSV, TOML and grid).
+        track: the track (its ``source_hash`` and :func:`track_fingerprint`).
         vehicle: the car.
         ds: grid step, m.
         free_air: leave the slipstream parameters out (see :func:`vehicle_fingerprint`).
@@ -51,6 +70,7 @@ def physics_hash(track: Track, vehicle: VehicleParams, ds: float, *, free_air: b
     payload = {
         "code": LAP_CODE_VERSION,
         "track": track.source_hash,
+        "grid": track_fingerprint(track),
         "vehicle": vehicle_fingerprint(vehicle, with_interaction=not free_air),
         "ds": float(ds),
         "extra": _jsonable(extra or {}),

@@ -91,6 +91,10 @@ def test_physics_hash_changes_with_every_input(oval):
     assert physics_hash(oval, vp, oval.ds * 2) != base
     assert physics_hash(oval_track(ds=20.0, radius=61.0), vp, oval.ds) != base
     assert physics_hash(oval, vp, oval.ds, extra={"ocp": OCPConfig(tol=1e-6)}) != base
+    # new smoothing code, same files: source_hash alike, the grid differs
+    resmoothed = dataclasses.replace(oval, curvature=oval.curvature * 1.001)
+    assert resmoothed.source_hash == oval.source_hash
+    assert physics_hash(resmoothed, vp, oval.ds) != base
     # the slipstream table does not change a free-air lap ...
     towed = dataclasses.replace(vp, aero_interaction={"k_drag": 0.35})
     assert physics_hash(oval, towed, oval.ds) == base
