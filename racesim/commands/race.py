@@ -29,6 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("file", help="tournament scenario TOML file (with a [tournament] section)")
     t.add_argument("--races", type=int, default=None, help="races per pair (default: the file's)")
     t.add_argument("--workers", type=int, default=1, help="local worker processes")
+    t.add_argument("--ray", action="store_true", help="run the races on Ray (a local instance)")
+    t.add_argument("--ray-address", default=None, help="join a running Ray cluster at ADDR")
     t.add_argument("--out", required=True, help="output directory (tournament.parquet, races.parquet, heatmap.png)")
     t.add_argument("--json", action="store_true", help="print the result as JSON")
     t.add_argument("--seed", type=int, default=None, help="override the file's seed")
@@ -91,7 +93,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     races = args.races if args.races is not None else scenario.tournament.races
     total = sum(len(j.seeds) for j in plan(scenario, races))
     console = Console(stderr=True)
-    with make_executor(args.workers) as ex, Progress(
+    with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, Progress(
             "[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
             TimeRemainingColumn(), console=console, transient=args.json) as progress:
         task = progress.add_task("races", total=total)
