@@ -58,25 +58,33 @@ class CandidateOdds:
 
 
 @dataclass(frozen=True)
-class Confidence:
-    """How sure the recommendation is: the paired comparison with the runner-up.
+class Paired:
+    """Candidate ``a`` against candidate ``b`` on the shared seeds.
 
     Attributes:
-        runner_up: index of the second-best candidate (None with one candidate).
-        win_prob_diff: best minus runner-up win probability on the shared seeds.
+        a: index of the first candidate.
+        b: index of the second (None when there is none: then the figures are nan).
+        win_prob_diff: a's win probability minus b's, on the same seeds.
         diff_ci95: normal 95 % interval of that paired difference.
-        p_better: probability that the best's true win probability exceeds the runner-up's
-            (normal approximation of the paired difference).
+        p_better: probability that a's true win probability exceeds b's (normal
+            approximation of the paired difference; 0.5 when they never differ).
         intervals_overlap: whether their Wilson intervals overlap.
-        gap_diff_s: mean paired difference of their margins, seconds.
+        gap_diff_s: mean paired difference of their margins over the nearest rival, seconds.
     """
 
-    runner_up: int | None
+    a: int
+    b: int | None
     win_prob_diff: float
     diff_ci95: tuple[float, float]
     p_better: float
     intervals_overlap: bool
     gap_diff_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        """The comparison as JSON."""
+        return {"win_prob_diff": self.win_prob_diff, "diff_ci95": list(self.diff_ci95),
+                "p_better": self.p_better, "intervals_overlap": self.intervals_overlap,
+                "gap_diff_s": self.gap_diff_s}
 
 
 @dataclass(frozen=True)
@@ -92,11 +100,14 @@ class Advice:
     """Whether the car is within the interaction horizon of the car ahead (gap targets)."""
     candidates: tuple[CandidateOdds, ...]
     recommended: int
-    confidence: Confidence
+    confidence: Paired
+    """The recommended candidate against the runner-up: how sure the recommendation is."""
     zeta: int
     """Index of ζ's decision among the candidates."""
+    recommended_vs_zeta: Paired
     policy: int | None
     """Index of the policy's decision, or None (see ``policy_reason``)."""
+    policy_vs_zeta: Paired | None
     policy_spec: str | None
     policy_reason: str
     rollouts: int
@@ -111,17 +122,17 @@ class Advice:
         rec = self.candidates[self.recommended]
         c = self.confidence
         policy: dict[str, Any] | None = None
-        if self.policy is not None:
-            policy = {"spec": self.policy_spec, **_brief(self.candidates[self.policy], self.policy)}
+        if self.policy is not None and self.policy_vs_zeta is not None:
+            policy = {"spec": self.policy_spec, **_brief(self.candidates[self.policy], self.policy),
+                      "policy_vs_zeta": self.policy_vs_zeta.to_json()}
         return _clean({
             "car": self.car, "lap": self.lap, "laps_remaining": self.laps_remaining, "soc": self.soc,
             "following": self.following,
-            "recommended": {**_brief(rec, self.recommended),
-                            "runner_up": c.runner_up, "win_prob_diff": c.win_prob_diff,
-                            "diff_ci95": list(c.diff_ci95), "p_better_than_runner_up": c.p_better,
-                            "intervals_overlap": c.intervals_overlap, "gap_diff_s": c.gap_diff_s},
+            "recommended": {**_brief(rec, self.recommended), "runner_up": c.b,
+                            "vs_runner_up": c.to_json()},
             "candidates": [_candidate(o) for o in self.candidates],
-            "zeta": _brief(self.candidates[self.zeta], self.zeta),
+            "zeta": {**_brief(self.candidates[self.zeta], self.zeta),
+                     "recommended_vs_zeta": self.recommended_vs_zeta.to_json()},
             "policy": policy,
             "policy_reason": self.policy_reason or None,
             "rollouts": self.rollouts, "workers": self.workers, "seeds_from": self.seeds_from,

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lapmodel.errors import InputError
-from racesim.advice_report import Advice, CandidateOdds, Confidence, Odds
+from racesim.advice_report import Advice, CandidateOdds, Odds, Paired
 from racesim.candidates import (
     PolicyView,
     candidate_choices,
@@ -170,13 +170,16 @@ def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice |
     rivals = [c.name for i, c in enumerate(scenario.cars) if i != ego]
     odds = tuple(_odds(ch, tg, result, c, rivals) for c, (ch, tg) in enumerate(zip(choices, tags, strict=True)))
     best, runner_up = _ranking(odds)
+    zeta_at, policy_at = _index_of(tags, "zeta"), _index_of(tags, "policy")
     state = scenario.state.car(car)
     return Advice(
         car=car, lap=state.laps + 1, laps_remaining=scenario.race.laps - state.laps, soc=state.soc,
         following=obs.gap_ahead is not None and obs.gap_ahead <= setup.info.interaction_horizon_s,
         candidates=odds, recommended=best,
-        confidence=_confidence(result, best, runner_up, odds),
-        zeta=_index_of(tags, "zeta"), policy=_index_of(tags, "policy"), policy_spec=view.spec,
+        confidence=_paired(result, best, runner_up, odds),
+        zeta=zeta_at, recommended_vs_zeta=_paired(result, best, zeta_at, odds),
+        policy=policy_at, policy_vs_zeta=None if policy_at is None else _paired(result, policy_at, zeta_at, odds),
+        policy_spec=view.spec,
         policy_reason=view.reason, rollouts=rollouts, workers=executor.workers, seeds_from=seeds[0] if seeds else 0,
         noise=noise_note, wall_time_s=time.perf_counter() - started)
 
@@ -274,26 +277,24 @@ def _ranking(odds: tuple[CandidateOdds, ...]) -> tuple[int, int | None]:
     return order[0], (order[1] if len(order) > 1 else None)
 
 
-def _confidence(result: RolloutResult, best: int, runner_up: int | None,
-                odds: tuple[CandidateOdds, ...]) -> Confidence:
-    """Paired comparison of the best and the runner-up on the shared seeds."""
-    if runner_up is None:
-        return Confidence(None, math.nan, (math.nan, math.nan), math.nan, False, math.nan)
-    a = result.ahead[best].all(axis=1)
-    b = result.ahead[runner_up].all(axis=1)
-    n = a.size
-    only_a, only_b = int((a & ~b).sum()), int((b & ~a).sum())
+def _paired(result: RolloutResult, a: int, b: int | None, odds: tuple[CandidateOdds, ...]) -> Paired:
+    """Candidate ``a`` against ``b`` on the shared seeds (ahead of every rival, seed by seed)."""
+    if b is None:
+        return Paired(a, None, math.nan, (math.nan, math.nan), math.nan, False, math.nan)
+    wa, wb = result.ahead[a].all(axis=1), result.ahead[b].all(axis=1)
+    n = wa.size
+    only_a, only_b = int((wa & ~wb).sum()), int((wb & ~wa).sum())
     diff = (only_a - only_b) / n
-    # variance of the mean of the paired differences d_s in {-1, 0, 1}
+    # standard error of the mean of the paired differences d_s in {-1, 0, 1}
     se = math.sqrt(max(only_a + only_b - n * diff * diff, 0.0) / (n * max(n - 1, 1)))
     if se > 0:
         p_better = 0.5 * (1.0 + math.erf(diff / se / math.sqrt(2.0)))
-    else:
-        p_better = 1.0 if diff > 0 else 0.5
-    ma, mb = odds[best].ci95, odds[runner_up].ci95
-    gap_diff = _nanmean(result.margin[best].min(axis=1) - result.margin[runner_up].min(axis=1))
-    return Confidence(runner_up, diff, (diff - Z95 * se, diff + Z95 * se), p_better,
-                      ma[0] <= mb[1] and mb[0] <= ma[1], gap_diff)
+    else:  # never differed (0.5), or differed the same way on every seed
+        p_better = 0.5 if diff == 0 else float(diff > 0)
+    ca, cb = odds[a].ci95, odds[b].ci95
+    gap_diff = _nanmean(result.margin[a].min(axis=1) - result.margin[b].min(axis=1))
+    return Paired(a, b, diff, (diff - Z95 * se, diff + Z95 * se), p_better,
+                  ca[0] <= cb[1] and cb[0] <= ca[1], gap_diff)
 
 
 def _nanmean(x: np.ndarray) -> float:

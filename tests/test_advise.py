@@ -107,9 +107,11 @@ def test_policy_given_is_rated_and_none_is_explained(close_setup):
     a = advise(close_setup.scenario, "B", rollouts=20, setup=close_setup, policy="push-early")
     assert a.policy is not None and "policy" in a.candidates[a.policy].tags
     b = advise(close_setup.scenario, "B", rollouts=5, setup=close_setup, candidates=[])
-    if b.policy is None:  # until a policy ships (issue 6)
-        assert b.policy_reason.startswith("no shipped policy")
-    assert b.to_json()["policy"] is None or b.to_json()["policy"]["spec"].startswith("ppo:")
+    if b.policy is None:  # no shipped policy yet (issue 6), or one made with other physics
+        assert b.policy_reason.startswith(("no shipped policy", "the shipped policy cannot race here"))
+        assert b.to_json()["policy"] is None and b.to_json()["policy_reason"] == b.policy_reason
+    else:
+        assert b.to_json()["policy"]["spec"].startswith("ppo:") and "policy" in b.candidates[b.policy].tags
 
 
 def _state_file(tmp_path, cars):
@@ -202,3 +204,17 @@ def test_a_setup_is_reused_only_for_the_same_race(close_setup):
                                 "state": {"cars": CLOSE}}, "other.toml")
     with pytest.raises(ValueError, match="another race"):
         advise(other, "B", rollouts=3, setup=close_setup)
+
+
+def test_shipped_policy_is_found_through_paper_eval(tmp_path, monkeypatch):
+    import racesim.candidates as cand
+
+    monkeypatch.setattr(cand, "PAPER_EVAL", tmp_path / "scenarios" / "paper-eval.toml")
+    assert cand.shipped_policy()[0] is None and "does not exist" in cand.shipped_policy()[1]
+    (tmp_path / "scenarios").mkdir()
+    cand.PAPER_EVAL.write_text('[tournament]\nstrategies = ["ppo:data/p.safetensors", "zeta"]\n')
+    spec, reason = cand.shipped_policy()
+    assert spec is None and "names no ppo:<path> that exists" in reason
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "p.safetensors").write_bytes(b"")
+    assert cand.shipped_policy() == (f"ppo:{tmp_path / 'data' / 'p.safetensors'}", "")

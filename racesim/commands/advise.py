@@ -10,8 +10,12 @@ import argparse
 import json
 import math
 import sys
+from typing import TYPE_CHECKING
 
 from lapmodel.errors import InputError
+
+if TYPE_CHECKING:
+    from racesim.advice_report import Advice, Paired
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,7 +55,7 @@ def cmd_advise(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print(a) -> None:
+def _print(a: Advice) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -77,23 +81,28 @@ def _print(a) -> None:
     console.print(table)
     rec, c = a.candidates[a.recommended], a.confidence
     line = f"★ recommended: {rec.label}: P(win) {rec.win_prob:.3f} [{rec.ci95[0]:.3f}, {rec.ci95[1]:.3f}]"
-    if c.runner_up is not None:
-        ru = a.candidates[c.runner_up]
-        line += (f"; against the runner-up ({ru.label}) {c.win_prob_diff:+.3f} on the same seeds "
-                 f"[{c.diff_ci95[0]:+.3f}, {c.diff_ci95[1]:+.3f}], P(better) {c.p_better:.2f}, "
-                 f"intervals {'overlap' if c.intervals_overlap else 'do not overlap'}, "
-                 f"gap {c.gap_diff_s:+.2f} s")
+    if c.b is not None:
+        line += f"; against the runner-up ({a.candidates[c.b].label}) {_paired(c)}"
     console.print(line)
     z = a.candidates[a.zeta]
-    console.print(f"ζ would: {z.label}: P(win) {z.win_prob:.3f} [{z.ci95[0]:.3f}, {z.ci95[1]:.3f}]")
-    if a.policy is None:
+    console.print(f"ζ would: {z.label}: P(win) {z.win_prob:.3f} [{z.ci95[0]:.3f}, {z.ci95[1]:.3f}]; "
+                  f"the recommendation against it {_paired(a.recommended_vs_zeta)}")
+    if a.policy is None or a.policy_vs_zeta is None:
         console.print(f"policy: none ({a.policy_reason})")
     else:
         p = a.candidates[a.policy]
         console.print(f"policy {a.policy_spec} would: {p.label}: P(win) {p.win_prob:.3f} "
-                      f"[{p.ci95[0]:.3f}, {p.ci95[1]:.3f}]")
+                      f"[{p.ci95[0]:.3f}, {p.ci95[1]:.3f}]; against ζ {_paired(a.policy_vs_zeta)}")
     console.print(f"{a.rollouts} rollouts per candidate on {a.workers} worker(s), noise {a.noise}, "
                   f"{a.wall_time_s:.2f} s")
+
+
+def _paired(c: Paired) -> str:
+    if c.a == c.b:
+        return "(the same decision)"
+    return (f"{c.win_prob_diff:+.3f} on the same seeds [{c.diff_ci95[0]:+.3f}, {c.diff_ci95[1]:+.3f}], "
+            f"P(better) {c.p_better:.2f}, intervals {'overlap' if c.intervals_overlap else 'do not overlap'}, "
+            f"gap {c.gap_diff_s:+.2f} s")
 
 
 def _num(x: float) -> str:
