@@ -108,7 +108,7 @@ def test_cache_is_reused_only_with_the_same_physics(oval, oval_frontier, tmp_pat
 
     def counting(*args, **kwargs):
         calls.append(args[1].mass)
-        return real(args[0], args[1], None, OVAL_BUDGETS, config=kwargs.get("config"))
+        return real(args[0], args[1], None, (0.02, 0.03, 0.04), config=kwargs.get("config"))
 
     monkeypatch.setattr(frontier_mod, "compute_frontier", counting)
     first = load_frontier(oval, vp, 20.0, cache=tmp_path)
