@@ -153,7 +153,11 @@ def shipped_policy() -> tuple[str | None, str]:
 
 
 def label(choice: LapChoice) -> str:
-    """A short human name: ``stay out, 6.0 %/lap`` / ``pit +35.0 %, 6.4 %/lap`` / ``gap -0.50 s``."""
+    """A short human name of a decision.
+
+    >>> label(LapChoice(0.06)), label(LapChoice(0.064, None, True, 0.35)), label(LapChoice(None, -0.5))
+    ('stay out, 6.0 %/lap', 'pit +35.0 %, 6.4 %/lap', 'stay out, gap -0.50 s')
+    """
     drive = f"gap {choice.gap_target:+.2f} s" if choice.energy is None else f"{100 * choice.energy:.1f} %/lap"
     return f"pit +{100 * choice.charge:.1f} %, {drive}" if choice.pit else f"stay out, {drive}"
 

@@ -41,7 +41,14 @@ class LapChoice:
     charge: float = 0.0
 
     def decision(self, obs: Observation) -> Decision:
-        """The :class:`Decision` that makes the race do exactly this at ``obs``."""
+        """The :class:`Decision` that makes the race do exactly this at ``obs``.
+
+        >>> from strategies.base import Observation
+        >>> obs = Observation(3, 7, 0.30, -1.0, None, None, 0.25, 0.40, 0.07, 700.0, 0, 0.3)
+        >>> d = LapChoice(0.08, None, True, 0.5).decision(obs)
+        >>> LapChoice.of(obs, d) == LapChoice(0.08, None, True, 0.5)   # the race's rule gives it back
+        True
+        """
         if self.pit:
             threshold_delta = obs.energy - obs.ref_pit_threshold + FORCE
             charge_delta = self.charge - obs.ref_charge

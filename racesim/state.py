@@ -62,7 +62,12 @@ class FixedPlan:
     charges: tuple[float, ...] = ()
 
     def budget(self, lap_index: int) -> float:
-        """The budget of the ``lap_index``-th lap from the state (0: the lap starting now)."""
+        """The budget of the ``lap_index``-th lap from the state (0: the lap starting now).
+
+        >>> plan = FixedPlan((0.05, 0.07))
+        >>> plan.budget(0), plan.budget(1), FixedPlan((0.06,)).budget(9)
+        (0.05, 0.07, 0.06)
+        """
         return self.budgets[min(lap_index, len(self.budgets) - 1)]
 
     def charge(self, lap_number: int) -> float:

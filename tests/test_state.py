@@ -7,6 +7,8 @@ import io
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from racesim_fixtures import synthetic_frontier
 
 from lapmodel.errors import InputError
@@ -14,6 +16,7 @@ from racesim.fixed_plans import ForcedFirstLap, LapChoice, PlanStrategy
 from racesim.race import Race, make_strategies, prepare
 from racesim.scenario import scenario_from_dict
 from racesim.state import load_state_scenario
+from strategies.base import Observation
 
 
 def _data(state_cars: list[dict], laps: int = 10, sigma: float = 0.0) -> dict:
@@ -150,3 +153,15 @@ def test_bad_json_state(text, words):
     with pytest.raises(InputError) as err:
         load_state_scenario("-", None, io.StringIO(text))
     assert str(err.value).startswith(words)
+
+
+@settings(max_examples=200, deadline=None)
+@given(soc=st.floats(0.05, 1.0), threshold=st.floats(0.0, 1.0), ref_charge=st.floats(0.0, 1.0),
+       pit=st.booleans(), charge=st.floats(0.01, 1.0), energy=st.floats(0.03, 0.09))
+def test_a_forced_choice_is_what_the_race_rule_does(soc, threshold, ref_charge, pit, charge, energy):
+    obs = Observation(3, 7, soc, -1.0, None, None, threshold, ref_charge, 0.07, 700.0, 0, 0.3)
+    charge = min(charge, 1.0 - soc)
+    wanted = LapChoice(energy, None, pit and charge > 0.0, charge if pit and charge > 0.0 else 0.0)
+    got = LapChoice.of(obs, wanted.decision(obs))
+    assert got.pit == wanted.pit and got.energy == wanted.energy
+    assert got.charge == pytest.approx(wanted.charge, abs=1e-12)
