@@ -166,3 +166,16 @@ def test_beating_every_member_admits_a_frozen_learner_that_races_as_ppo(tmp_path
     member = Member("pool-1", f"ppo:{tmp_path / 'pool' / 'pool-1.safetensors'}?sample")
     assert member.make().sample
     assert evaluate(setup, lambda: PolicyStrategy(frozen), member, [1]).races == 2
+
+
+def test_same_seed_same_training(tmp_path):
+    from safetensors.numpy import load_file
+
+    setup = setup_for(scenario_dict(laps=6, noise=(0.2, 0.1)))
+    cfg = train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": 5, "total_timesteps": 256},
+        "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
+        "pool": {"strategies": ["zeta", "draft"], "eval_interval": 10_000, "eval_seeds": 1}})
+    a = load_file(str(train(cfg, tmp_path / "a", setup=setup).files[0]))
+    b = load_file(str(train(cfg, tmp_path / "b", setup=setup).files[0]))
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
