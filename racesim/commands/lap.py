@@ -13,10 +13,12 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from lapmodel.errors import InputError
 from lapmodel.lapsolution import PROFILE_UNITS, LapSolution
 from lapmodel.track import Track, load_track, load_track_file
-from lapmodel.vehicle import VehicleParams, load_vehicle
+from lapmodel.vehicle import G, VehicleParams, load_vehicle
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -110,6 +112,8 @@ def solution_summary(sol: LapSolution, track: Track, vehicle: VehicleParams) -> 
         "iterations": sol.iterations, "solve_time_s": sol.solve_time_s, "v_max_mps": sol.v_max_mps,
         "v_min_mps": float(sol.v.min()), "ipopt_status": sol.ipopt_status,
         "energy_breakdown_kwh": sol.energy_breakdown_kwh(),
+        "decel_max_g": float(-np.min(np.gradient(sol.v, sol.t)) / G),
+        "lateral_max_g": float(np.max(np.abs(sol.F_lat)) / (vehicle.mass * G)),
     }
 
 
@@ -123,7 +127,8 @@ def _print_summary(summary: dict) -> None:
     table.add_row("lap time", f"{summary['lap_time_s']:.3f} s")
     table.add_row("energy used", f"{100 * summary['energy_used']:.2f} % = {summary['energy_used_kwh']:.3f} kWh "
                                  f"(budget {100 * summary['energy_budget']:.2f} %)")
-    table.add_row("speed", f"{3.6 * summary['v_min_mps']:.0f} to {3.6 * summary['v_max_mps']:.0f} km/h")
+    table.add_row("speed", f"{3.6 * summary['v_min_mps']:.0f} to {3.6 * summary['v_max_mps']:.0f} km/h; "
+                           f"braking up to {summary['decel_max_g']:.2f} g, lateral up to {summary['lateral_max_g']:.2f} g")
     parts = summary["energy_breakdown_kwh"]
     table.add_row("energy flow (kWh)", ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in parts.items()))
     table.add_row("grid", f"ds = {summary['ds']:.3f} m")
