@@ -148,3 +148,10 @@ def test_solve_takes_fixed_factors_and_start_clock(ocp, flat):
     towed = ocp.solve(1.0, t0=2.0, drag=np.full(ocp.nlp.n, 0.6))
     assert towed.t[0] == pytest.approx(2.0)
     assert towed.lap_time_s < flat.lap_time_s - 0.05
+
+
+def test_warm_start_that_stalls_is_retried(ocp):
+    # On this oval the adaptive barrier stalls when warm-started from 1 % at 1.5 %; the
+    # monotone retry must still give the cold optimum.
+    warm = ocp.solve(0.015, warm=ocp.solve(0.01))
+    assert warm.lap_time_s == pytest.approx(ocp.solve(0.015).lap_time_s, abs=1e-3)
