@@ -63,11 +63,13 @@ def candidate_choices(obs: Observation, info: RaceInfo, reference: ReferenceFn) 
     out: list[LapChoice] = []
     following = obs.gap_ahead is not None and obs.gap_ahead <= info.interaction_horizon_s
     top = min(hi, soc - reserve - _GUARD)
-    if following:
+    if top < lo:
+        pass  # not even the smallest budget ends the lap above the reserve: stop or retire
+    elif following:
         gap = obs.gap_ahead
         for target in (-(gap + PASS_MARGIN_S), -0.5 * gap, 0.0, 0.5, 1.0):
             out.append(LapChoice(None, round(target, 3)))
-    elif top >= lo:
+    else:
         for e in np.unique(np.round(np.linspace(lo, top, STAY_OUT), 4)):
             out.append(LapChoice(float(min(e, top))))
     room = 1.0 - soc

@@ -218,3 +218,13 @@ def test_shipped_policy_is_found_through_paper_eval(tmp_path, monkeypatch):
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "p.safetensors").write_bytes(b"")
     assert cand.shipped_policy() == (f"ppo:{tmp_path / 'data' / 'p.safetensors'}", "")
+
+
+def test_no_lap_without_a_stop_offers_only_stops():
+    state = [{"name": "A", "laps": 40, "soc": 0.07, "pit_stops": 3},
+             {"name": "B", "laps": 40, "soc": 0.60, "pit_stops": 3, "gap_s": 5.0}]
+    a = advise(_scenario(state), "A", rollouts=10)
+    assert a.candidates and all(o.choice.pit for o in a.candidates)  # 7 % - 3 % < the 5 % reserve
+    forced_out = advise(_scenario(state), "A", rollouts=10, candidates=["energy=0.03"])
+    out = next(o for o in forced_out.candidates if not o.choice.pit)
+    assert out.retired == 1.0 and out.win_prob == 0.0  # the race retires a car below the reserve
