@@ -15,7 +15,11 @@ CAR_COLOURS: tuple[tuple[int, int, int], ...] = (
 
 
 def car_colour(index: int) -> tuple[int, int, int]:
-    """RGB (0-255) of the car at ``index`` in the log's car order; the palette repeats."""
+    """RGB (0-255) of the car at ``index`` in the log's car order; the palette repeats.
+
+    >>> car_colour(0), car_colour(len(CAR_COLOURS)) == car_colour(0)
+    ((230, 40, 40), True)
+    """
     return CAR_COLOURS[index % len(CAR_COLOURS)]
 
 

@@ -61,6 +61,10 @@ def profile_from_times(s: np.ndarray, t: np.ndarray, lateral: np.ndarray | None 
         lateral: racing line offset at each s (m, > 0 left); the centreline if None.
         length: rescale s to this lap length (the replay's track may be sampled on another
             grid than the solve); unchanged if None.
+
+    >>> p = profile_from_times(np.array([0.0, 50.0, 100.0]), np.array([0.0, 3.0, 4.0]))
+    >>> float(p.at(50.0)), float(p.s_at(0.5))
+    (0.75, 33.333333333333336)
     """
     s = np.asarray(s, dtype=float)
     t = np.asarray(t, dtype=float)

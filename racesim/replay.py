@@ -210,7 +210,13 @@ def _log_events(rec: rr.RecordingStream, events: Sequence[RaceEvent],
 
 
 def describe_event(event: RaceEvent) -> str:
-    """One line for the event log, e.g. ``"A: charger start (charger 1): soc 0.08 -> 0.65"``."""
+    """One line for the event log.
+
+    >>> describe_event(RaceEvent(1418.5, "A", "charger_start", "soc 0.08 -> 0.65", charger=0))
+    'A: charger start (charger 0): soc 0.08 -> 0.65'
+    >>> describe_event(RaceEvent(150.0, "B", "overtake", other="A"))
+    'B: overtake A'
+    """
     text = f"{event.car}: {event.kind.replace('_', ' ')}"
     if event.other:
         text += f" {event.other}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import doctest
 import re
 import socket
 import subprocess
@@ -294,3 +295,13 @@ def test_a_retired_car_leaves_the_map(tmp_path: Path) -> None:
     # A: its positions until it retired, then one empty row that clears its marker.
     assert 1 in rows["A"] and len(rows["A"]) == 2, rows
     assert rows["B"] and 1 not in rows["B"], rows
+
+
+def test_docstring_examples_hold() -> None:
+    import racesim.car_colours
+    import racesim.lap_profile
+    import racesim.replay
+
+    for module in (racesim.car_colours, racesim.lap_profile, racesim.replay):
+        result = doctest.testmod(module)
+        assert result.attempted > 0 and result.failed == 0, module.__name__

@@ -48,7 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     out.add_argument("--serve", action="store_true",
                      help="serve the web viewer on localhost and print its address")
     p.add_argument("--track", default=None,
-                   help="circuit name (default: the one named in the log, else zandvoort)")
+                   help="circuit name (default: race.track of DIR/scenario.toml, else zandvoort)")
     p.add_argument("--lap", default="solve", metavar="solve|estimate|PROFILES.parquet",
                    help="how cars move within a lap: solve the flying lap at the race's median "
                         "budget (default, about 10 s), estimate from the track's curvature (no "
