@@ -84,3 +84,10 @@ def whole_range_series(origin: str, name: str) -> rrb.TimeSeriesView:
     whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
                           end=rrb.TimeRangeBoundary.infinite())
     return rrb.TimeSeriesView(origin=origin, name=name, axis_x=rrb.TimeAxis(view_range=whole))
+
+
+def rerun_binary() -> Path:
+    """The viewer binary bundled with rerun-sdk (what ``.venv/bin/rerun`` runs)."""
+    import rerun_cli
+
+    return Path(rerun_cli.__file__).with_name("rerun")

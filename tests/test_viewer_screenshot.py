@@ -14,16 +14,21 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.parse
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun as rr
 from headless_chromium import chromium_path, screenshot_when
 from synthetic_run import write_synthetic_run
 
+from lapmodel.track import load_track
 from racesim.car_colours import car_colour
+from racesim.replay import log_track_map, race_blueprint
+from racesim.rerun_scene import RACE_TIME, rerun_binary, save_atomically
 
 pytestmark = pytest.mark.skipif(chromium_path() is None,
                                 reason="chromium is not installed (.ci/run installs it)")
@@ -83,24 +88,30 @@ def _serving(argv: list[str]) -> Iterator[str]:
             proc.wait()
 
 
-_MAP_ONLY = """
-import sys, time, urllib.parse
-import rerun as rr
-from lapmodel.track import load_track
-from racesim.replay import APPLICATION_ID, log_track_map, race_blueprint
-web, grpc = int(sys.argv[1]), int(sys.argv[2])
-rec = rr.RecordingStream(APPLICATION_ID)
-url = rec.serve_grpc(grpc_port=grpc, default_blueprint=race_blueprint())
-rr.serve_web_viewer(web_port=web, open_browser=False, connect_to=url)
-log_track_map(rec, load_track("zandvoort"))
-# The same race clock as a replay, so the viewer lays out the same panels.
-rec.send_columns("metrics/chargers_in_use", indexes=[rr.TimeColumn("race_time", duration=[0, 600])],
-                 columns=rr.Scalars.columns(scalars=[0.0, 0.0]))
-rec.send_blueprint(race_blueprint())
-rec.flush()
-print(f"http://localhost:{web}/?url={urllib.parse.quote(url, safe='')}", flush=True)
-time.sleep(600)
-"""
+def _map_only_recording(path: Path) -> Path:
+    """The control: the circuit and the replay's layout, no cars."""
+    def log(rec: rr.RecordingStream) -> None:
+        log_track_map(rec, load_track("zandvoort"))
+        # The same race clock as a replay, so the viewer lays out the same panels.
+        rec.send_columns("metrics/chargers_in_use",
+                         indexes=[rr.TimeColumn(RACE_TIME, duration=[0.0, 600.0])],
+                         columns=rr.Scalars.columns(scalars=[0.0, 0.0]))
+        rec.send_blueprint(race_blueprint())
+
+    return save_atomically(path, log)
+
+
+def _serve_file_command(rrd: Path, web: int, grpc: int) -> list[str]:
+    """Serve a saved recording the way `racesim replay --serve` does, printing the address."""
+    url = f"rerun+http://127.0.0.1:{grpc}/proxy"
+    script = (
+        "import subprocess, sys\n"
+        f"server = subprocess.Popen([{str(rerun_binary())!r}, '--serve-web', {str(rrd)!r}, "
+        f"'--bind', '127.0.0.1', '--port', '{grpc}', '--web-viewer-port', '{web}'], "
+        "stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+        f"print('http://127.0.0.1:{web}/?url={urllib.parse.quote(url, safe='')}', flush=True)\n"
+        "server.wait()\n")
+    return [sys.executable, "-c", script]
 
 
 def _shoot(url: str, cars: list[tuple[int, int, int]], out: Path) -> np.ndarray:
@@ -123,7 +134,8 @@ def test_served_replay_shows_the_cars_colours(tmp_path: Path) -> None:
                    "--web-port", str(web), "--grpc-port", str(grpc)]) as url:
         race = _shoot(url, colours, tmp_path / "race.png")
     web, grpc = _free_port(), _free_port()
-    with _serving([sys.executable, "-c", _MAP_ONLY, str(web), str(grpc)]) as url:
+    control_rrd = _map_only_recording(tmp_path / "map-only.rrd")
+    with _serving(_serve_file_command(control_rrd, web, grpc)) as url:
         control = _shoot(url, [], tmp_path / "control.png")
 
     assert _map_pixels(control) > _MAP_DRAWN, "control: the map was never drawn"

@@ -26,6 +26,7 @@ from racesim.replay import (
     race_blueprint,
     save_race_recording,
 )
+from racesim.rerun_scene import rerun_binary
 from racesim.run_output import RunOutput, read_run
 
 DEFAULT_RRD = "race.rrd"
@@ -107,7 +108,7 @@ def _serve(args: argparse.Namespace, kwargs: dict) -> int:
     with tempfile.TemporaryDirectory(prefix="racesim-replay-") as tmp:
         rrd = save_race_recording(args.run_dir, Path(tmp) / DEFAULT_RRD, **kwargs)
         server = subprocess.Popen(
-            [str(_rerun_binary()), "--serve-web", str(rrd), "--bind", _LOCALHOST,
+            [str(rerun_binary()), "--serve-web", str(rrd), "--bind", _LOCALHOST,
              "--port", str(args.grpc_port), "--web-viewer-port", str(args.web_port)],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         # A SIGTERM (e.g. from a test or a service manager) stops serving like Ctrl-C does.
@@ -155,13 +156,6 @@ def _wait_until_listening(server: subprocess.Popen, port: int) -> None:
         time.sleep(0.2)
     raise RacesimError(f"the Rerun web viewer did not open port {port} within "
                        f"{_SERVER_START_S:.0f} s")
-
-
-def _rerun_binary() -> Path:
-    """The viewer binary bundled with rerun-sdk (what `.venv/bin/rerun` runs)."""
-    import rerun_cli
-
-    return Path(rerun_cli.__file__).with_name("rerun")
 
 
 def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> LapProfile:
