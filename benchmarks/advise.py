@@ -8,7 +8,8 @@ Baseline, measured in the same run: one race from the same state with the cars' 
 strategies, in this process, back to back (best batch). The ratio is advise's wall time
 over (candidates x rollouts x that race time): 1.0 means advise costs exactly its races
 run one after the other; below 1 is the speed-up of the workers; above 1 is overhead
-(starting workers, sending the setup, the first observation).
+(starting workers, sending the setup, the first observation). With W processes, this one
+runs a share of the rollouts and W - 1 workers the rest.
 
 Wall times are what a user waits for; on a machine shared with other jobs they include
 the time spent waiting for a core, so the load average is printed beside them, and so is
@@ -29,7 +30,7 @@ import time
 from pathlib import Path
 
 from racesim.advise import advise
-from racesim.parallel import make_executor
+from racesim.parallel import ProcessPoolExecutor
 from racesim.race import Race, make_strategies, prepare
 from racesim.scenario import load_scenario
 
@@ -83,17 +84,17 @@ def main() -> None:
         total = len(a.candidates) * a.rollouts
         ratio = a.wall_time_s / (total * race_s)
         verdict = "met" if a.wall_time_s < TARGET_S else "NOT met"
-        print(f"advise, {w} worker(s): {len(a.candidates)} candidates x {a.rollouts} = {total} rollouts in "
+        print(f"advise, {w} process(es): {len(a.candidates)} candidates x {a.rollouts} = {total} rollouts in "
               f"{a.wall_time_s:.2f} s wall = {total / a.wall_time_s:.0f} rollouts/s; "
               f"ratio to the baseline {ratio:.2f}; CPU {cpu:.2f} s here + {workers_cpu:.2f} s in workers; "
               f"target < {TARGET_S:g} s wall {verdict}")
     w = max(args.workers)
     if w > 1:  # the pit wall keeps its workers from lap to lap: only the first call starts them
-        with make_executor(w) as ex:
+        with ProcessPoolExecutor(w - 1) as ex:  # and this process: w in all
             first = advise(scenario, args.car, rollouts=args.rollouts, setup=setup, executor=ex)
             again = advise(scenario, args.car, rollouts=args.rollouts, setup=setup, executor=ex)
         total = len(again.candidates) * again.rollouts
-        print(f"advise, {w} workers kept open: first call {first.wall_time_s:.2f} s, next call "
+        print(f"advise, {w} processes, workers kept open: first call {first.wall_time_s:.2f} s, next call "
               f"{again.wall_time_s:.2f} s wall = {total / again.wall_time_s:.0f} rollouts/s; ratio to the "
               f"baseline {again.wall_time_s / (total * race_s):.2f}; target < {TARGET_S:g} s wall "
               f"{'met' if again.wall_time_s < TARGET_S else 'NOT met'}")

@@ -39,7 +39,7 @@ from racesim.candidates import (
     zeta_choice,
 )
 from racesim.fixed_plans import FirstLook, ForcedFirstLap, LapChoice
-from racesim.parallel import Executor, make_executor
+from racesim.parallel import Executor, InProcessExecutor, ProcessPoolExecutor
 from racesim.race import Race, RaceSetup, make_strategies, prepare
 from racesim.scenario import NoiseSpec, Scenario
 from racesim.tournament import Z95, tournament_seeds, wilson
@@ -49,6 +49,8 @@ DEFAULT_NOISE = NoiseSpec(lap_time_sigma_s=0.15)
 estimate of scenarios/tournament.toml. Without noise every rollout would be the same race."""
 
 
+MAX_CANDIDATES = 10
+"""The default grid with ζ's and the policy's decisions is cut to this many (issue 8)."""
 SAME_ENERGY = 1e-3
 """Budgets (and gap targets, in s) closer than this are one candidate: 0.1 % of the battery."""
 SAME_CHARGE = 5e-3
@@ -119,14 +121,15 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
             (``"energy=0.06"``, ``"pit=0.35"``); None: a grid around ζ (racesim/candidates.py).
             ζ's decision is added in any case.
         rollouts: races per candidate (the same seeds for every candidate).
-        workers: processes (1: in this one).
+        workers: processes that run rollouts, this one included (1: this one alone).
         seed: where the rollout seeds come from (default: the scenario's).
         policy: a strategy spec (e.g. ``"ppo:policy.safetensors"``) whose decision is also
             evaluated; None: the shipped policy if one exists.
         setup: the prepared race of this scenario (built here if None); reuse it from lap
             to lap: only the state and the noise may differ.
-        executor: run the rollouts here and leave it open (a pit wall keeps its workers
-            warm from lap to lap); None: a fresh one of ``workers`` processes, closed after.
+        executor: run the rollouts on its workers and in this process, and leave it open
+            (a pit wall keeps its workers warm from lap to lap); None: a fresh pool of
+            ``workers - 1`` processes, closed after.
 
     Raises:
         InputError: no state, an unknown car, rollouts < 1, workers < 1, a bad candidate
@@ -141,9 +144,24 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
         raise InputError(f"--rollouts: must be an integer >= 1, got {rollouts!r}")
     if executor is not None:
         return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, executor, started)
-    with make_executor(workers) as ex:
-        ex.map(_warm_up, range(ex.workers if ex.workers > 1 else 0))  # boot while we prepare
+    with _pool(workers) as ex:
+        ex.map(_warm_up, range(_pool_workers(ex)))  # they boot while we prepare
         return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, ex, started)
+
+
+def _pool(workers: int) -> Executor:
+    """``workers`` processes in all: this one, which runs a share too, and a pool of the rest.
+
+    Raises:
+        InputError: ``workers`` is below 1.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise InputError(f"--workers: must be an integer >= 1, got {workers!r}")
+    return InProcessExecutor() if workers == 1 else ProcessPoolExecutor(workers - 1)
+
+
+def _pool_workers(ex: Executor) -> int:
+    return 0 if isinstance(ex, InProcessExecutor) else ex.workers
 
 
 def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | str] | None,
@@ -180,7 +198,7 @@ def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice |
         zeta=zeta_at, recommended_vs_zeta=_paired(result, best, zeta_at, odds),
         policy=policy_at, policy_vs_zeta=None if policy_at is None else _paired(result, policy_at, zeta_at, odds),
         policy_spec=view.spec,
-        policy_reason=view.reason, rollouts=rollouts, workers=executor.workers, seeds_from=seeds[0] if seeds else 0,
+        policy_reason=view.reason, rollouts=rollouts, workers=_pool_workers(executor) + 1, seeds_from=seeds[0] if seeds else 0,
         noise=noise_note, wall_time_s=time.perf_counter() - started)
 
 
@@ -227,6 +245,11 @@ def _assemble(obs, setup: RaceSetup, zeta: LapChoice, view: PolicyView,
         else:
             choices.append(choice)
             tags.append((tag,) if tag else ())
+    while given is None and len(choices) > MAX_CANDIDATES:  # the policy's made one more
+        grid = [i for i, t in enumerate(tags) if not t and not choices[i].pit] or \
+               [i for i, t in enumerate(tags) if not t]
+        drop = grid[len(grid) // 2]  # from the middle: the range keeps its ends
+        del choices[drop], tags[drop]
     return choices, tags
 
 
@@ -240,11 +263,14 @@ def _same(a: LapChoice, b: LapChoice) -> bool:
 
 def _run(setup: RaceSetup, ego: int, choices: list[LapChoice], seeds: list[int],
          ex: Executor) -> RolloutResult:
-    """Split the seeds into one job per worker (the setup travels once per worker)."""
-    chunks = [tuple(seeds[w::ex.workers]) for w in range(ex.workers)]
-    jobs = [RolloutJob(setup, ego, tuple(choices), c) for c in chunks if c]
-    parts = list(ex.map(run_rollouts, jobs))
-    order = np.argsort(np.concatenate([np.arange(len(seeds))[w::len(jobs)] for w in range(len(jobs))]))
+    """Split the seeds into one share per process, this one included (the setup travels once
+    per worker); the executor's jobs are submitted before this process starts on its own."""
+    shares = _pool_workers(ex) + 1
+    jobs = [RolloutJob(setup, ego, tuple(choices), tuple(seeds[w::shares])) for w in range(shares)]
+    pending = ex.map(run_rollouts, jobs[:-1]) if shares > 1 else iter(())
+    mine = run_rollouts(jobs[-1])
+    parts = [*pending, mine]
+    order = np.argsort(np.concatenate([np.arange(len(seeds))[w::shares] for w in range(shares)]))
     return RolloutResult(np.concatenate([p.ahead for p in parts], axis=1)[:, order],
                          np.concatenate([p.margin for p in parts], axis=1)[:, order],
                          np.concatenate([p.retired for p in parts], axis=1)[:, order])

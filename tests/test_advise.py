@@ -92,8 +92,10 @@ def test_same_seed_same_advice_and_zeta_always_among_them(close_setup):
     ja, jb = a.to_json(), b.to_json()
     ja.pop("wall_time_s"), jb.pop("wall_time_s")
     assert ja == jb
-    assert [c["tags"] for c in ja["candidates"]] == [["zeta"], [], []]
-    assert ja["candidates"][2]["decision"] == {"energy": None, "gap_target": -0.4, "pit": True, "charge": 0.2}
+    tags = [c["tags"] for c in ja["candidates"]]
+    assert tags[0] == ["zeta"] and tags[-2:] == [[], []]  # (the shipped policy's, if any, between)
+    assert ja["candidates"][-1]["decision"] == {"energy": None, "gap_target": -0.4, "pit": True, "charge": 0.2}
+    assert ja["candidates"][-2]["decision"]["energy"] == 0.05
     c = advise(close_setup.scenario, "B", seed=99, **kw).to_json()
     assert [x["win_prob"] for x in c["candidates"]] != [x["win_prob"] for x in ja["candidates"]]
 

@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--car", required=True, help="the car to advise")
     p.add_argument("--scenario", default=None, help="the scenario of a JSON state (overrides its \"scenario\")")
     p.add_argument("--rollouts", type=int, default=200, help="races per candidate (the same seeds for all)")
-    p.add_argument("--workers", type=int, default=1, help="processes that run the rollouts")
+    p.add_argument("--workers", type=int, default=1, help="processes that run the rollouts, this one included")
     p.add_argument("--candidates", nargs="+", default=None, metavar="C",
                    help="decisions to compare: energy=E, gap=G, pit=C (charge), combined with commas; "
                         "ζ's is always added")
@@ -93,7 +93,7 @@ def _print(a: Advice) -> None:
         p = a.candidates[a.policy]
         console.print(f"policy {a.policy_spec} would: {p.label}: P(win) {p.win_prob:.3f} "
                       f"[{p.ci95[0]:.3f}, {p.ci95[1]:.3f}]; against ζ {_paired(a.policy_vs_zeta)}")
-    console.print(f"{a.rollouts} rollouts per candidate on {a.workers} worker(s), noise {a.noise}, "
+    console.print(f"{a.rollouts} rollouts per candidate on {a.workers} process(es), noise {a.noise}, "
                   f"{a.wall_time_s:.2f} s")
 
 
