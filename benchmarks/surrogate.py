@@ -39,8 +39,8 @@ def _best_us(fn, n: int, repeats: int) -> float:
     return best * 1e6
 
 
-def _race_us_per_car_lap(scenario, races: int, repeats: int) -> tuple[float, int, int]:
-    setup = prepare(scenario)
+def _race_us_per_car_lap(setup, races: int, repeats: int) -> tuple[float, int, int]:
+    scenario = setup.scenario
     log = Race(setup, make_strategies(scenario)).run()
     car_laps = len(log.laps["car"])
     interacting = sum(1 for v in log.laps.get("interacting", []) if v)
@@ -76,11 +76,11 @@ def main() -> None:
     print(f"surrogate lap():                  {lap_s:7.2f} us   free-air lap(): {lap_f:6.2f} us   ratio {lap_s / lap_f:5.1f}")
     print(f"batched inversion ({sur._cand.size} budgets):  {inv_s:7.2f} us   free-air inversion: {inv_f:6.2f} us   "
           f"ratio {inv_s / inv_f:5.1f}")
-    base = load_scenario(SCENARIO)
-    rows = []
-    for kind in ("free", "surrogate"):
-        sc = dataclasses.replace(base, race=dataclasses.replace(base.race, lap_model=kind))
-        rows.append((kind, *_race_us_per_car_lap(sc, args.races, r)))
+    base = prepare(load_scenario(SCENARIO))
+    # the same prepared race with the surrogate (these weights) as its lap model
+    with_sur = dataclasses.replace(base, lap_model=sur, info=dataclasses.replace(base.info, lap_model=sur))
+    rows = [(kind, *_race_us_per_car_lap(setup, args.races, r))
+            for kind, setup in (("free", base), ("surrogate", with_sur))]
     for kind, us, laps, inter in rows:
         print(f"race {SCENARIO.name} ({laps} car-laps, {inter} interacting), lap_model={kind:9s}: {us:6.2f} us/car-lap")
     print(f"ratio surrogate race / free-air race: {rows[1][1] / rows[0][1]:.2f}   (target: <= 40 us/car-lap)")

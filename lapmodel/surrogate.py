@@ -64,24 +64,31 @@ class Surrogate:
         for (w, b), (w_next, _) in zip(self.weights, self.weights[1:], strict=False):
             if w.shape[0] != b.shape[0] or w_next.shape[1] != w.shape[0]:
                 raise ArtifactError(f"surrogate: layer shapes do not chain: {w.shape}, {b.shape}, {w_next.shape}")
-        half = 0.5 * (self.x_hi - self.x_lo)
-        object.__setattr__(self, "_x_mid", 0.5 * (self.x_hi + self.x_lo))
-        object.__setattr__(self, "_x_inv", 1.0 / half)
-        # the output scaler folded into the last layer: one matmul less per call
-        w_last, b_last = self.weights[-1]
-        folded = self.weights[:-1] + ((w_last * self.y_std[:, None], b_last * self.y_std + self.y_mean),)
-        object.__setattr__(self, "_layers", tuple((np.ascontiguousarray(w.T), b) for w, b in folded))
-        object.__setattr__(self, "_x", np.empty(len(INPUTS)))
-        object.__setattr__(self, "_bufs", tuple(np.empty(w.shape[0]) for w, _ in folded))
+        # Fold the input scaler into the first layer and the output scaler into the last, and
+        # append each bias as a last row (inputs carry a trailing 1): the batch-1 path is then
+        # two numpy calls per layer in preallocated buffers.
+        inv = 2.0 / (self.x_hi - self.x_lo)
+        mid = 0.5 * (self.x_hi + self.x_lo)
+        mats = [np.asarray(w, float).T.copy() for w, _ in self.weights]   # (in, out)
+        biases = [np.asarray(b, float).copy() for _, b in self.weights]
+        biases[0] = biases[0] - (mid * inv) @ mats[0]
+        mats[0] = mats[0] * inv[:, None]
+        mats[-1] = mats[-1] * self.y_std[None, :]
+        biases[-1] = biases[-1] * self.y_std + self.y_mean
+        aug = tuple(np.ascontiguousarray(np.vstack([m, b[None, :]])) for m, b in zip(mats, biases, strict=True))
+        bufs = [np.ones(len(INPUTS) + 1)] + [np.ones(m.shape[1] + 1) for m in mats[:-1]]
+        object.__setattr__(self, "_aug", aug)
+        object.__setattr__(self, "_bufs", tuple(bufs))
+        object.__setattr__(self, "_views", tuple(b[:-1] for b in bufs[1:]))
+        object.__setattr__(self, "_out", np.empty(len(OUTPUTS)))
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Residuals (n, 4) at inputs ``x`` (n, 3), assumed inside the domain."""
-        h = (np.asarray(x, dtype=float) - self._x_mid) * self._x_inv
-        layers = self._layers
-        for w, b in layers[:-1]:
-            h = np.tanh(h @ w + b)
-        w, b = layers[-1]
-        return h @ w + b
+        h = np.asarray(x, dtype=float)
+        for m in self._aug[:-1]:
+            h = np.tanh(h @ m[:-1] + m[-1])
+        m = self._aug[-1]
+        return h @ m[:-1] + m[-1]
 
     def residual_one(self, gap: float, e_lead: float, e_follow: float) -> np.ndarray:
         """Residuals (4,) of one lap: the batch-1 path of the race.
@@ -89,21 +96,16 @@ class Surrogate:
         Works in preallocated buffers (numpy's ``out=``), so the returned array is
         overwritten by the next call: read it at once. Not for concurrent threads.
         """
-        x, bufs = self._x, self._bufs
+        x = self._bufs[0]
         x[0], x[1], x[2] = gap, e_lead, e_follow
-        x -= self._x_mid
-        x *= self._x_inv
-        h = x
         dot, tanh = np.dot, np.tanh
-        for (w, b), out in zip(self._layers[:-1], bufs[:-1], strict=True):
-            dot(h, w, out=out)
-            out += b
-            tanh(out, out=out)
-            h = out
-        w, b = self._layers[-1]
-        out = bufs[-1]
-        dot(h, w, out=out)
-        out += b
+        h = x
+        for m, view, full in zip(self._aug[:-1], self._views, self._bufs[1:], strict=True):
+            dot(h, m, out=view)
+            tanh(view, out=view)
+            h = full
+        out = self._out
+        dot(h, self._aug[-1], out=out)
         return out
 
 
