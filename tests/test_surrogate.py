@@ -285,3 +285,33 @@ def test_validate_refuses_weights_of_another_dataset(cli_dataset, tmp_path, caps
     surrogate_to_files(trained[0], tmp_path / "w")   # trained on physics "p...", not "q..."
     assert main(["lapmodel", "validate", "--dataset", str(cli_dataset), "--weights", str(tmp_path / "w")]) == 2
     assert "physics_hash" in capsys.readouterr().err
+
+
+def test_race_refuses_a_surrogate_of_another_car_or_physics(trained, monkeypatch):
+    import dataclasses
+
+    import lapmodel.surrogate as surrogate_module
+    from lapmodel.dataset import dataset_physics_hash
+    from lapmodel.errors import InputError
+    from racesim.lap_models import load_checked_surrogate
+    from racesim.scenario import scenario_from_dict
+
+    s = trained[0]
+    sc = scenario_from_dict({"race": {"track": "zandvoort", "laps": 3, "lap_model": "surrogate"},
+                             "cars": [{"name": "A", "strategy": "constant"}, {"name": "B", "strategy": "constant"}]})
+
+    def serve(meta):
+        monkeypatch.setattr(surrogate_module, "load_surrogate", lambda stem=None: dataclasses.replace(s, meta=meta))
+
+    serve({"vehicle": "othercar", "track": "zandvoort", "ds": 20.0, "dataset_physics_hash": "p" * 64})
+    with pytest.raises(InputError, match="race.vehicle: the surrogate was trained for 'othercar'"):
+        load_checked_surrogate(sc)
+    serve({"vehicle": "inmotion", "track": "spa", "ds": 20.0, "dataset_physics_hash": "p" * 64})
+    with pytest.raises(InputError, match="race.track"):
+        load_checked_surrogate(sc)
+    serve({"vehicle": "inmotion", "track": "zandvoort", "ds": 20.0, "dataset_physics_hash": "p" * 64})
+    with pytest.raises(ArtifactError, match="other physics"):
+        load_checked_surrogate(sc)
+    good = dataset_physics_hash("zandvoort", "inmotion", 20.0)
+    serve({"vehicle": "inmotion", "track": "zandvoort", "ds": 20.0, "dataset_physics_hash": good})
+    assert load_checked_surrogate(sc).meta["dataset_physics_hash"] == good
