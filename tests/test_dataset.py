@@ -180,3 +180,28 @@ def test_retry_failed_replaces_failed_rows(tmp_path):
     report = build_dataset(out, tasks, StandinSolve(), map, meta=META, retry_failed=True)
     table = read_rows(out)[0]
     assert report.solved_now == failed and report.failed == 0 and table.num_rows == len(tasks)
+
+
+def test_cli_build_dataset_runs_and_resumes(tmp_path, monkeypatch, capsys):
+    import json
+
+    from lap_standin import standin_frontier
+
+    import lapmodel.dataset as dataset_module
+    import lapmodel.frontier as frontier_module
+    from racesim.cli import main
+
+    # the real solve and frontier are slow; the command's own logic is what is tested here
+    monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve(fail_every=7))
+    monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
+    out = tmp_path / "d.parquet"
+    args = ["lapmodel", "build-dataset", "--samples", "12", "--test-samples", "4", "--repeats", "1",
+            "--out", str(out), "--ds", "20"]
+    assert main(args) == 0
+    first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert first["rows"] == 12 + 4 + 2 and first["solved_now"] == 18 and first["failed"] > 0
+    table, meta = read_rows(out, dataset_module.dataset_physics_hash("zandvoort", "inmotion", 20.0))
+    assert meta["build"]["ds"] == 20.0 and meta["build"]["design"]["gap_s"] == [0.15, 2.5]
+    assert main(args) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["solved_now"] == 0 and again["already_done"] == 18
