@@ -174,16 +174,19 @@ class SurrogateLapModel:
         g = lo[0] if gap < lo[0] else gap
         e_l = lo[1] if leader_energy < lo[1] else (hi[1] if leader_energy > hi[1] else leader_energy)
         e_f = lo[2] if follower_energy < lo[2] else (hi[2] if follower_energy > hi[2] else follower_energy)
+        t_l, u_l = free.free_lap(leader_energy)
+        t_f, u_f = free.free_lap(follower_energy)
         clamped = g != gap or e_l != leader_energy or e_f != follower_energy
-        dt = free._lap_time(e_f) - free._lap_time(e_l)
+        if clamped:
+            e_min = free._e_min  # the table starts there
+            dt = free._lap_time(max(e_f, e_min)) - free._lap_time(max(e_l, e_min))
+        else:
+            dt = t_f - t_l
         if not self._dt_lo <= dt <= self._dt_hi:  # outside the design's band: move onto its edge
             edge = self._dt_lo if dt < self._dt_lo else self._dt_hi
             e_f = free.follower_energy_for(0.0, e_l, edge)[0]
             clamped = True
-        r = self.surrogate.residual_one(g, e_l, e_f)
-        r0, r1, r2, r3 = r.tolist()
-        t_l, u_l = free.free_lap(leader_energy)
-        t_f, u_f = free.free_lap(follower_energy)
+        r0, r1, r2, r3 = self.surrogate.residual_one(g, e_l, e_f).tolist()
         t_l += r0
         t_f += r1
         # a lap never uses more than its budget (the game's energy constraint)
@@ -196,7 +199,7 @@ class SurrogateLapModel:
         g = min(max(gap, self._lo[0]), self._hi[0])
         e_l = min(max(leader_energy, self._lo[1]), self._hi[1])
         t_lead = self.free._lap_time(max(leader_energy, self.free._e_min))
-        e_in, _ = self._follower_in_domain(self.free._lap_time(e_l), self._cand)
+        e_in, _ = self._follower_in_domain(self.free._lap_time(max(e_l, self.free._e_min)), self._cand)
         x = np.column_stack([np.full(e_in.size, g), np.full(e_in.size, e_l), e_in])
         r = self.surrogate.residuals(x)
         t_l = t_lead + r[:, 0]
