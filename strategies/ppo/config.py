@@ -46,6 +46,8 @@ class PPOSpec:
     adam_eps: float = 1e-8
     trunk: tuple[int, ...] = (64, 64)
     head_hidden: int = 32
+    log_std_init: float = 0.0
+    """Initial log standard deviation of every action (SB3's default 0: std 1 on [-1, 1])."""
 
 
 @dataclass(frozen=True)

@@ -59,7 +59,7 @@ class TrainResult:
 def make_model(cfg: TrainConfig, env: PoolRaceEnv) -> PPO:
     """SB3 PPO with the shared-trunk, separate-heads policy and Dohare et al.'s Adam."""
     p = cfg.ppo
-    kwargs = {"trunk": p.trunk, "head_hidden": p.head_hidden,
+    kwargs = {"trunk": p.trunk, "head_hidden": p.head_hidden, "log_std_init": p.log_std_init,
               "optimizer_class": torch.optim.Adam,
               "optimizer_kwargs": {"betas": (p.adam_beta1, p.adam_beta2), "eps": p.adam_eps}}
     return PPO(HeadsPolicy, env, learning_rate=p.learning_rate, n_steps=p.n_steps,
