@@ -179,3 +179,26 @@ def test_same_seed_same_training(tmp_path):
     a = load_file(str(train(cfg, tmp_path / "a", setup=setup).files[0]))
     b = load_file(str(train(cfg, tmp_path / "b", setup=setup).files[0]))
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path):
+    setup = setup_for(scenario_dict(laps=6, noise=(0.2, 0.1)))
+    cfg = train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": 4, "total_timesteps": 900},
+        "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+        "pool": {"strategies": ["zeta"], "eval_interval": 300, "eval_seeds": 1}})
+
+    def interrupt(done: int) -> None:
+        if done >= 700:
+            raise KeyboardInterrupt  # as Ctrl-C would, between two checkpoints
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path, on_progress=interrupt, setup=setup)
+    assert not (tmp_path / "policy.safetensors").exists()
+    latest = json.loads((tmp_path / "checkpoint" / "latest.json").read_text())
+    assert latest["step"] == "step-600"
+    seen = []
+    result = train(cfg, tmp_path, on_progress=seen.append, setup=setup)
+    assert seen[0] == 600 and result.timesteps >= 900          # picked up where it stopped
+    steps = [r["timesteps"] for r in pq.read_table(tmp_path / "curves.parquet").to_pylist()]
+    assert steps == [300, 600, 900, result.timesteps]          # and the final standing

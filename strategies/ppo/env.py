@@ -145,7 +145,11 @@ class RaceParallelEnv(ParallelEnv):
         """Answer the open request with its agent's action; run to the next one (or the end)."""
         if self.race is None or self._done:
             raise RuntimeError("step() called before reset() or after the race ended")
-        request = self._inbox.pop(0)
+        request = self._inbox[0]
+        if request.agent not in actions:
+            raise ValueError(f"actions: {request.agent!r} decides now (infos[...]['acting']), "
+                             f"got actions for {sorted(actions)}")
+        self._inbox.pop(0)
         request.answer(self.codec.decision(actions[request.agent], request.obs))
         self._advance()
         rewards = self._settle()
