@@ -157,6 +157,9 @@ def load_surrogate(stem: str | Path | None = None) -> Surrogate:
         if base.suffix in (".json", ".safetensors"):
             base = base.with_suffix("")
     json_path, weights_path = base.with_suffix(".json"), base.with_suffix(".safetensors")
+    if stem is None and not json_path.is_file():
+        raise ArtifactError(f"lapmodel/data/surrogate/{SHIPPED_NAME}.json: no surrogate is shipped for this "
+                            f"track and car; build one (docs/surrogate.md) or use lap_model = \"free\"")
     try:
         meta = json.loads(json_path.read_text(encoding="utf-8"))
     except OSError as exc:
