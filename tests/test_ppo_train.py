@@ -202,3 +202,14 @@ def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path):
     assert seen[0] == 600 and result.timesteps >= 900          # picked up where it stopped
     steps = [r["timesteps"] for r in pq.read_table(tmp_path / "curves.parquet").to_pylist()]
     assert steps == [300, 600, 900, result.timesteps]          # and the final standing
+
+
+def test_resuming_with_other_physics_is_refused(tiny_run):
+    import dataclasses
+
+    from lapmodel.errors import ArtifactError
+
+    setup, out, _ = tiny_run
+    other = dataclasses.replace(setup, frontier=dataclasses.replace(setup.frontier, physics_hash="other"))
+    with pytest.raises(ArtifactError, match="physics_hash: this run was trained on other physics"):
+        train(_tiny(4000), out, setup=other)

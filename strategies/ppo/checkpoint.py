@@ -44,7 +44,8 @@ class RunState:
     next_member: int = 1
 
 
-def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: list[dict]) -> Path:
+def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: list[dict],
+         physics_hash: str) -> Path:
     """Write a complete checkpoint step, then point ``latest.json`` at it."""
     import torch
     from safetensors.torch import save_file
@@ -58,7 +59,7 @@ def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: lis
     tensors = {k: v.detach().clone().contiguous() for k, v in model.policy.state_dict().items()}
     save_file(tensors, str(step / "policy.safetensors"))
     torch.save(model.policy.optimizer.state_dict(), step / "optimizer.pt")
-    doc = {"schema": SCHEMA, **asdict(state),
+    doc = {"schema": SCHEMA, "physics_hash": physics_hash, **asdict(state),
            "pool": [{"name": m.name, "spec": m.spec} for m in pool.members],
            "win_rates": pool.win_rates, "curves": curves}
     write_text(json.dumps(_jsonable(doc)) + "\n", step / "state.json")
@@ -69,11 +70,13 @@ def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: lis
     return step
 
 
-def load(out: Path, model: PPO) -> tuple[RunState, list[Member], dict[str, float], list[dict]] | None:
+def load(out: Path, model: PPO, physics_hash: str
+         ) -> tuple[RunState, list[Member], dict[str, float], list[dict]] | None:
     """Restore the newest checkpoint into ``model``; None when the directory has none.
 
     Raises:
-        ArtifactError: the checkpoint is damaged or of another schema or network.
+        ArtifactError: the checkpoint is damaged, of another schema or network, or was
+            made with other physics than this run's race.
     """
     import torch
     from safetensors.torch import load_file
@@ -86,6 +89,10 @@ def load(out: Path, model: PPO) -> tuple[RunState, list[Member], dict[str, float
         doc = json.loads((step / "state.json").read_text(encoding="utf-8"))
         if doc.get("schema") != SCHEMA:
             raise ArtifactError(f"{step / 'state.json'}: schema: expected {SCHEMA!r}, got {doc.get('schema')!r}")
+        if doc.get("physics_hash") != physics_hash:
+            raise ArtifactError(f"{step / 'state.json'}: physics_hash: this run was trained on other physics "
+                                f"({str(doc.get('physics_hash'))[:16]}…, the race now has {physics_hash[:16]}…); "
+                                f"train into a new --out directory")
         model.policy.load_state_dict(load_file(str(step / "policy.safetensors")))
         model.policy.optimizer.load_state_dict(torch.load(step / "optimizer.pt", weights_only=True))
         state = RunState(int(doc["timesteps"]), int(doc["last_eval"]), int(doc["last_admit"]),

@@ -129,7 +129,7 @@ class _Trainer:
 
     def restore(self, model: PPO) -> bool:
         """Load the directory's checkpoint into the model and this run; False if none."""
-        found = ckpt.load(self.out, model)
+        found = ckpt.load(self.out, model, self.physics_hash)
         if found is None:
             return False
         self.state, members, rates, self.curves = found
@@ -168,7 +168,7 @@ class _Trainer:
             self.state = ckpt.RunState(now, now, now, k + 1)
         else:
             self.state = ckpt.RunState(now, now, self.state.last_admit, self.state.next_member)
-        ckpt.save(self.out, model, self.state, self.pool, self.curves)
+        ckpt.save(self.out, model, self.state, self.pool, self.curves, self.physics_hash)
         if now - self.state.last_admit >= self.cfg.pool.patience:
             self.stopped = "patience"
             return False
