@@ -81,11 +81,14 @@ class Player:
 
 @dataclass(frozen=True, eq=False)
 class Game:
-    """Two players and the numeric values of their shared parameters ``p``."""
+    """Two players, the numeric values of their shared parameters ``p``, and a homotopy."""
 
     players: tuple[Player, Player]
     p: ca.SX = field(default_factory=lambda: ca.SX(0, 1))
     p_value: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    homotopy: tuple[np.ndarray, ...] = ()
+    """Parameter values of easier problems, in order toward ``p_value``: a best response
+    that fails from every start is re-tried along them (e.g. a growing collision ellipse)."""
 
     def rival(self, i: int) -> Player:
         """The other player of player ``i``."""
@@ -105,6 +108,8 @@ class NashOptions:
             equilibria and vanishes at the fixed point. Checks never use it.
         multistart: every ``ibr`` best response also starts cold from x0; the better
             of the two answers is kept.
+        max_failures: consecutive failed best responses of one player before ``ibr``
+            gives up (a failed player keeps its point for that round).
         taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
         ipopt_tol: IPOPT ``tol`` of every solve.
         max_iter: IPOPT iteration limit of one solve.
@@ -119,6 +124,7 @@ class NashOptions:
     damping: float = 1.0
     proximal: float = 0.0
     multistart: bool = False
+    max_failures: int = 3
     taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
     ipopt_tol: float = 1e-8
     max_iter: int = 3000
@@ -221,7 +227,8 @@ class NashSolver:
         attempts = [(current, current.lam_g is not None)]
         if current.lam_g is not None:
             attempts.append((current, False))
-        attempts.append((PlayerPoint(player.x0, None, None, float("nan")), False))
+        if not np.array_equal(current.x, player.x0):
+            attempts.append((PlayerPoint(player.x0, None, None, float("nan")), False))
         used, best = 0, None
         for k, (start, warm) in enumerate(attempts):
             if best is not None and not (self.options.multistart and k == len(attempts) - 1):
@@ -230,6 +237,20 @@ class NashSolver:
             used += br.iterations
             if br.success and (best is None or br.point.f < best.point.f):
                 best = br
+        partial = None
+        if best is None and self.game.homotopy:
+            point = current
+            for step in (*self.game.homotopy, self.game.p_value):
+                br = responder.solve(rival_x, point, warm=point.lam_g is not None,
+                                     rho=self.options.proximal, p_value=step)
+                used += br.iterations
+                if not br.success:
+                    break
+                point = partial = br.point
+            else:
+                best = br
+        if best is None and partial is not None:
+            return BestResponse(partial, False, br.status, used, partial=True)
         if best is None:
             return BestResponse(br.point, False, br.status, used)
         return BestResponse(best.point, True, best.status, used)
@@ -239,21 +260,34 @@ class NashSolver:
         opts, start = self.options, time.perf_counter()
         pts = list(init) if init is not None else [
             PlayerPoint(pl.x0, None, None, float("nan")) for pl in self.game.players]
-        iterations, history = 0, []
+        iterations, history, failures = 0, [], [0, 0]
         for rnd in range(1, opts.max_rounds + 1):
-            change = 0.0
+            change, all_solved = 0.0, True
             for i in range(2):
                 br = self._best_response(i, pts[1 - i].x, pts[i])
                 iterations += br.iterations
                 if not br.success:
-                    raise SolveError(f"ibr: best response of player {self.game.players[i].name} "
-                                     f"failed in round {rnd}", br.status, iterations)
+                    # The rival's last move can leave this player no locally feasible answer
+                    # from any start; it keeps its point and gets another try next round.
+                    failures[i] += 1
+                    all_solved = False
+                    if failures[i] >= opts.max_failures:
+                        raise SolveError(f"ibr: best response of player {self.game.players[i].name}"
+                                         f" failed {failures[i]} times (round {rnd})",
+                                         br.status, iterations)
+                    change = float("inf")
+                    if not br.partial:
+                        continue
+                    # adopt the answer to the easier problem: the rival's next move may
+                    # make the full problem solvable from there
+                else:
+                    failures[i] = 0
                 x_new = pts[i].x + opts.damping * (br.point.x - pts[i].x)
                 scale = self.game.players[i].x_scale
                 change = max(change, float(np.max(np.abs(x_new - pts[i].x) / scale)))
                 pts[i] = PlayerPoint(x_new, br.point.lam_g, br.point.lam_x, br.point.f)
             history.append(change)
-            if change < opts.tol:
+            if all_solved and change < opts.tol:
                 return self._finish("ibr", (pts[0], pts[1]), iterations, rnd,
                                     time.perf_counter() - start, tuple(history))
         raise SolveError(f"ibr: no convergence in {opts.max_rounds} rounds "
@@ -263,21 +297,20 @@ class NashSolver:
     def solve_kkt(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Stacked-KKT NLP along the Scholtes homotopy.
 
-        Without ``init`` it starts from one Jacobi best-response step from both x0 (each
-        player's best answer to the rival's single-player solution), which also provides
-        multipliers for the coupling constraints.
+        Without multipliers in ``init`` (or without ``init``: from both x0) it first takes
+        one Jacobi best-response step (each player's best answer to the rival's start),
+        which also provides multipliers for the coupling constraints.
         """
         from lapmodel.nash_kkt import StackedKKT  # noqa: PLC0415 (built only when used)
 
         opts, start = self.options, time.perf_counter()
         iterations = 0
-        if init is None:
+        if init is None or any(pt.lam_g is None for pt in init):
+            starts = init or tuple(PlayerPoint(pl.x0, None, None, float("nan"))
+                                   for pl in self.game.players)
             first = []
             for i in range(2):
-                rival_x0 = self.game.rival(i).x0
-                br = self.responders[i].solve(rival_x0, PlayerPoint(self.game.players[i].x0,
-                                                                    None, None, float("nan")),
-                                              warm=False)
+                br = self._best_response(i, starts[1 - i].x, starts[i])
                 iterations += br.iterations
                 if not br.success:
                     raise SolveError(f"kkt: initial best response of player "

@@ -14,7 +14,7 @@ Objective of car i: ``Delta p_i(s_lap) + t_i(s_lap) / w_pos`` (Problem 1) plus t
 model's small control-smoothing term, weighted like its lap time. Constants come from
 ``lapmodel/data/game.toml``. Gap convention (DESIGN.md): ``gap = t_B - t_A`` at the line, so
 car A starts at ``t = 0`` and car B at ``t = gap`` (-0.2: B crosses 0.2 s earlier, leads).
-The game's parameters ``p = [budget_A, t0_A, budget_B, t0_B]`` are NLP parameters, so one
+The game's parameters ``p = [budget_A, t0_A, budget_B, t0_B, size]`` are NLP parameters, so one
 built :class:`LapGame` serves any gap and budgets.
 """
 
@@ -38,6 +38,10 @@ from lapmodel.ocp import CarNLP, LapOCP, OCPConfig, build_car_nlp, solution_from
 from lapmodel.track import Track
 from lapmodel.vehicle import VehicleParams
 
+# Ellipse sizes of the homotopy a failed best response retries along (the issue's "grow the
+# ellipse in steps"): from a quarter of eq. 3's ellipse, where almost any start is outside it.
+ELLIPSE_STEPS = (0.25, 0.5, 0.75, 0.9)
+
 
 @dataclass(frozen=True)
 class GameParams:
@@ -58,6 +62,7 @@ class GameParams:
     damping: float = 1.0
     proximal: float = 0.0
     multistart: bool = True
+    max_iter: int = 1000
     nash_tol_s: float = 0.01
     perturbation: float = 0.02
 
@@ -74,6 +79,7 @@ class GameParams:
         """Solver options for this game: ``tol`` 1 in units of :func:`change_scale`."""
         base = {"tol": 1.0, "max_rounds": self.max_rounds, "damping": self.damping,
                 "proximal": self.proximal, "multistart": self.multistart,
+                "max_iter": self.max_iter,
                 "nash_tol": self.nash_tol_s, "perturbation": self.perturbation}
         base.update(overrides)
         return NashOptions(**base)
@@ -119,14 +125,15 @@ class LapGame:
 
     def with_values(self, gap: float, energy_a: float, energy_b: float) -> LapGame:
         """The same built game with new boundary conditions (``p`` values)."""
-        g = Game(self.game.players, self.game.p, game_p_value(gap, energy_a, energy_b))
+        steps = tuple(game_p_value(gap, energy_a, energy_b, k) for k in ELLIPSE_STEPS)
+        g = Game(self.game.players, self.game.p, game_p_value(gap, energy_a, energy_b), steps)
         return LapGame(g, self.cars, self.params, self.interaction, self.slipstream,
                        self.factors, self.ellipse, self.time_weight)
 
 
-def game_p_value(gap: float, energy_a: float, energy_b: float) -> np.ndarray:
-    """``[budget_A, t0_A, budget_B, t0_B]``: A starts at 0, B at ``gap = t_B - t_A``."""
-    return np.array([energy_a, 0.0, energy_b, gap], dtype=float)
+def game_p_value(gap: float, energy_a: float, energy_b: float, size: float = 1.0) -> np.ndarray:
+    """``[budget_A, t0_A, budget_B, t0_B, ellipse size]``: A starts at 0, B at ``gap``."""
+    return np.array([energy_a, 0.0, energy_b, gap, size], dtype=float)
 
 
 def measurement_nodes(track: Track) -> np.ndarray:
@@ -190,7 +197,9 @@ def build_lap_game(track: Track, vehicle: VehicleParams, params: GameParams | No
             build_car_nlp(track, vehicle, config, prefix="B_"))
     n = cars[0].n
     nodes = measurement_nodes(track)
-    p = ca.vertcat(cars[0].budget, cars[0].t0, cars[1].budget, cars[1].t0)
+    # the last parameter scales the collision ellipse (1 = eq. 3; < 1 in homotopy steps)
+    size = ca.SX.sym("ellipse_size")
+    p = ca.vertcat(cars[0].budget, cars[0].t0, cars[1].budget, cars[1].t0, size)
     weight = _time_weight(cars[0], params.w_pos)
     factor_exprs, players, margins, dps = [], [], [], []
     for i, car in enumerate(cars):
@@ -204,7 +213,7 @@ def build_lap_game(track: Track, vehicle: VehicleParams, params: GameParams | No
             drag, down = ca.DM.ones(n), ca.DM.ones(n)
         factor_exprs += [drag, down]
         dp = _held_delta_p(car.t, rival.t, nodes, n, params.k_pos)
-        margin = ((t_gap / params.t_min_s) ** 2 + (y_gap / params.y_min_m) ** 2
+        margin = ((t_gap / (size * params.t_min_s)) ** 2 + (y_gap / (size * params.y_min_m)) ** 2
                   - 1.0 - params.theta * (dp - 1.0))    # eq. 3, >= 0
         # The constraint IPOPT sees is margin / sqrt(1 + margin^2) >= 0: the same feasible
         # set, but bounded, so a car seconds away (margin ~ 400) adds no huge curvature.
@@ -358,9 +367,11 @@ def solve_game(track: Track | str, vehicle: VehicleParams, gap: float, energy_a:
     offset_w = _offset_start(lap.cars[behind], free[behind].w, lap.params.follower_offset_m)
     starts[behind] = PlayerPoint(offset_w, None, None, float("nan"))
     players = tuple(dataclasses.replace(pl, x0=f.w) for pl, f in zip(lap.game.players, free, strict=True))
-    game = Game(players, lap.game.p, lap.game.p_value)
+    game = Game(players, lap.game.p, lap.game.p_value, lap.game.homotopy)
     solver = NashSolver(game, options or params.nash_options())
-    result = solver.solve(method, init=(starts[0], starts[1]) if method == "ibr" else None)
+    if method == "kkt":  # its Jacobi first step starts from the same (offset) points
+        starts = [PlayerPoint(pt.x, None, None, float("nan")) for pt in starts]
+    result = solver.solve(method, init=(starts[0], starts[1]))
     return _package(lap, game, result, free, float(gap))
 
 

@@ -35,6 +35,8 @@ class BestResponse:
     success: bool
     status: str
     iterations: int
+    partial: bool = False
+    """Failed, but ``point`` answers an easier homotopy step of the same problem."""
 
 
 @dataclass(frozen=True)
@@ -106,15 +108,17 @@ class BestResponder:
         return self._solvers[warm]
 
     def solve(self, rival_x: np.ndarray, start: PlayerPoint, warm: bool,
-              rho: float = 0.0) -> BestResponse:
+              rho: float = 0.0, p_value: np.ndarray | None = None) -> BestResponse:
         """Best response to ``rival_x`` from ``start`` (with its multipliers if ``warm``).
 
         With ``rho > 0`` the objective gains ``0.5 rho |x - start.x|^2`` (proximal step);
-        the returned ``f`` is always the player's own objective without it.
+        the returned ``f`` is always the player's own objective without it. ``p_value``
+        replaces the game's parameters for this solve (homotopy steps).
         """
         pl = self.player
         x0 = np.clip(start.x, pl.lbx, pl.ubx)
-        args = {"x0": x0, "p": np.concatenate([rival_x, self.p_value, x0, [rho]]),
+        p_game = self.p_value if p_value is None else p_value
+        args = {"x0": x0, "p": np.concatenate([rival_x, p_game, x0, [rho]]),
                 "lbx": pl.lbx, "ubx": pl.ubx, "lbg": pl.lbg, "ubg": pl.ubg}
         if warm and start.lam_g is not None:
             args.update({"lam_g0": start.lam_g, "lam_x0": start.lam_x})
