@@ -136,7 +136,7 @@ def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any], retry_
 def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn: MapFn, *,
                   meta: dict[str, Any], chunk_size: int = 8,
                   on_row: Callable[[dict[str, Any]], None] | None = None,
-                  retry_failed: bool = False) -> BuildReport:
+                  retry_failed: bool = False, max_solves: int | None = None) -> BuildReport:
     """Solve every task not yet in ``out``, chunk by chunk, and merge into ``out``.
 
     Args:
@@ -150,6 +150,8 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
         on_row: called with each finished row (progress bars).
         retry_failed: solve again the tasks whose rows failed (e.g. after a solver fix);
             the new row replaces the old one.
+        max_solves: stop after this many solves and merge what is done (0: merge only);
+            the rest stays pending for the next run.
 
     Raises:
         ArtifactError: existing rows were made with other physics or settings.
@@ -157,6 +159,8 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
     target = Path(out)
     tables, done = _done(target, meta, retry_failed)
     todo = [t for t in tasks if (t.sample_id, t.repeat) not in done]
+    if max_solves is not None:
+        todo = todo[:max(0, max_solves)]
     parts = _parts_dir(target)
     next_chunk = len(list(parts.glob("chunk_*.parquet"))) if parts.is_dir() else 0
     solved = 0
@@ -174,7 +178,7 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
         solved += len(rows)
     merged = _merge(tables, meta)
     _atomic_write(merged, target)
-    if parts.is_dir():  # every chunk is in the merged file now
+    if parts.is_dir():  # every chunk is in the merged file now (a kill before here only repeats the merge)
         for f in parts.glob("chunk_*.parquet"):
             f.unlink()
         parts.rmdir()

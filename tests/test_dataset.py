@@ -205,3 +205,14 @@ def test_cli_build_dataset_runs_and_resumes(tmp_path, monkeypatch, capsys):
     assert main(args) == 0
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again["solved_now"] == 0 and again["already_done"] == 18
+
+
+def test_max_solves_merges_what_is_done(tmp_path):
+    out = tmp_path / "d.parquet"
+    tasks = _tasks(10, 2, 0)
+    report = build_dataset(out, tasks, StandinSolve(), map, meta=META, max_solves=5)
+    assert report.solved_now == 5 and read_rows(out)[0].num_rows == 5
+    report = build_dataset(out, tasks, StandinSolve(), map, meta=META, max_solves=0)
+    assert report.solved_now == 0 and report.total == 5
+    report = build_dataset(out, tasks, StandinSolve(), map, meta=META)
+    assert report.solved_now == 7 and report.total == 12

@@ -40,6 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--proximal", type=float, default=None,
                    help="proximal weight of the best responses (default: game.toml's)")
     b.add_argument("--retry-failed", action="store_true", help="solve again the samples whose solve failed")
+    b.add_argument("--max-solves", type=int, default=None,
+                   help="stop after this many solves and merge (0: only merge what is done)")
     b.add_argument("--out", required=True, help="dataset Parquet file")
     b.set_defaults(func=cmd_build)
 
@@ -106,6 +108,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     columns = (rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn(),
                rp.TextColumn("{task.fields[fails]} failed"), rp.TimeElapsedColumn(), rp.TimeRemainingColumn())
     todo = pending(args.out, tasks, meta, args.retry_failed)
+    if args.max_solves is not None:
+        todo = todo[:_count(args.max_solves, "--max-solves")]
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
             rp.Progress(*columns) as progress:
         # the ETA counts only this run's solves: done rows start the bar, not its clock
@@ -122,7 +126,7 @@ def cmd_build(args: argparse.Namespace) -> int:
                       f"{row['status']} {row['solve_time_s']:.0f} s, eta {eta or float('nan'):.0f} s", flush=True)
 
         report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
-                               on_row=on_row, retry_failed=args.retry_failed)
+                               on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
     print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
                       "already_done": report.already_done, "failed": report.failed}))
     return 0
