@@ -179,7 +179,7 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
     merged = _merge(tables, meta)
     _atomic_write(merged, target)
     if parts.is_dir():  # every chunk is in the merged file now (a kill before here only repeats the merge)
-        for f in parts.glob("chunk_*.parquet"):
+        for f in [*parts.glob("chunk_*.parquet"), *parts.glob(".*.tmp")]:  # .tmp: a killed write
             f.unlink()
         parts.rmdir()
     failed = sum(1 for s in merged["status"].to_pylist() if s != "solved")
