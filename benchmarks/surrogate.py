@@ -6,7 +6,11 @@ look-up), and the same race on the free-air model. The race is measured as in
 benchmarks/race_throughput.py: racesim.race.Race with its in-memory log, no file writes, no
 plots; the best of several batches is reported (least disturbed by other jobs).
 
-    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/surrogate.py [--weights STEM]
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/surrogate.py [--weights STEM|random]
+
+``--weights random`` times a network of the shipped shape (3-32-32-4) with seeded random
+weights over the design's domain: the cost depends only on the shapes, so this measures
+the speed even where no trained surrogate is shipped.
 """
 
 from __future__ import annotations
@@ -53,6 +57,23 @@ def _race_us_per_car_lap(setup, races: int, repeats: int) -> tuple[float, int, i
     return best * 1e6 / car_laps, car_laps, interacting
 
 
+def _random_surrogate():
+    import numpy as np
+
+    from lapmodel.dataset import Design
+    from lapmodel.surrogate import Surrogate
+
+    rng, d = np.random.default_rng(0), Design()
+    sizes = (3, 32, 32, 4)
+    weights = tuple((rng.normal(0, 0.3, (sizes[i + 1], sizes[i])), rng.normal(0, 0.1, sizes[i + 1]))
+                    for i in range(3))
+    lo = np.array([d.gap_s[0], d.leader_energy[0], d.follower_energy[0]])
+    hi = np.array([d.gap_s[1], d.leader_energy[1], d.follower_energy[1]])
+    # small residuals (ms, 1e-5) so the race stays a race
+    return Surrogate(weights, lo, hi, np.zeros(4), np.array([1e-3, 1e-3, 1e-5, 1e-5]), d.dt_free_s,
+                     {"track": "zandvoort", "vehicle": "inmotion"})
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=None, help="surrogate stem (default: the shipped one)")
@@ -61,7 +82,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
     args = ap.parse_args()
 
-    s = load_surrogate(args.weights)
+    s = _random_surrogate() if args.weights == "random" else load_surrogate(args.weights)
     frontier = load_frontier(s.meta.get("track") or "zandvoort", s.meta.get("vehicle") or "inmotion")
     sur, free = SurrogateLapModel(frontier, s), FreeAirLapModel(frontier)
     n, r = args.calls, args.repeats
