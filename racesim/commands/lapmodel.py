@@ -127,8 +127,14 @@ def cmd_build(args: argparse.Namespace) -> int:
 
         report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
                                on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
+    from collections import Counter
+
+    from lapmodel.dataset_store import read_rows
+
+    table, _ = read_rows(report.path)
+    statuses = dict(sorted(Counter(table["status"].to_pylist()).items()))
     print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
-                      "already_done": report.already_done, "failed": report.failed}))
+                      "already_done": report.already_done, "failed": report.failed, "statuses": statuses}))
     return 0
 
 
