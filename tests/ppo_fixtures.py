@@ -1,4 +1,4 @@
-"""Helpers of the PPO tests: policy files with known outputs, a random-action strategy."""
+"""Helpers of the PPO tests: policy files with known outputs."""
 
 from __future__ import annotations
 
@@ -25,18 +25,3 @@ def constant_policy(path: Path, action, codec: Codec, physics_hash: str, log_std
         arrays[f"head.{j}.1.bias"] = np.array([action[j]], np.float32)
     weights, _ = save_policy(path, arrays, ARCH, codec, physics_hash, {"test": True})
     return weights
-
-
-class RandomActions:
-    """Uniform random actions through the env's codec: the baseline a trained policy must beat."""
-
-    name = "random-actions"
-
-    def __init__(self, codec: Codec) -> None:
-        self.codec = codec
-
-    def reset(self, car, race, rng) -> None:
-        self.rng = rng
-
-    def decide(self, obs):
-        return self.codec.decision(self.rng.uniform(-1.0, 1.0, ACT_DIM), obs)

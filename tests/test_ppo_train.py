@@ -9,13 +9,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
-from ppo_fixtures import RandomActions
 from racesim_fixtures import scenario_dict, setup_for
 
 import strategies.base
 from lapmodel.errors import InputError
 from strategies.ppo.config import load_train_config, train_config_from_dict
-from strategies.ppo.policy import PolicyStrategy, load_policy
+from strategies.ppo.policy import PolicyStrategy, RandomActionStrategy, load_policy
 from strategies.ppo.pool import Member, OpponentPool, evaluate, sampling_probabilities
 from strategies.ppo.train import train
 
@@ -109,7 +108,7 @@ def test_a_tiny_training_completes_and_beats_random_actions_against_zeta(tiny_ru
     seeds = list(range(100, 115))
     zeta = Member("zeta", "zeta")
     trained = evaluate(setup, lambda: PolicyStrategy(policy), zeta, seeds)
-    random = evaluate(setup, lambda: RandomActions(policy.codec), zeta, seeds)
+    random = evaluate(setup, lambda: RandomActionStrategy(policy.codec), zeta, seeds)
     # the finishing gap T_zeta - T_learner over 30 races from both seats
     assert trained.mean_gap_s > random.mean_gap_s + 10.0
     assert trained.learner_wins >= random.learner_wins

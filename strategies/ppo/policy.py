@@ -106,6 +106,28 @@ class PolicyStrategy:
         return self.policy.codec.decision(self.action(obs), obs)
 
 
+class RandomActionStrategy:
+    """Uniform random actions through a codec: the baseline a trained policy must beat.
+
+    Args:
+        codec: the observation/action scaling (a trained policy's, to compare like with like).
+    """
+
+    name = "random-actions"
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
+        """Draw from the rng the race gives (a race stays reproducible from its seed)."""
+        self._rng = rng
+
+    def decide(self, obs: Observation) -> Decision:
+        """A uniform action in [-1, 1]^3, decoded."""
+        return self.codec.decision(self._rng.uniform(-1.0, 1.0, ACT_DIM), obs)
+
+
 def load_policy_strategy(spec: str) -> PolicyStrategy:
     """The strategy of ``ppo:<spec>``; ``<path>?sample`` samples actions.
 
