@@ -129,3 +129,18 @@ def test_the_cli_prints_one_line_and_exits_2_for_a_bad_policy(tmp_path, capsys):
     assert main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "x.json" in err[0] and "not a policy" in err[0]
+
+
+def test_paper_eval_names_the_shipped_policy_which_is_a_valid_policy_file():
+    from pathlib import Path
+
+    from racesim.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    scenario = load_scenario(root / "scenarios" / "paper-eval.toml")
+    specs = [s for s in scenario.tournament.strategies if s.startswith("ppo:")]
+    assert len(specs) == 1 and {"zeta", "draft", "push-early", "early-pit", "constant"} <= set(
+        scenario.tournament.strategies)
+    policy = load_policy(root / specs[0][len("ppo:"):])
+    assert policy.codec.laps == scenario.race.laps == 45
+    assert len(policy.physics_hash) == 64

@@ -212,3 +212,23 @@ def test_resuming_with_other_physics_is_refused(tiny_run):
     other = dataclasses.replace(setup, frontier=dataclasses.replace(setup.frontier, physics_hash="other"))
     with pytest.raises(ArtifactError, match="physics_hash: this run was trained on other physics"):
         train(_tiny(4000), out, setup=other)
+
+
+def test_racesim_train_runs_writes_its_outputs_and_resumes(tmp_path, capsys):
+    from racesim.cli import main
+
+    (tmp_path / "race.toml").write_text('[race]\ntrack = "zandvoort"\nlaps = 4\n\n[noise]\n'
+                                        'lap_time_sigma_s = 0.1\n\n[[cars]]\nname = "A"\n'
+                                        'strategy = "zeta"\n\n[[cars]]\nname = "B"\nstrategy = "zeta"\n'
+                                        'start_gap_s = 0.5\n')
+    (tmp_path / "train.toml").write_text('[train]\nscenario = "race.toml"\ntotal_timesteps = 200\n\n'
+                                         '[ppo]\nn_steps = 64\nbatch_size = 32\nn_epochs = 1\n\n'
+                                         '[pool]\nstrategies = ["zeta"]\neval_interval = 100\neval_seeds = 1\n')
+    out = tmp_path / "run"
+    assert main(["train", str(tmp_path / "train.toml"), "--out", str(out), "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["timesteps"] >= 200 and first["stopped"] == "budget" and first["pool"] == ["zeta"]
+    assert all(Path(f).is_file() for f in first["files"])
+    assert main(["train", str(tmp_path / "train.toml"), "--out", str(out), "--json", "--timesteps", "300"]) == 0
+    second = json.loads(capsys.readouterr().out)
+    assert 300 <= second["timesteps"] < first["timesteps"] + 200       # continued, not restarted
