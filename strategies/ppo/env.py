@@ -48,6 +48,8 @@ class DecisionRequest(simpy.Event):
 
     def answer(self, decision: Decision) -> None:
         """Give the car its decision, ahead of every other event at this instant."""
+        # a custom event triggers itself as SimPy's own Timeout and Initialize do; succeed()
+        # cannot take a priority, and NORMAL would let other same-instant events run first
         self._ok = True
         self._value = decision
         self.env.schedule(self, priority=_FIRST)
