@@ -144,3 +144,18 @@ def test_paper_eval_names_the_shipped_policy_which_is_a_valid_policy_file():
     policy = load_policy(root / specs[0][len("ppo:"):])
     assert policy.codec.laps == scenario.race.laps == 45
     assert len(policy.physics_hash) == 64
+
+
+def test_racing_a_policy_never_imports_torch(tmp_path, setup):
+    import subprocess
+    import sys
+
+    path = constant_policy(tmp_path / "p", (0.2, 0.0, 0.0), Codec.for_race(setup.info), "synthetic")
+    code = ("import sys\nfrom strategies.base import make_strategy, Observation\n"
+            f"s = make_strategy('ppo:{path}')\n"
+            "o = Observation(lap=0, laps_remaining=6, energy=1.0, rel_position=-1.0, gap_ahead=None,"
+            " gap_behind=0.5, ref_pit_threshold=0.1, ref_charge=0.5, ref_energy=0.06,"
+            " ref_time_remaining=600.0, pit_stops_delta=0, rival_energy_estimate=1.0)\n"
+            "d = s.decide(o)\nassert d.energy is not None\nprint('torch' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
