@@ -50,7 +50,9 @@ def test_a_car_that_cannot_finish_without_charging_is_told_to_pit():
     assert stay_out, "the grid offers staying out when a lap at the smallest budget is possible"
     assert rec.win_prob > 0.9
     assert all(o.ci95[1] < rec.ci95[0] for o in stay_out)  # no pit-free candidate reaches it
-    assert not a.confidence.intervals_overlap
+    runner_up = a.candidates[a.confidence.b]
+    # Another way of pitting (e.g. the shipped policy's stop) may tie; staying out may not.
+    assert runner_up.choice.pit or not a.confidence.intervals_overlap
 
 
 def test_a_decided_race_is_won_by_every_sensible_candidate():
