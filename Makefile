@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 
 ## run: the main job (creates .venv, installs, runs it)
 run: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/racesim lap solve --track zandvoort --energy 0.06 --ds 10
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/racesim run scenarios/zandvoort-45.toml --out $(OUT) --rrd $(OUT)/race.rrd
 
 ## test: the default test run (slow checks excluded)
 test: $(STAMP)

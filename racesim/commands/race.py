@@ -23,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output directory (laps.parquet, events.parquet, summary.json)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--rrd", default=None, metavar="FILE.rrd",
+                   help="also write a Rerun replay of the race (as `racesim replay DIR --save FILE`)")
     p.set_defaults(func=cmd_run)
 
     t = sub.add_parser("tournament", help="every pair of strategies, both seats, many seeds")
@@ -44,6 +46,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from racesim.log import ensure_dir, write_text
     from racesim.race import prepare, run_race
     from racesim.scenario import load_scenario
+    from racesim.verdict import explain
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
@@ -63,8 +66,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     for hook in POST_RUN_WRITERS:
         module, _, name = hook.partition(":")
         files.append(getattr(importlib.import_module(module), name)(log, scenario, out))
+    if args.rrd is not None:
+        from racesim.replay import save_race_recording
+
+        with console.status("writing the replay ..."):
+            files.append(save_race_recording(out, args.rrd))
     summary = {**log.summary(), "scenario": str(args.scenario), "seed": scenario.race.seed,
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
+    summary["why"] = explain(summary, log.lap_table().to_pylist(), setup.frontier.pit_loss_s)
     if args.json:
         print(json.dumps(_clean(summary), indent=2))
     else:
@@ -132,7 +141,17 @@ def _print_run(summary: dict[str, Any], capacity_kwh: float) -> None:
     console.print(table)
     for note in notes:
         console.print(note)
-    console.print(f"logs: {', '.join(summary['files'])}")
+    for line in summary.get("why", []):
+        console.print(line)
+    files = [Path(f) for f in summary["files"]]
+    console.print(f"logs: {', '.join(str(f) for f in files if f.suffix == '.parquet')} "
+                  "(read them with pyarrow.parquet.read_table; schema in docs/scenarios.md)")
+    for f in files:
+        if f.suffix == ".png":
+            console.print(f"plot: {f}")
+        elif f.suffix == ".rrd":
+            console.print(f"replay: {f} (open it with `.venv/bin/rerun {f}`, or serve it in a browser "
+                          f"with `racesim replay {f.parent} --serve`)")
 
 
 def _clock(seconds: float) -> str:
