@@ -48,7 +48,7 @@ repeat solves: repeat 0 is the shipped game's start, the others move it."""
 
 @dataclass(frozen=True)
 class Design:
-    """The domain and size of a sampling design.
+    """The domain of a sampling design (the sample counts are given to :func:`make_tasks`).
 
     Attributes:
         gap_s: (lo, hi) follower's gap behind the leader at the line, s. The low end is the
