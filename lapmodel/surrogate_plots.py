@@ -60,3 +60,37 @@ def write_validation_plots(s: Surrogate, table: pa.Table, out_dir: Path) -> list
         tmp.unlink(missing_ok=True)
         plt.close(fig)
     return [target]
+
+
+def write_dataset_map(table: pa.Table, target: Path) -> Path:
+    """Where the dataset's solves succeeded and failed: gap against the free-air lap-time
+    difference (follower minus leader), one marker per status."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = table.to_pydict()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for status in sorted(set(cols["status"])):
+        idx = [i for i, s in enumerate(cols["status"]) if s == status]
+        gap = np.asarray(cols["gap_s"], float)[idx]
+        el = np.asarray(cols["leader_energy"], float)[idx]
+        ef = np.asarray(cols["follower_energy"], float)[idx]
+        ax.scatter(gap, (ef - el) * 100, s=28, marker="o" if status == "solved" else "x",
+                   label=f"{status} ({len(idx)})")
+    ax.set_xlabel("gap at the line, s (follower behind)")
+    ax.set_ylabel("follower budget - leader budget, % of capacity")
+    ax.set_title(f"Nash dataset: {table.num_rows} solves")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.tmp")
+    try:
+        fig.savefig(tmp, dpi=110, format="png")
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+        plt.close(fig)
+    return target

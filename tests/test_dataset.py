@@ -216,3 +216,17 @@ def test_max_solves_merges_what_is_done(tmp_path):
     assert report.solved_now == 0 and report.total == 5
     report = build_dataset(out, tasks, StandinSolve(), map, meta=META)
     assert report.solved_now == 7 and report.total == 12
+
+
+def test_show_dataset_counts_statuses_and_plots(tmp_path, capsys):
+    import json
+
+    from racesim.cli import main
+
+    out = tmp_path / "d.parquet"
+    build_dataset(out, _tasks(12, 4, 1), StandinSolve(fail_every=4), map, meta=META)
+    assert main(["lapmodel", "show-dataset", "--dataset", str(out), "--plot", str(tmp_path / "m.png")]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert sum(doc["statuses"].values()) == doc["rows"] == 18
+    assert doc["statuses"]["error: Maximum_Iterations_Exceeded"] == 3 + 2   # ids 0, 4, 8 and id 0's repeats
+    assert (tmp_path / "m.png").stat().st_size > 5_000

@@ -54,6 +54,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--json", action="store_true", help="print the training report as JSON")
     t.set_defaults(func=cmd_train)
 
+    d = lsub.add_parser("show-dataset", help="counts by status and split, solve times, a status map")
+    d.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
+    d.add_argument("--plot", default=None, help="PNG of where solves succeeded and failed")
+    d.set_defaults(func=cmd_show)
+
     v = lsub.add_parser("validate", help="held-out figures of a surrogate against its dataset")
     v.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     v.add_argument("--weights", default=None, help="weights stem or file (default: the shipped surrogate)")
@@ -170,6 +175,35 @@ def cmd_train(args: argparse.Namespace) -> int:
     files = surrogate_to_files(surrogate, args.out)
     report = {**report, "files": [str(f) for f in files]}
     print(json.dumps(report, indent=None if args.json else 1))
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    """Print one JSON object describing a dataset (and plot its status map)."""
+    from collections import Counter
+
+    import numpy as np
+
+    from lapmodel.dataset_store import read_rows
+
+    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    table, meta = read_rows(path)
+    cols = table.to_pydict()
+    times = np.asarray(cols["solve_time_s"], float)
+    solved = np.asarray([s == "solved" for s in cols["status"]])
+    out = {"dataset": str(path), "rows": table.num_rows, "physics_hash": meta.get("physics_hash"),
+           "build": meta.get("build"),
+           "statuses": dict(sorted(Counter(cols["status"]).items())),
+           "by_split": {f"{sp}/{st}": n for (sp, st), n in sorted(Counter(zip(cols["split"], cols["status"],
+                                                                                strict=True)).items())},
+           "solve_time_s": {"solved_median": float(np.median(times[solved])) if solved.any() else None,
+                            "failed_median": float(np.median(times[~solved])) if (~solved).any() else None,
+                            "total": float(times.sum())}}
+    if args.plot:
+        from lapmodel.surrogate_plots import write_dataset_map
+
+        out["plot"] = str(write_dataset_map(table, Path(args.plot)))
+    print(json.dumps(out, indent=1))
     return 0
 
 
