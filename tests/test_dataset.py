@@ -228,5 +228,5 @@ def test_show_dataset_counts_statuses_and_plots(tmp_path, capsys):
     assert main(["lapmodel", "show-dataset", "--dataset", str(out), "--plot", str(tmp_path / "m.png")]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert sum(doc["statuses"].values()) == doc["rows"] == 18
-    assert doc["statuses"]["error: Maximum_Iterations_Exceeded"] == 3 + 2   # ids 0, 4, 8 and id 0's repeats
+    assert doc["statuses"]["error: Maximum_Iterations_Exceeded"] == 6  # ids 0, 4, 8, 1000000 and id 0 repeated twice
     assert (tmp_path / "m.png").stat().st_size > 5_000
