@@ -7,7 +7,7 @@ OUT     ?= out/zandvoort-45
 
 .PHONY: run test test-slow lint clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	OMP_NUM_THREADS=1 $(BIN)/pip install --quiet -e '.[dev,ray]'
 	touch $(STAMP)
