@@ -264,16 +264,28 @@ def test_cli_train_and_validate(cli_dataset, tmp_path, capsys):
     (["train-surrogate", "--dataset", "{bad}", "--out", "{tmp}/x"], "bad.parquet"),
     (["train-surrogate", "--dataset", "{data}", "--out", "{tmp}/x", "--hidden", "a,b"], "--hidden"),
     (["build-dataset", "--samples", "0", "--out", "{tmp}/x.parquet"], "--samples"),
+    (["validate", "--dataset", "{other}", "--weights", "{stem}"], "schema"),
+    (["validate", "--dataset", "{data}", "--weights", "{wide}"], "inputs"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(cli_dataset, tmp_path, capsys, args, field):
     from racesim.cli import main
 
     (tmp_path / "bad.parquet").write_text("nope")
     stem = tmp_path / "w"
-    subs = {"bad": str(tmp_path / "bad.parquet"), "stem": str(stem), "data": str(cli_dataset), "tmp": str(tmp_path)}
-    if "{stem}" in args:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from safetensors.numpy import load_file, save_file
+
+    pq.write_table(pa.table({"x": [1, 2]}), tmp_path / "other.parquet")
+    subs = {"bad": str(tmp_path / "bad.parquet"), "stem": str(stem), "data": str(cli_dataset), "tmp": str(tmp_path),
+            "other": str(tmp_path / "other.parquet"), "wide": str(tmp_path / "wide")}
+    if "{stem}" in args or "{wide}" in args:
         main(["lapmodel", "train-surrogate", "--dataset", str(cli_dataset), "--out", str(stem), "--epochs", "5"])
         capsys.readouterr()
+        tensors = load_file(str(stem.with_suffix(".safetensors")))
+        tensors["layer0.weight"] = np.zeros((tensors["layer0.weight"].shape[0], 5))  # 5 inputs, not 3
+        save_file(tensors, str(tmp_path / "wide.safetensors"))
+        (tmp_path / "wide.json").write_text(stem.with_suffix(".json").read_text())
     code = main(["lapmodel", *[a.format(**subs) for a in args]])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err and field in err
