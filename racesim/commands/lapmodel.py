@@ -8,6 +8,7 @@ the surrogate's held-out figures (``--json`` for the keys the issue checks).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -82,14 +83,32 @@ def shipped_dataset_path() -> Path:
 
 def cmd_build(args: argparse.Namespace) -> int:
     """Build (or continue) a dataset with a progress bar; print what was done."""
-    from rich import progress as rp
+    from collections import Counter
 
+    from lapmodel.dataset_store import build_dataset, pending, read_rows
+    from racesim.parallel import make_executor
+
+    tasks, solve, meta = _build_plan(args)
+    todo = pending(args.out, tasks, meta, args.retry_failed)
+    if args.max_solves is not None:
+        todo = todo[:_count(args.max_solves, "--max-solves")]
+    with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
+            _progress(len(todo)) as on_row:
+        report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
+                               on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
+    table, _ = read_rows(report.path)
+    statuses = dict(sorted(Counter(table["status"].to_pylist()).items()))
+    print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
+                      "already_done": report.already_done, "failed": report.failed, "statuses": statuses}))
+    return 0
+
+
+def _build_plan(args: argparse.Namespace):
+    """(tasks, solve, meta) of a build from the command's arguments (checked)."""
     from lapmodel.dataset import Design, NashSolve, dataset_physics_hash, make_tasks
-    from lapmodel.dataset_store import build_dataset, pending
     from lapmodel.frontier import load_frontier
     from lapmodel.track import load_track
     from lapmodel.vehicle import load_vehicle
-    from racesim.parallel import make_executor
 
     n = _count(args.samples, "--samples", 1)
     n_test = _count(args.test_samples if args.test_samples is not None else max(1, n // 3), "--test-samples")
@@ -110,37 +129,33 @@ def cmd_build(args: argparse.Namespace) -> int:
             "build": {"design": _design_dict(design), "seed": args.seed, "ds": float(args.ds),
                       "track": track.name.lower(), "vehicle": vehicle.name, "method": "ibr",
                       "nash_overrides": dict(overrides)}}
+    return tasks, solve, meta
+
+
+@contextlib.contextmanager
+def _progress(total: int):
+    """A rich progress bar with an ETA over this run's solves; yields the per-row callback.
+
+    Off a terminal (a nohup log) it also prints one plain line per solve.
+    """
+    from rich import progress as rp
+
     columns = (rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn(),
                rp.TextColumn("{task.fields[fails]} failed"), rp.TimeElapsedColumn(), rp.TimeRemainingColumn())
-    todo = pending(args.out, tasks, meta, args.retry_failed)
-    if args.max_solves is not None:
-        todo = todo[:_count(args.max_solves, "--max-solves")]
-    with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
-            rp.Progress(*columns) as progress:
-        # the ETA counts only this run's solves: done rows start the bar, not its clock
-        bar = progress.add_task("Nash solves", total=len(todo), fails=0)
+    with rp.Progress(*columns) as progress:
+        bar = progress.add_task("Nash solves", total=total, fails=0)
         fails = [0]
 
         def on_row(row: dict) -> None:
             fails[0] += row["status"] != "solved"
             progress.update(bar, advance=1, fails=fails[0])
-            if not progress.console.is_terminal:  # a log file (nohup): one plain line per solve
+            if not progress.console.is_terminal:
                 task = progress.tasks[0]
                 eta = task.time_remaining
-                print(f"[{int(task.completed)}/{len(todo)}] id {row['sample_id']} repeat {row['repeat']} "
+                print(f"[{int(task.completed)}/{total}] id {row['sample_id']} repeat {row['repeat']} "
                       f"{row['status']} {row['solve_time_s']:.0f} s, eta {eta or float('nan'):.0f} s", flush=True)
 
-        report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
-                               on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
-    from collections import Counter
-
-    from lapmodel.dataset_store import read_rows
-
-    table, _ = read_rows(report.path)
-    statuses = dict(sorted(Counter(table["status"].to_pylist()).items()))
-    print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
-                      "already_done": report.already_done, "failed": report.failed, "statuses": statuses}))
-    return 0
+        yield on_row
 
 
 def _design_dict(design) -> dict:
