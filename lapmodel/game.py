@@ -125,7 +125,7 @@ class NashOptions:
     proximal: float = 0.0
     multistart: bool = False
     max_failures: int = 3
-    taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+    taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4)
     ipopt_tol: float = 1e-8
     max_iter: int = 3000
     nash_tol: float = 1e-2

@@ -116,10 +116,15 @@ class StackedKKT:
         self.lbg = np.concatenate(lbg)
         self._ubg_base = np.concatenate(ubg)
         p = ca.vertcat(game.p)
-        ipopt = {"tol": options.ipopt_tol, "max_iter": options.max_iter,
+        # The stacked system is a degenerate feasibility problem: IPOPT stalls a few 1e-6
+        # short of a tight tolerance, so accept 1e-5 feasibility (verification re-checks).
+        ipopt = {"tol": 1e-6, "constr_viol_tol": 1e-5, "acceptable_tol": 1e-4,
+                 "acceptable_constr_viol_tol": 1e-5, "acceptable_iter": 5,
+                 "max_iter": options.max_iter,
                  "print_level": options.print_level, "linear_solver": "mumps", "sb": "yes",
-                 "warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
-                 "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-4}
+                 "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+                 "warm_start_mult_bound_push": 1e-6, "warm_start_slack_bound_push": 1e-6,
+                 "mu_init": 1e-3, "mu_strategy": "adaptive"}
         self.solver = ca.nlpsol("stacked_kkt", "ipopt", {"x": self.w, "p": p, "f": ca.SX(0.0), "g": gg},
                                 {"ipopt": ipopt, "print_time": False})
         self._unpack = ca.Function("unpack", [self.w], [e for lay in self._layout

@@ -9,6 +9,9 @@ import pytest
 from lapmodel.errors import InputError, SolveError
 from lapmodel.game import Game, NashOptions, NashSolver, Player
 
+# the Scholtes homotopy down to 1e-6, for equilibria exact to ~1e-6
+FINE = NashOptions(taus=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6))
+
 
 def cournot(capacity_a: float = 2.0) -> Game:
     """Cournot duopoly, price 10 - qA - qB, unit cost 1; A's output capped by a constraint.
@@ -51,7 +54,7 @@ def pursuit_equilibrium() -> np.ndarray:
 
 @pytest.mark.parametrize("method", ["ibr", "kkt"])
 def test_cournot_with_capacity(method: str) -> None:
-    sol = NashSolver(cournot(2.0)).solve(method)
+    sol = NashSolver(cournot(2.0), FINE).solve(method)
     assert sol.status == "solved"
     assert sol.x[0][0] == pytest.approx(2.0, abs=1e-4)
     assert sol.x[1][0] == pytest.approx(3.5, abs=1e-4)
@@ -70,7 +73,7 @@ def test_cournot_free(method: str) -> None:
 
 @pytest.mark.parametrize("method", ["ibr", "kkt"])
 def test_pursuit_coupled_constraint(method: str) -> None:
-    sol = NashSolver(pursuit()).solve(method)
+    sol = NashSolver(pursuit(), FINE).solve(method)
     assert np.concatenate(sol.x) == pytest.approx(pursuit_equilibrium(), abs=1e-4)
     assert sol.verification.verified
     assert all(r.success for r in sol.verification.restarts)

@@ -147,3 +147,39 @@ def test_far_apart_coarse_game_matches_single_car() -> None:
         assert car.lap_time_s == pytest.approx(free.lap_time_s, abs=0.05)
     assert not sol.overtake
     assert sol.gap_end_s == pytest.approx(-3.0, abs=0.05)
+
+
+@pytest.mark.slow
+def test_cli_json_and_outputs(tmp_path, capsys) -> None:
+    """The CLI prints the documented keys and writes both Parquet profiles and figures."""
+    import pyarrow.parquet as pq
+
+    from racesim.cli import main
+
+    code = main(["lap", "nash", "--gap", "-3.0", "--energy-a", "0.05", "--energy-b", "0.05",
+                 "--ds", "50", "--json", "--out", str(tmp_path)])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in ("status", "method", "gap_start_s", "gap_end_s", "lap_time_s", "energy_used",
+                "nash_gap_s", "kkt_residual", "overtake", "iterations", "solve_time_s"):
+        assert key in doc
+    assert doc["status"] == "solved" and doc["method"] == "ibr" and len(doc["lap_time_s"]) == 2
+    for name in ("profiles_a.parquet", "profiles_b.parquet", "nash_profiles.png", "nash_overtake.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    table = pq.read_table(tmp_path / "profiles_b.parquet")
+    assert {"v", "t", "drag_factor", "ellipse_margin", "t_gap"} <= set(table.column_names)
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["ibr", "kkt"])
+def test_paper_case(method: str) -> None:
+    """Sec. IV-A: from 0.2 s behind with 5.3 % against 4.8 %, A ends ahead (ibr at 20 m)."""
+    track = load_track("zandvoort", 20.0)
+    vehicle = load_vehicle("inmotion")
+    sol = solve_game(track, vehicle, -0.2, 0.053, 0.048, method=method)
+    _check_solution(sol, track)
+    assert sol.overtake and sol.gap_end_s > 0
+    still = solve_game(track, vehicle, -0.2, 0.053, 0.048, method=method, slipstream=False)
+    _check_solution(still, track)
+    assert still.gap_end_s > 0
