@@ -1,0 +1,65 @@
+"""Regenerate the README's images from the shipped scenario (the paper's race).
+
+    .venv/bin/python docs/make_images.py
+
+Runs `racesim run scenarios/zandvoort-45.toml`, copies its race.png to
+docs/images/race-plot.png, serves its replay with `racesim replay --serve` and takes a
+headless-Chromium screenshot of the web viewer (docs/images/replay.png) once the map and
+both cars are drawn. Needs Debian's chromium (.ci/run installs it).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from racesim.car_colours import car_colour  # noqa: E402
+from tests.headless_chromium import screenshot_when  # noqa: E402
+
+
+def _colour_pixels(image: np.ndarray, rgb: tuple[int, int, int], tol: int = 30) -> int:
+    return int((np.abs(image.astype(int) - np.array(rgb)).max(axis=2) <= tol).sum())
+
+
+def main() -> int:
+    racesim = str(Path(sys.executable).with_name("racesim"))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    out = Path(tempfile.mkdtemp(prefix="racesim-images-")) / "z45"
+    subprocess.run([racesim, "run", str(ROOT / "scenarios/zandvoort-45.toml"), "--out", str(out)],
+                   check=True, env=env, stdout=subprocess.DEVNULL)
+    images = ROOT / "docs/images"
+    shutil.copyfile(out / "race.png", images / "race-plot.png")
+    server = subprocess.Popen([racesim, "replay", str(out), "--serve"], stdout=subprocess.PIPE,
+                              text=True, env=env, start_new_session=True)
+    try:
+        line = ""
+        while "http://" not in line:
+            ready, _, _ = select.select([server.stdout], [], [], 120)
+            if not ready or server.poll() is not None:
+                raise SystemExit("racesim replay --serve printed no address")
+            line = server.stdout.readline()
+        url = line[line.index("http://"):].split()[0]
+        cars = [car_colour(0), car_colour(1)]
+        image = screenshot_when(url, lambda im: all(_colour_pixels(im, c) > 20 for c in cars),
+                                wait_s=120.0, poll_s=2.0)
+        Image.fromarray(image).save(images / "replay.png", optimize=True)
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=20)
+    print(f"wrote {images / 'race-plot.png'} and {images / 'replay.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
