@@ -230,3 +230,17 @@ def test_show_dataset_counts_statuses_and_plots(tmp_path, capsys):
     assert sum(doc["statuses"].values()) == doc["rows"] == 18
     assert doc["statuses"]["error: Maximum_Iterations_Exceeded"] == 6  # ids 0, 4, 8, 1000000 and id 0 repeated twice
     assert (tmp_path / "m.png").stat().st_size > 5_000
+
+
+@pytest.mark.slow
+def test_real_nash_solve_row_convention():
+    """A real game, far enough apart to converge: the leader is car A, the follower car B."""
+    from lapmodel.dataset import NashSolve, Task
+
+    row = NashSolve("zandvoort", "inmotion", 20.0)(Task(0, 0, "train", 1.5, 0.07, 0.04))
+    assert row["status"] == "solved", row["message"]
+    free_gap = 1.5 + row["free_lap_time_follower_s"] - row["free_lap_time_leader_s"]
+    # the slower follower (4 %) drops back by its free-air deficit, ~19.5 s; no tow that far back
+    assert row["gap_after_s"] == pytest.approx(free_gap, abs=0.02) and row["gap_after_s"] > 15.0
+    assert row["gap_after_s"] == pytest.approx(1.5 + row["lap_time_follower_s"] - row["lap_time_leader_s"], abs=1e-6)
+    assert row["energy_used_leader"] <= 0.07 + 1e-6 and row["energy_used_follower"] <= 0.04 + 1e-6
