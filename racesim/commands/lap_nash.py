@@ -33,6 +33,8 @@ def add_nash_parser(lap_subparsers: argparse._SubParsersAction) -> None:
                    help="switch the aerodynamic interaction off (collision avoidance stays)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     p.add_argument("--out", default=None, help="directory for profiles_a/b.parquet and the two figures")
+    p.add_argument("--rrd", default=None, metavar="FILE.rrd",
+                   help="write a Rerun recording of the lap: both racing lines, speed, power and gap over s")
     p.set_defaults(func=run_nash)
 
 
@@ -53,6 +55,15 @@ def _fraction(text: str, field: str) -> float:
     return value
 
 
+def _rrd_path(value: str) -> Path:
+    path = Path(value)
+    if path.suffix != ".rrd":
+        raise InputError(f"--rrd: expected a .rrd file name, got {value!r}")
+    if not path.parent.is_dir():
+        raise InputError(f"--rrd: directory {str(path.parent)!r} does not exist")
+    return path
+
+
 def run_nash(args: argparse.Namespace) -> int:
     """Solve, verify and report one two-car lap; exit 1 when the result is unverified."""
     gap = _number(args.gap, "--gap")
@@ -60,6 +71,7 @@ def run_nash(args: argparse.Namespace) -> int:
     energy_b = _fraction(args.energy_b, "--energy-b")
     if args.method not in ("ibr", "kkt"):
         raise InputError(f"--method: must be 'ibr' or 'kkt', got {args.method!r}")
+    rrd = _rrd_path(args.rrd) if args.rrd is not None else None  # checked before the long solve
     from lapmodel.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
     from racesim.commands.lap import resolve_track, resolve_vehicle  # noqa: PLC0415
 
@@ -73,6 +85,10 @@ def run_nash(args: argparse.Namespace) -> int:
         from racesim.nash_output import write_nash_outputs  # noqa: PLC0415
 
         summary["outputs"] = [str(p) for p in write_nash_outputs(sol, track, vehicle, Path(args.out))]
+    if rrd is not None and sol.status == "solved":  # an unverified point is no result to replay
+        from racesim.replay import lap_game_cars, record_lap_game  # noqa: PLC0415
+
+        summary["rrd"] = str(record_lap_game(track, lap_game_cars(sol), rrd))
     if args.json:
         print(json.dumps(summary))
     else:
@@ -96,6 +112,6 @@ def _print_summary(s: dict) -> None:
                                   f"({s['energy_used_kwh'][0]:.3f} / {s['energy_used_kwh'][1]:.3f} kWh)")
     table.add_row("overtake", "yes" if s["overtake"] else "no")
     table.add_row("Nash gap", f"{s['nash_gap_s']:.2e} s   KKT residual {s['kkt_residual']:.2e}")
-    for path in s.get("outputs", []):
+    for path in [*s.get("outputs", []), *([s["rrd"]] if "rrd" in s else [])]:
         table.add_row("wrote", path)
     Console().print(table)
