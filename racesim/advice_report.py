@@ -6,11 +6,11 @@ keys are documented in docs/advise.md).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 from racesim.fixed_plans import LapChoice
+from racesim.log import jsonable
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ class Advice:
         if self.policy is not None and self.policy_vs_zeta is not None:
             policy = {"spec": self.policy_spec, **_brief(self.candidates[self.policy], self.policy),
                       "policy_vs_zeta": self.policy_vs_zeta.to_json()}
-        return _clean({
+        return jsonable({
             "car": self.car, "lap": self.lap, "laps_remaining": self.laps_remaining, "soc": self.soc,
             "following": self.following,
             "recommended": {**_brief(rec, self.recommended), "runner_up": c.b,
@@ -158,12 +158,3 @@ def _candidate(o: CandidateOdds) -> dict[str, Any]:
             "vs": {v.rival: {"win_prob": v.win_prob, "ci95": list(v.ci95),
                              "expected_gap_s": v.expected_gap_s} for v in o.vs}}
 
-
-def _clean(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    return x

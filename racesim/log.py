@@ -160,7 +160,7 @@ class RaceLog:
         out = Path(out_dir)
         paths = [write_parquet(self.lap_table(), out / "laps.parquet"),
                  write_parquet(self.event_table(), out / "events.parquet")]
-        paths.append(write_text(json.dumps(_jsonable(self.summary()), indent=2) + "\n",
+        paths.append(write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n",
                                 out / "summary.json"))
         return paths
 
@@ -216,12 +216,12 @@ def temp_file_beside(p: Path) -> tuple[int, str]:
         raise InputError(f"{p.parent}: cannot write output there: {exc.strerror or exc}") from None
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
     """NaN and infinity are not JSON: write them as null."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
+        return {k: jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     return x

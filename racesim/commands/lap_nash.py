@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 from lapmodel.errors import InputError
+from racesim.commands.replay import rrd_path
 
 
 def add_nash_parser(lap_subparsers: argparse._SubParsersAction) -> None:
@@ -55,15 +56,6 @@ def _fraction(text: str, field: str) -> float:
     return value
 
 
-def _rrd_path(value: str) -> Path:
-    path = Path(value)
-    if path.suffix != ".rrd":
-        raise InputError(f"--rrd: expected a .rrd file name, got {value!r}")
-    if not path.parent.is_dir():
-        raise InputError(f"--rrd: directory {str(path.parent)!r} does not exist")
-    return path
-
-
 def run_nash(args: argparse.Namespace) -> int:
     """Solve, verify and report one two-car lap; exit 1 when the result is unverified."""
     gap = _number(args.gap, "--gap")
@@ -71,7 +63,7 @@ def run_nash(args: argparse.Namespace) -> int:
     energy_b = _fraction(args.energy_b, "--energy-b")
     if args.method not in ("ibr", "kkt"):
         raise InputError(f"--method: must be 'ibr' or 'kkt', got {args.method!r}")
-    rrd = _rrd_path(args.rrd) if args.rrd is not None else None  # checked before the long solve
+    rrd = rrd_path(args.rrd, "--rrd") if args.rrd is not None else None  # checked before the long solve
     from lapmodel.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
     from racesim.commands.lap import resolve_track, resolve_vehicle  # noqa: PLC0415
 

@@ -75,7 +75,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
     summary["why"] = explain(summary, log.lap_table().to_pylist(), setup.frontier.pit_loss_s)
     if args.json:
-        print(json.dumps(_clean(summary), indent=2))
+        from racesim.log import jsonable
+
+        print(json.dumps(jsonable(summary), indent=2))
     else:
         _print_run(summary, log.capacities_kwh[0])
     return 0
@@ -112,7 +114,9 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     result.update({"races_per_pair": races, "workers": args.workers, "seed": scenario.race.seed,
                    "files": [str(f) for f in files]})
     if args.json:
-        print(json.dumps(_clean(result), indent=2))
+        from racesim.log import jsonable
+
+        print(json.dumps(jsonable(result), indent=2))
     else:
         _print_matrix(result)
     return 0
@@ -184,12 +188,3 @@ def _print_matrix(result: dict[str, Any]) -> None:
     console.print(table)
     console.print(f"outputs: {', '.join(result['files'])}")
 
-
-def _clean(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    return x

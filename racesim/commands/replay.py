@@ -66,7 +66,7 @@ def run_replay(args: argparse.Namespace) -> int:
     # Options first: a typo should not cost a lap solve.
     if args.rate <= 0:
         raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
-    save_to = _rrd_path(args.save) if args.save else None
+    save_to = rrd_path(args.save) if args.save else None
     if args.serve:
         for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
             _require_free_port(option, port)
@@ -176,10 +176,11 @@ def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> 
     return profile
 
 
-def _rrd_path(value: str) -> Path:
+def rrd_path(value: str, option: str = "--save") -> Path:
+    """A .rrd file name in an existing directory, or InputError naming ``option``."""
     path = Path(value)
     if path.suffix != ".rrd":
-        raise InputError(f"--save: expected a .rrd file name, got {value!r}")
+        raise InputError(f"{option}: expected a .rrd file name, got {value!r}")
     if not path.parent.is_dir():
-        raise InputError(f"--save: directory {str(path.parent)!r} does not exist")
+        raise InputError(f"{option}: directory {str(path.parent)!r} does not exist")
     return path
