@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -51,14 +52,7 @@ def write_validation_plots(s: Surrogate, table: pa.Table, out_dir: Path) -> list
     ax.legend()
     fig.tight_layout()
     target = Path(out_dir) / "surrogate_vs_exact.png"
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.tmp")
-    try:
-        fig.savefig(tmp, dpi=110, format="png")
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
-        plt.close(fig)
+    _save_png(fig, target)
     return [target]
 
 
@@ -85,6 +79,13 @@ def write_dataset_map(table: pa.Table, target: Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     target = Path(target)
+    _save_png(fig, target)
+    return target
+
+
+def _save_png(fig: Any, target: Path) -> None:
+    """Write ``fig`` to ``target`` atomically (temp file, rename) and close it."""
+    import matplotlib.pyplot as plt
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.tmp")
     try:
@@ -93,4 +94,3 @@ def write_dataset_map(table: pa.Table, target: Path) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
         plt.close(fig)
-    return target

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import pyarrow as pa
 
 from lapmodel.errors import ArtifactError
-from racesim.log import write_parquet, write_text
+from racesim.log import jsonable, write_parquet, write_text
 from strategies.ppo.pool import Member
 
 if TYPE_CHECKING:
@@ -62,7 +62,7 @@ def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: lis
     doc = {"schema": SCHEMA, "physics_hash": physics_hash, **asdict(state),
            "pool": [{"name": m.name, "spec": m.spec} for m in pool.members],
            "win_rates": pool.win_rates, "curves": curves}
-    write_text(json.dumps(_jsonable(doc)) + "\n", step / "state.json")
+    write_text(json.dumps(jsonable(doc)) + "\n", step / "state.json")
     write_text(json.dumps({"step": step.name}) + "\n", root / "latest.json")
     for old in root.glob("step-*"):
         if old != step:
@@ -168,11 +168,3 @@ def _none_if_nan(v: Any) -> Any:
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    return x

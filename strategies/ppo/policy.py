@@ -14,7 +14,6 @@ physics is refused with an ArtifactError instead of racing silently wrong.
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from lapmodel.errors import ArtifactError
+from racesim.log import jsonable
 from strategies.base import CarInfo, Decision, Observation, RaceInfo
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
 
@@ -224,7 +224,7 @@ def save_policy(path: str | Path, arrays: dict[str, np.ndarray], architecture: d
     finally:
         Path(tmp).unlink(missing_ok=True)
     doc = {"schema": SCHEMA, "architecture": architecture, "codec": codec.to_dict(),
-           "physics_hash": physics_hash, "meta": _jsonable(meta or {})}
+           "physics_hash": physics_hash, "meta": jsonable(meta or {})}
     fd, tmp = tempfile.mkstemp(prefix=f".{sidecar.name}.", suffix=".tmp", dir=sidecar.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -236,11 +236,3 @@ def save_policy(path: str | Path, arrays: dict[str, np.ndarray], architecture: d
     return weights, sidecar
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    return x
