@@ -25,6 +25,7 @@ raises :class:`~lapmodel.errors.SolveError` and never becomes a result.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -33,6 +34,8 @@ import numpy as np
 
 from lapmodel.errors import InputError, SolveError
 from lapmodel.nash_check import BestResponder, BestResponse, PlayerPoint, Verification, verify
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,6 +113,11 @@ class NashOptions:
             of the two answers is kept.
         max_failures: consecutive failed best responses of one player before ``ibr``
             gives up (a failed player keeps its point for that round).
+        stall_rounds: ``ibr`` runs the verification early once neither player's objective
+            has moved by more than ``nash_tol`` for this many rounds (0: never), and stops
+            with a verified equilibrium if it passes.
+        max_checks: at most this many such early verifications per solve.
+        feas_tol: largest violation of a player's own constraints a verified point may have.
         taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
         ipopt_tol: IPOPT ``tol`` of every solve.
         max_iter: IPOPT iteration limit of one solve.
@@ -125,6 +133,9 @@ class NashOptions:
     proximal: float = 0.0
     multistart: bool = False
     max_failures: int = 3
+    stall_rounds: int = 0
+    feas_tol: float = 1e-6
+    max_checks: int = 4
     taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4)
     ipopt_tol: float = 1e-8
     max_iter: int = 3000
@@ -261,6 +272,8 @@ class NashSolver:
         pts = list(init) if init is not None else [
             PlayerPoint(pl.x0, None, None, float("nan")) for pl in self.game.players]
         iterations, history, failures = 0, [], [0, 0]
+        objectives: list[tuple[float, float]] = []
+        checks, answers = 0, list(pts)
         for rnd in range(1, opts.max_rounds + 1):
             change, all_solved = 0.0, True
             for i in range(2):
@@ -286,13 +299,55 @@ class NashSolver:
                 scale = self.game.players[i].x_scale
                 change = max(change, float(np.max(np.abs(x_new - pts[i].x) / scale)))
                 pts[i] = PlayerPoint(x_new, br.point.lam_g, br.point.lam_x, br.point.f)
+                if br.success:
+                    answers[i] = br.point
             history.append(change)
             if all_solved and change < opts.tol:
                 return self._finish("ibr", (pts[0], pts[1]), iterations, rnd,
                                     time.perf_counter() - start, tuple(history))
+            objectives.append((pts[0].f, pts[1].f) if all_solved else (np.nan, np.nan))
+            log.debug("ibr round %d: change %.3g, objectives %s", rnd, change,
+                      [round(o * pl.objective_scale, 4) for o, pl in zip(objectives[-1], self.game.players)])
+            if self._stalled(objectives) and checks < opts.max_checks:
+                # Along flat directions of a player's problem its nodes keep wandering while
+                # no objective moves any more: ask the verification directly whether the
+                # point is already an equilibrium to within nash_tol. The candidate is the
+                # players' last answers themselves (a damped step mixes two lines and can
+                # cut through the rival's collision ellipse).
+                checks += 1
+                candidate = self._polish(pts) if opts.damping < 1.0 else (answers[0], answers[1])
+                check = verify(self.game, self.responders, candidate, opts)
+                log.debug("ibr round %d: stall check nash gap %.4g, infeasibility %.3g, restarts %s",
+                          rnd, check.nash_gap, check.infeasibility,
+                          [(r.player, r.start, r.success, round(r.improvement, 4)) for r in check.restarts])
+                if check.verified:
+                    return GameSolution("ibr", candidate, "solved", iterations, rnd,
+                                        time.perf_counter() - start, check, tuple(history))
         raise SolveError(f"ibr: no convergence in {opts.max_rounds} rounds "
                          f"(last change {history[-1]:.3g} > tol {opts.tol:g})",
                          "max_rounds", iterations)
+
+    def _polish(self, pts: list[PlayerPoint]) -> tuple[PlayerPoint, PlayerPoint]:
+        """One undamped Gauss-Seidel round from the damped points: a pair of answers in
+        which B answers A's final line (damped answers each saw another rival)."""
+        out = list(pts)
+        for i in range(2):
+            br = self._best_response(i, out[1 - i].x, out[i])
+            if br.success:
+                out[i] = br.point
+        return out[0], out[1]
+
+    def _stalled(self, objectives: list[tuple[float, float]]) -> bool:
+        """Whether both players' objectives moved less than ``nash_tol`` in the last
+        ``stall_rounds`` rounds."""
+        k = self.options.stall_rounds
+        if k < 1 or len(objectives) < k + 1:
+            return False
+        last = np.asarray(objectives[-(k + 1):], dtype=float)
+        if not np.all(np.isfinite(last)):
+            return False
+        scale = np.array([pl.objective_scale for pl in self.game.players])
+        return bool(np.all(np.abs(np.diff(last, axis=0)) * scale <= self.options.nash_tol))
 
     def solve_kkt(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Stacked-KKT NLP along the Scholtes homotopy.

@@ -63,6 +63,8 @@ class GameParams:
     proximal: float = 0.0
     multistart: bool = True
     max_iter: int = 1000
+    stall_rounds: int = 2
+    ellipse_order: str = "held"
     nash_tol_s: float = 0.01
     perturbation: float = 0.02
 
@@ -79,7 +81,7 @@ class GameParams:
         """Solver options for this game: ``tol`` 1 in units of :func:`change_scale`."""
         base = {"tol": 1.0, "max_rounds": self.max_rounds, "damping": self.damping,
                 "proximal": self.proximal, "multistart": self.multistart,
-                "max_iter": self.max_iter,
+                "max_iter": self.max_iter, "stall_rounds": self.stall_rounds,
                 "nash_tol": self.nash_tol_s, "perturbation": self.perturbation}
         base.update(overrides)
         return NashOptions(**base)
@@ -213,6 +215,11 @@ def build_lap_game(track: Track, vehicle: VehicleParams, params: GameParams | No
             drag, down = ca.DM.ones(n), ca.DM.ones(n)
         factor_exprs += [drag, down]
         dp = _held_delta_p(car.t, rival.t, nodes, n, params.k_pos)
+        now = ca.tanh(params.k_pos * t_gap)
+        if params.ellipse_order == "instant":
+            dp = now
+        elif params.ellipse_order == "max":
+            dp = 0.5 * (dp + now + ca.sqrt((dp - now) ** 2 + 1e-4))
         margin = ((t_gap / (size * params.t_min_s)) ** 2 + (y_gap / (size * params.y_min_m)) ** 2
                   - 1.0 - params.theta * (dp - 1.0))    # eq. 3, >= 0
         # The constraint IPOPT sees is margin / sqrt(1 + margin^2) >= 0: the same feasible
@@ -297,6 +304,7 @@ class LapGameSolution:
             "energy_used": [c.energy_used for c in self.cars],
             "energy_used_kwh": [c.energy_used_kwh for c in self.cars],
             "nash_gap_s": ver.nash_gap, "kkt_residual": ver.kkt_residual,
+            "infeasibility": ver.infeasibility,
             "overtake": self.overtake,
             "ellipse_min_margin": [float(np.min(m)) for m in self.ellipse_margin],
             "iterations": self.nash.iterations, "rounds": self.nash.rounds,

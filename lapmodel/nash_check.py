@@ -61,8 +61,11 @@ class Verification:
         nash_gap: largest improvement any successful restart found (>= 0), in the
             players' objective_scale units; NaN when a player had no successful restart.
         restarts: every restart, successful or not.
-        verified: nash_gap <= nash_tol and every player had a successful restart.
+        verified: nash_gap <= nash_tol, every player had a successful restart and both
+            points satisfy their own constraints (infeasibility <= feas_tol).
         time_s: wall time of the checks.
+        infeasibility: max over players of the largest violation of its own constraints
+            and bounds with the rival's point fixed.
     """
 
     kkt_residual: float
@@ -70,6 +73,7 @@ class Verification:
     restarts: tuple[Restart, ...]
     verified: bool
     time_s: float
+    infeasibility: float = 0.0
 
 
 class BestResponder:
@@ -135,6 +139,14 @@ class BestResponder:
         """f_i at (x, rival_x)."""
         return float(self.f_fun(x, rival_x, self.p_value))
 
+    def infeasibility(self, x: np.ndarray, rival_x: np.ndarray) -> float:
+        """Largest violation of the player's own constraints and bounds at ``x``."""
+        pl = self.player
+        g = np.asarray(self.g_fun(x, rival_x, self.p_value)).ravel()
+        parts = [np.maximum(0.0, np.maximum(lo - val, val - hi))
+                 for val, lo, hi in ((g, pl.lbg, pl.ubg), (x, pl.lbx, pl.ubx))]
+        return float(max((np.max(p) if p.size else 0.0) for p in parts))
+
     def kkt_residual(self, point: PlayerPoint, rival_x: np.ndarray) -> float:
         """Inf-norm of stationarity, primal infeasibility and complementarity at ``point``."""
         pl, x = self.player, point.x
@@ -173,9 +185,10 @@ def verify(game: Game, responders: tuple[BestResponder, BestResponder],
     start_time = time.perf_counter()
     rng = np.random.default_rng(options.seed)
     restarts: list[Restart] = []
-    residual, gap, every_player_checked = 0.0, 0.0, True
+    residual, gap, every_player_checked, infeasible = 0.0, 0.0, True, 0.0
     for i, responder in enumerate(responders):
         rival_x = points[1 - i].x
+        infeasible = max(infeasible, responder.infeasibility(points[i].x, rival_x))
         f_eq = responder.objective(points[i].x, rival_x)
         scale = responder.player.objective_scale
         ok_any = False
@@ -194,6 +207,6 @@ def verify(game: Game, responders: tuple[BestResponder, BestResponder],
                 residual = max(residual, responder.kkt_residual(at_eq, rival_x))
         every_player_checked &= ok_any
     nash_gap = gap if every_player_checked else float("nan")
-    verified = every_player_checked and nash_gap <= options.nash_tol
+    verified = every_player_checked and nash_gap <= options.nash_tol and infeasible <= options.feas_tol
     return Verification(residual, nash_gap, tuple(restarts), verified,
-                        time.perf_counter() - start_time)
+                        time.perf_counter() - start_time, infeasible)

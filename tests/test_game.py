@@ -118,3 +118,30 @@ def test_bad_inputs() -> None:
         NashOptions(damping=0.0)
     with pytest.raises(InputError, match="x0"):
         Player("A", ca.SX.sym("x", 2), ca.SX(0.0), ca.SX(0, 1), [0, 0], [1, 1], [], [], [0.0])
+
+
+def test_verification_rejects_a_point_that_breaks_its_constraints() -> None:
+    """A sitting on B's spot would beat any feasible answer, but it breaks its constraint."""
+    from lapmodel.nash_check import PlayerPoint, verify
+
+    game = pursuit()
+    solver = NashSolver(game)
+    eq = pursuit_equilibrium()
+    pts = (PlayerPoint(np.array([eq[2], eq[1]]), None, None, 0.0),  # A level with B: g = 0 < 1
+           PlayerPoint(eq[2:], None, None, 0.0))
+    check = verify(game, solver.responders, pts, solver.options)
+    assert check.infeasibility == pytest.approx(1.0, abs=1e-9)
+    assert check.nash_gap <= solver.options.nash_tol  # no feasible answer is better...
+    assert not check.verified                          # ...yet it is no equilibrium
+
+
+def test_ibr_stops_early_once_the_objectives_stall_and_the_point_verifies() -> None:
+    """With a node tolerance no damped iteration reaches, the stall check ends the solve."""
+    opts = NashOptions(damping=0.5, tol=1e-14, max_rounds=40, stall_rounds=2)
+    sol = NashSolver(cournot(10.0), opts).solve("ibr")
+    assert sol.status == "solved" and sol.rounds < 40
+    assert (sol.x[0][0], sol.x[1][0]) == pytest.approx((3.0, 3.0), abs=0.05)
+    assert sol.nash_gap <= opts.nash_tol and sol.verification.infeasibility <= opts.feas_tol
+    with pytest.raises(SolveError):  # without the stall check the same solve runs out of rounds
+        NashSolver(cournot(10.0), NashOptions(damping=0.5, tol=1e-14, max_rounds=40,
+                                              stall_rounds=0)).solve("ibr")

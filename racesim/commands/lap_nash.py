@@ -36,6 +36,8 @@ def add_nash_parser(lap_subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="directory for profiles_a/b.parquet and the two figures")
     p.add_argument("--rrd", default=None, metavar="FILE.rrd",
                    help="write a Rerun recording of the lap: both racing lines, speed, power and gap over s")
+    p.add_argument("--verbose", action="store_true",
+                   help="log every best-response round (objectives, change, verification) to stderr")
     p.set_defaults(func=run_nash)
 
 
@@ -64,6 +66,11 @@ def run_nash(args: argparse.Namespace) -> int:
     if args.method not in ("ibr", "kkt"):
         raise InputError(f"--method: must be 'ibr' or 'kkt', got {args.method!r}")
     rrd = rrd_path(args.rrd, "--rrd") if args.rrd is not None else None  # checked before the long solve
+    if getattr(args, "verbose", False):
+        import logging  # noqa: PLC0415
+
+        logging.basicConfig(format="%(asctime)s %(message)s")
+        logging.getLogger("lapmodel.game").setLevel(logging.DEBUG)
     from lapmodel.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
     from racesim.commands.lap import resolve_track, resolve_vehicle  # noqa: PLC0415
 
