@@ -19,7 +19,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from lapmodel.errors import ArtifactError, InputError
-from lapmodel.ocp import LapOCP, OCPConfig
+from lapmodel.ocp_config import OCPConfig
 from lapmodel.physics import LAP_CODE_VERSION, physics_hash
 from lapmodel.track import Track, load_track
 from lapmodel.vehicle import VehicleParams, load_vehicle
@@ -143,6 +143,8 @@ def compute_frontier(track: Track, vehicle: VehicleParams, ds: float | None = No
     for b in budgets:
         if not 0.0 < float(b) <= 1.0:
             raise InputError(f"compute_frontier: budgets: each must be in (0, 1], got {b!r}")
+    from lapmodel.ocp import LapOCP  # noqa: PLC0415 (CasADi: only solving needs it)
+
     ocp = LapOCP(track, vehicle, config)
     # Ascending: each solution is feasible for the next, larger budget, so the warm start
     # converges in about 20-35 iterations (descending it sometimes took 200).

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline, splev, splprep
-from scipy.signal import argrelmin
 
 from lapmodel.errors import InputError
 from lapmodel.track_spec import TrackSpec, in_lap, read_centreline, read_track_spec
@@ -368,6 +367,8 @@ def braking_zone_ends(s: np.ndarray, v: np.ndarray, min_drop_mps: float = 5.0,
         across the lap start). A zone ending exactly at s = 0 gives no point: s_0 = 0 is a
         measurement point anyway (paper eq. 4).
     """
+    from scipy.signal import argrelmin  # noqa: PLC0415 (scipy.signal takes 0.3 s to import)
+
     s, v = np.asarray(s, dtype=float), np.asarray(v, dtype=float)
     length, loop = s[-1], v[:-1]
     n = loop.size

@@ -46,11 +46,12 @@ import tomllib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
-
-import casadi as ca
+from typing import TYPE_CHECKING, Any
 
 from lapmodel.errors import InputError
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 G = 9.81
 """Gravitational acceleration, m/s^2."""
@@ -255,6 +256,8 @@ class NodeModel:
 
 def build_node_model(vp: VehicleParams) -> NodeModel:
     """The dynamics, grip and power limits of ``vp`` at one grid point (see module docstring)."""
+    import casadi as ca  # noqa: PLC0415 (only building the OCP needs CasADi)
+
     x = ca.SX.sym("x", 5)
     u = ca.SX.sym("u", 4)
     trk = ca.SX.sym("trk", 3)

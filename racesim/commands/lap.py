@@ -12,13 +12,16 @@ import math
 import os
 import tempfile
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from lapmodel.errors import InputError
-from lapmodel.lapsolution import PROFILE_UNITS, LapSolution
-from lapmodel.track import Track, load_track, load_track_file
-from lapmodel.vehicle import G, VehicleParams, load_vehicle
+
+# The track (scipy) and the solver stack load in the subcommands, so that `racesim --help`
+# and the other command groups do not pay for them.
+if TYPE_CHECKING:
+    from lapmodel.lapsolution import LapSolution
+    from lapmodel.track import Track
+    from lapmodel.vehicle import VehicleParams
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -71,6 +74,8 @@ def parse_fraction(text: str, field: str) -> float:
 
 def resolve_track(name: str, ds_text: str) -> Track:
     """A shipped track by name, or one from a TOML path, on grid ``ds``."""
+    from lapmodel.track import load_track, load_track_file  # noqa: PLC0415 (scipy)
+
     try:
         ds = float(ds_text)
     except ValueError:
@@ -82,6 +87,8 @@ def resolve_track(name: str, ds_text: str) -> Track:
 
 def resolve_vehicle(name: str) -> VehicleParams:
     """A shipped car by name, or one from a TOML path."""
+    from lapmodel.vehicle import load_vehicle  # noqa: PLC0415
+
     return load_vehicle(name)
 
 
@@ -105,6 +112,10 @@ def run_solve(args: argparse.Namespace) -> int:
 
 def solution_summary(sol: LapSolution, track: Track, vehicle: VehicleParams) -> dict:
     """The figures of a solved lap as a JSON-able dict (keys documented in docs/lap.md)."""
+    import numpy as np  # noqa: PLC0415
+
+    from lapmodel.vehicle import G  # noqa: PLC0415
+
     return {
         "status": sol.status, "track": track.name, "vehicle": vehicle.name, "ds": track.ds,
         "lap_time_s": sol.lap_time_s, "energy_used": sol.energy_used, "energy_used_kwh": sol.energy_used_kwh,
@@ -141,6 +152,8 @@ def write_outputs(sol: LapSolution, track: Track, out_dir: Path) -> list[Path]:
     """Write ``profiles.parquet`` and ``lap.png`` into ``out_dir``, each atomically."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+
+    from lapmodel.lapsolution import PROFILE_UNITS  # noqa: PLC0415
 
     out_dir.mkdir(parents=True, exist_ok=True)
     profiles = sol.profiles()

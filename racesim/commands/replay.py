@@ -12,22 +12,16 @@ import tempfile
 import time
 import urllib.parse
 from pathlib import Path
-
-import numpy as np
-import rerun as rr
+from typing import TYPE_CHECKING
 
 from lapmodel.errors import InputError, RacesimError, SolveError
-from lapmodel.track import Track, load_track
-from racesim.lap_profile import LapProfile, estimated_profile, profile_from_parquet, solved_profile
-from racesim.replay import (
-    APPLICATION_ID,
-    DEFAULT_TRACK,
-    build_recording,
-    race_blueprint,
-    save_race_recording,
-)
-from racesim.rerun_scene import rerun_binary
-from racesim.run_output import RunOutput, read_run
+
+# Rerun, the track (scipy) and the run reader (pyarrow) load when a replay is made, so
+# `racesim --help` and `racesim lap nash` (which uses rrd_path) do not pay for them.
+if TYPE_CHECKING:
+    from lapmodel.track import Track
+    from racesim.lap_profile import LapProfile
+    from racesim.run_output import RunOutput
 
 DEFAULT_RRD = "race.rrd"
 DEFAULT_VEHICLE = "inmotion"
@@ -67,6 +61,10 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.rate <= 0:
         raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
     save_to = rrd_path(args.save) if args.save else None
+    from lapmodel.track import load_track  # noqa: PLC0415
+    from racesim.replay import DEFAULT_TRACK, save_race_recording  # noqa: PLC0415 (rerun)
+    from racesim.run_output import read_run  # noqa: PLC0415 (pyarrow)
+
     if args.serve:
         for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
             _require_free_port(option, port)
@@ -91,6 +89,10 @@ def run_replay(args: argparse.Namespace) -> int:
 
 def _spawn_viewer(args: argparse.Namespace, kwargs: dict) -> int:
     """Send the recording to a native Rerun viewer (started if none is running)."""
+    import rerun as rr  # noqa: PLC0415
+
+    from racesim.replay import APPLICATION_ID, build_recording, race_blueprint  # noqa: PLC0415
+
     rec = rr.RecordingStream(APPLICATION_ID)
     rec.spawn(default_blueprint=race_blueprint())
     build_recording(args.run_dir, rec, **kwargs)
@@ -105,6 +107,9 @@ def _serve(args: argparse.Namespace, kwargs: dict) -> int:
     The bundled ``rerun`` binary serves a saved file; unlike ``rr.serve_grpc`` it can bind to
     127.0.0.1 only, so the replay is not offered to the whole network.
     """
+    from racesim.replay import save_race_recording  # noqa: PLC0415 (rerun)
+    from racesim.rerun_scene import rerun_binary  # noqa: PLC0415
+
     with tempfile.TemporaryDirectory(prefix="racesim-replay-") as tmp:
         rrd = save_race_recording(args.run_dir, Path(tmp) / DEFAULT_RRD, **kwargs)
         server = subprocess.Popen(
@@ -160,6 +165,14 @@ def _wait_until_listening(server: subprocess.Popen, port: int) -> None:
 
 def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> LapProfile:
     """The in-lap motion the ``--lap`` option asks for."""
+    import numpy as np  # noqa: PLC0415
+
+    from racesim.lap_profile import (  # noqa: PLC0415 (pyarrow)
+        estimated_profile,
+        profile_from_parquet,
+        solved_profile,
+    )
+
     if choice == "estimate":
         return estimated_profile(track)
     if choice != "solve":

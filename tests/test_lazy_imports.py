@@ -1,0 +1,46 @@
+"""Start-up stays light: the CLI and a shipped frontier do not import the heavy packages.
+
+CasADi, torch, Rerun and scipy.signal are imported only by the functions that need them
+(a solve, training, a replay); benchmarks/cli_startup.py measures what that saves. Each
+check runs in a fresh interpreter, since this test process has imported them already.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def loaded(code: str, modules: tuple[str, ...]) -> dict[str, bool]:
+    """Which of ``modules`` are in sys.modules after running ``code`` in a new Python."""
+    probe = f"{code}\nimport sys\nprint(*[m in sys.modules for m in {modules!r}])"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=120, check=True)
+    return dict(zip(modules, (w == "True" for w in done.stdout.split()), strict=True))
+
+
+def test_importing_the_cli_imports_neither_casadi_nor_torch() -> None:
+    assert loaded("import racesim.cli", ("casadi", "torch")) == {"casadi": False, "torch": False}
+
+
+def test_building_the_parser_stays_light() -> None:
+    # `racesim --help` registers every command group.
+    heavy = ("casadi", "torch", "rerun", "scipy.signal", "matplotlib")
+    found = loaded("import racesim.cli\nracesim.cli.build_parser()", heavy)
+    assert not any(found.values()), found
+
+
+def test_loading_the_shipped_frontier_needs_no_casadi() -> None:
+    code = ("from lapmodel.frontier import load_frontier\n"
+            "import tempfile\n"
+            "from pathlib import Path\n"
+            "with tempfile.TemporaryDirectory() as tmp:  # the shipped file, not a user cache\n"
+            "    f = load_frontier('zandvoort', 'inmotion', 10.0, cache=Path(tmp))\n"
+            "assert f.flat_out_lap_time > 0")
+    found = loaded(code, ("casadi", "lapmodel.ocp", "scipy.signal", "torch"))
+    assert not any(found.values()), found
