@@ -188,7 +188,9 @@ SolveFn = Callable[[Task], dict[str, Any]]
 
 @dataclass(frozen=True)
 class NashSolve:
-    """The exact solve of one sample: the two-car lap game (iterated best response).
+    """The exact solve of one sample: the two-car lap game (iterated best response), or
+    with ``method = "follower"`` the follower's best response to the leader's single-car lap
+    (:mod:`lapmodel.follower`; no equilibrium, its Nash gap is NaN).
 
     The LapGame is built once per worker process (cached by track, vehicle and ds) and
     reused through ``solve_game(built=...)``; repeat ``r`` starts the follower's guess
@@ -214,8 +216,14 @@ class NashSolve:
         t0 = time.perf_counter()
         try:
             options = built.params.nash_options(**dict(self.nash_overrides))
-            sol = solve_game(track, vehicle, task.gap_s, task.leader_energy, task.follower_energy,
-                             method=self.method, built=built, options=options)
+            if self.method == "follower":
+                from lapmodel.follower import solve_follower_response
+
+                sol = solve_follower_response(track, vehicle, task.gap_s, task.leader_energy,
+                                              task.follower_energy, built=built, options=options)
+            else:
+                sol = solve_game(track, vehicle, task.gap_s, task.leader_energy, task.follower_energy,
+                                 method=self.method, built=built, options=options)
         except RacesimError as exc:
             status = getattr(exc, "status", type(exc).__name__)
             return failed_row(task, f"error: {status}", str(exc)[:300], getattr(exc, "iterations", -1),
@@ -243,9 +251,10 @@ def _built_game(track_name: str, vehicle_name: str, ds: float):
     return track, vehicle, build_lap_game(track, vehicle)
 
 
-def dataset_physics_hash(track: str, vehicle: str, ds: float) -> str:
-    """The physics hash of a Nash dataset: track, car with its slipstream table, ds, the
-    game's constants (game.toml) and the single-car transcription settings."""
+def dataset_physics_hash(track: str, vehicle: str, ds: float, method: str = "ibr") -> str:
+    """The physics hash of a lap dataset: track, car with its slipstream table, ds, the
+    game's constants (game.toml), the single-car transcription settings, and whether the
+    rows are Nash equilibria ("ibr", "kkt") or follower responses ("follower")."""
     from lapmodel.lap_game import load_game_params
     from lapmodel.ocp import OCPConfig
     from lapmodel.physics import physics_hash
@@ -254,4 +263,5 @@ def dataset_physics_hash(track: str, vehicle: str, ds: float) -> str:
 
     tr = load_track(track, ds)
     return physics_hash(tr, load_vehicle(vehicle), tr.ds, free_air=False,
-                        extra={"game": load_game_params(), "ocp": OCPConfig(), "artifact": SCHEMA_NAME})
+                        extra={"game": load_game_params(), "ocp": OCPConfig(), "artifact": SCHEMA_NAME,
+                               "lap_solution": "nash" if method in ("ibr", "kkt") else method})

@@ -117,6 +117,9 @@ class NashOptions:
             has moved by more than ``nash_tol`` for this many rounds (0: never), and stops
             with a verified equilibrium if it passes.
         max_checks: at most this many such early verifications per solve.
+        kkt_selection: weight of the sum of both players' objectives (objective_scale
+            units) as the stacked KKT NLP's objective, which chooses among equilibria
+            (0: a pure feasibility problem, any relaxed equilibrium).
         feas_tol: largest violation of a player's own constraints a verified point may have.
         taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
         ipopt_tol: IPOPT ``tol`` of every solve.
@@ -134,6 +137,7 @@ class NashOptions:
     multistart: bool = False
     max_failures: int = 3
     stall_rounds: int = 0
+    kkt_selection: float = 0.0
     feas_tol: float = 1e-6
     max_checks: int = 4
     taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4)
@@ -204,6 +208,7 @@ class NashSolver:
         self.options = options or NashOptions()
         self.responders = tuple(BestResponder(game, i, self.options) for i in range(2))
         self._kkt = None
+        self._projector = None
 
     def solve(self, method: str, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Find and verify an equilibrium with ``method`` ("ibr" or "kkt").
@@ -223,6 +228,11 @@ class NashSolver:
         check = verify(self.game, self.responders, points, self.options)
         status = "solved" if check.verified else "unverified"
         return GameSolution(method, points, status, iterations, rounds, elapsed, check, history)
+
+    def best_response(self, i: int, rival_x: np.ndarray, start: PlayerPoint) -> BestResponse:
+        """Player ``i``'s own problem solved against the fixed ``rival_x`` from ``start``
+        (and, with ``multistart``, cold from its x0; the better answer is kept)."""
+        return self._best_response(i, rival_x, start)
 
     def _best_response(self, i: int, rival_x: np.ndarray, current: PlayerPoint) -> BestResponse:
         """Warm best response; on failure, cold from the same point, then from x0.
@@ -312,10 +322,11 @@ class NashSolver:
                 # Along flat directions of a player's problem its nodes keep wandering while
                 # no objective moves any more: ask the verification directly whether the
                 # point is already an equilibrium to within nash_tol. The candidate is the
-                # players' last answers themselves (a damped step mixes two lines and can
-                # cut through the rival's collision ellipse).
+                # pair of the players' last answers moved to the nearest point where each
+                # satisfies its own constraints against the other (each answer saw an older
+                # rival, so the pair need not be mutually feasible).
                 checks += 1
-                candidate = self._polish(pts) if opts.damping < 1.0 else (answers[0], answers[1])
+                candidate = self._project((answers[0], answers[1]))
                 check = verify(self.game, self.responders, candidate, opts)
                 log.debug("ibr round %d: stall check nash gap %.4g, infeasibility %.3g, restarts %s",
                           rnd, check.nash_gap, check.infeasibility,
@@ -327,15 +338,32 @@ class NashSolver:
                          f"(last change {history[-1]:.3g} > tol {opts.tol:g})",
                          "max_rounds", iterations)
 
-    def _polish(self, pts: list[PlayerPoint]) -> tuple[PlayerPoint, PlayerPoint]:
-        """One undamped Gauss-Seidel round from the damped points: a pair of answers in
-        which B answers A's final line (damped answers each saw another rival)."""
-        out = list(pts)
-        for i in range(2):
-            br = self._best_response(i, out[1 - i].x, out[i])
-            if br.success:
-                out[i] = br.point
-        return out[0], out[1]
+    def _project(self, pts: tuple[PlayerPoint, PlayerPoint]) -> tuple[PlayerPoint, PlayerPoint]:
+        """The pair nearest to ``pts`` (Euclidean, in the players' O(1)-scaled variables)
+        at which both players' constraints hold together; ``pts`` if that solve fails."""
+        a, b = self.game.players
+        if self._projector is None:
+            anchor = ca.SX.sym("anchor", a.x.numel() + b.x.numel())
+            x = ca.vertcat(a.x, b.x)
+            nlp = {"x": x, "p": ca.vertcat(self.game.p, anchor), "f": 0.5 * ca.sumsqr(x - anchor),
+                   "g": ca.vertcat(a.g, b.g)}
+            ipopt = {"tol": self.options.ipopt_tol, "max_iter": self.options.max_iter,
+                     "print_level": self.options.print_level, "linear_solver": "mumps", "sb": "yes"}
+            self._projector = ca.nlpsol("project", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
+        start = np.concatenate([pts[0].x, pts[1].x])
+        lbx, ubx = np.concatenate([a.lbx, b.lbx]), np.concatenate([a.ubx, b.ubx])
+        sol = self._projector(x0=np.clip(start, lbx, ubx), p=np.concatenate([self.game.p_value, start]),
+                              lbx=lbx, ubx=ubx, lbg=np.concatenate([a.lbg, b.lbg]),
+                              ubg=np.concatenate([a.ubg, b.ubg]))
+        if not self._projector.stats()["success"]:
+            log.debug("projection onto the joint feasible set failed: %s",
+                      self._projector.stats()["return_status"])
+            return pts
+        x = np.asarray(sol["x"]).ravel()
+        xa, xb = x[:a.x.numel()], x[a.x.numel():]
+        log.debug("projection moved the pair by %.3g (max |dx|)", float(np.max(np.abs(x - start))))
+        return (PlayerPoint(xa, None, None, self.responders[0].objective(xa, xb)),
+                PlayerPoint(xb, None, None, self.responders[1].objective(xb, xa)))
 
     def _stalled(self, objectives: list[tuple[float, float]]) -> bool:
         """Whether both players' objectives moved less than ``nash_tol`` in the last

@@ -64,6 +64,8 @@ class GameParams:
     multistart: bool = True
     max_iter: int = 1000
     stall_rounds: int = 2
+    repulsion_s: float = 0.0
+    repulsion_width: float = 0.5
     ellipse_order: str = "held"
     nash_tol_s: float = 0.01
     perturbation: float = 0.02
@@ -227,6 +229,14 @@ def build_lap_game(track: Track, vehicle: VehicleParams, params: GameParams | No
         bounded = margin / ca.sqrt(1.0 + margin**2)
         dp_line = ca.tanh(params.k_pos * (car.t[n] - rival.t[n]))  # Delta p(s_lap), s_J = s_lap
         objective = dp_line + weight * car.objective    # Problem 1
+        if params.repulsion_s > 0.0:
+            # A small cost for sitting on the envelope, exp(-margin / width) per node, worth
+            # repulsion_s of lap time at margin 0: each car's best line is then strictly
+            # inside its feasible set, so a car no longer rests against the rival's fixed
+            # line, and the coupled constraints stop admitting a continuum of equilibria
+            # in which each car blocks the other (best response drifts along it, issue 3).
+            objective = objective + (params.repulsion_s / params.w_pos) * ca.sum1(
+                ca.exp(-margin / params.repulsion_width))
         margins.append(margin)
         dps.append(dp)
         players.append((car, objective, bounded))

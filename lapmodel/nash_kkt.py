@@ -125,7 +125,12 @@ class StackedKKT:
                  "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                  "warm_start_mult_bound_push": 1e-6, "warm_start_slack_bound_push": 1e-6,
                  "mu_init": 1e-3, "mu_strategy": "adaptive"}
-        self.solver = ca.nlpsol("stacked_kkt", "ipopt", {"x": self.w, "p": p, "f": ca.SX(0.0), "g": gg},
+        # Without an objective every relaxed equilibrium is as good as any other, and where
+        # the coupled constraints leave a continuum of them (each car blocking the other)
+        # IPOPT stops on whichever it meets. A selection objective (the sum of the players'
+        # objectives, in objective_scale units) picks the one where neither is held up.
+        select = options.kkt_selection * sum((pl.objective_scale * pl.f for pl in game.players), ca.SX(0.0))
+        self.solver = ca.nlpsol("stacked_kkt", "ipopt", {"x": self.w, "p": p, "f": select, "g": gg},
                                 {"ipopt": ipopt, "print_time": False})
         self._unpack = ca.Function("unpack", [self.w], [e for lay in self._layout
                                                         for e in (lay[3], lay[4])])

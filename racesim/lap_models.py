@@ -40,7 +40,7 @@ def load_checked_surrogate(scenario: Scenario):
     if race.track.lower() != str(meta.get("track")).lower():
         raise InputError(f"{scenario.source}: race.track: the surrogate was trained on {meta.get('track')!r}, "
                          f"got {race.track!r}; use lap_model = \"free\"")
-    want = dataset_physics_hash(race.track, race.vehicle, float(meta["ds"]))
+    want = dataset_physics_hash(race.track, race.vehicle, float(meta["ds"]), str(meta.get("method", "ibr")))
     if meta.get("dataset_physics_hash") != want:
         raise ArtifactError(f"lapmodel/data/surrogate: physics_hash: the surrogate was trained with other physics "
                             f"({str(meta.get('dataset_physics_hash'))[:12]} vs {want[:12]}); rebuild the dataset "
@@ -67,8 +67,9 @@ def make_lap_model(scenario: Scenario, frontier: Frontier, *, nash_fallback: boo
     from lapmodel.dataset import NashSolve, dataset_physics_hash
 
     race, ds = scenario.race, float(s.meta["ds"])
-    h = dataset_physics_hash(race.track, race.vehicle, ds)
-    solve = NashSolve(race.track, race.vehicle, ds)
+    method = str(s.meta.get("method", "ibr"))
+    h = dataset_physics_hash(race.track, race.vehicle, ds, method)
+    solve = NashSolve(race.track, race.vehicle, ds, method)
     return NashLapModel(frontier, solve, cache_dir() / f"nash_laps_{h[:16]}", gap_min=float(s.x_lo[0]),
                         gap_max=float(s.x_hi[0]), inverse=surrogate,
                         fallback=surrogate if nash_fallback else None)

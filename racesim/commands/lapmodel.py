@@ -15,7 +15,7 @@ from pathlib import Path
 
 from lapmodel.errors import InputError
 
-SHIPPED_DATASET = "zandvoort_inmotion_nash.parquet"
+SHIPPED_DATASET = "zandvoort_inmotion_follower.parquet"
 """The shipped dataset in ``lapmodel/data/datasets/``."""
 
 
@@ -35,6 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--ray-address", default=None, help="join a running Ray cluster at ADDR")
     b.add_argument("--seed", type=int, default=0, help="seed of the sampling designs")
     b.add_argument("--ds", type=float, default=20.0, help="grid step of the game, m (default 20)")
+    b.add_argument("--method", default="ibr",
+                   help="ibr: each sample is the two-car Nash game (iterated best response, verified); "
+                        "follower: the follower's best response to the leader's single-car lap "
+                        "(lapmodel/follower.py; no equilibrium, used where the game does not settle)")
     b.add_argument("--track", default="zandvoort")
     b.add_argument("--vehicle", default="inmotion")
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
@@ -124,10 +128,12 @@ def _build_plan(args: argparse.Namespace):
     frontier = load_frontier(track, vehicle, args.ds)
     tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
     overrides = () if args.proximal is None else (("proximal", float(args.proximal)),)
-    solve = NashSolve(args.track, args.vehicle, float(args.ds), "ibr", overrides)
-    meta = {"physics_hash": dataset_physics_hash(args.track, args.vehicle, args.ds),
+    if args.method not in ("ibr", "follower"):
+        raise InputError(f"--method: must be 'ibr' or 'follower', got {args.method!r}")
+    solve = NashSolve(args.track, args.vehicle, float(args.ds), args.method, overrides)
+    meta = {"physics_hash": dataset_physics_hash(args.track, args.vehicle, args.ds, args.method),
             "build": {"design": _design_dict(design), "seed": args.seed, "ds": float(args.ds),
-                      "track": track.name.lower(), "vehicle": vehicle.name, "method": "ibr",
+                      "track": track.name.lower(), "vehicle": vehicle.name, "method": args.method,
                       "nash_overrides": dict(overrides)}}
     return tasks, solve, meta
 
@@ -184,6 +190,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if set(domain) < {"gap_s", "leader_energy", "follower_energy", "dt_free_s"}:
         raise InputError(f"{path}: build.design: missing the domain, got {sorted(domain)}")
     provenance = {"track": build.get("track"), "vehicle": build.get("vehicle"), "ds": build.get("ds"),
+                  "method": build.get("method", "ibr"),
                   "dataset_physics_hash": meta.get("physics_hash"), "dataset": path.name}
     config = TrainConfig(hidden=hidden, epochs=args.epochs, seed=args.seed)
     surrogate, report = train_surrogate(table, domain, config, provenance)

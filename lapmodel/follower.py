@@ -1,0 +1,83 @@
+"""The follower's response: the car behind answers the leader's free-air lap (no Nash).
+
+Where the two-car lap game has no verified equilibrium (issue 3: at close range iterated best
+response drifts or cycles, docs/nash.md), a lap can still be given a well-defined outcome by a
+Stackelberg-style reading of the rules of eq. 3: the car ahead keeps its line, so it drives its
+own optimal lap, and the car behind makes the best of it. The follower solves its own problem
+of the game (Problem 1 with eq. 1-5, slipstream and its collision ellipse) with the leader's
+single-car lap fixed; the leader's outcome is that single-car lap. What this leaves out, and
+the Nash game would not: the leader does not defend, and once passed it does not draft its
+rival back. A dataset made this way says so in its build record (``method = "follower"``)
+and its physics hash, so it is never mistaken for Nash rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from lapmodel.errors import InputError, SolveError
+from lapmodel.game import Game, GameSolution, NashOptions, NashSolver
+from lapmodel.lap_game import (GameParams, LapGame, LapGameSolution, _extend, _offset_start, _package,
+                               build_lap_game, load_game_params)
+from lapmodel.nash_check import PlayerPoint, Verification
+from lapmodel.ocp import LapOCP
+from lapmodel.track import Track
+from lapmodel.vehicle import VehicleParams
+
+
+def solve_follower_response(track: Track, vehicle: VehicleParams, gap: float, leader_energy: float,
+                            follower_energy: float, *, params: GameParams | None = None,
+                            built: LapGame | None = None, options: NashOptions | None = None,
+                            slipstream: bool = True) -> LapGameSolution:
+    """One lap of a follower ``gap`` s behind a leader that drives its single-car lap.
+
+    Car A of the game is the leader (starts at t = 0), car B the follower (t = ``gap``).
+
+    Args:
+        track: the circuit grid.
+        vehicle: the car of both teams.
+        gap: the follower's time behind the leader at the line, s (> 0).
+        leader_energy, follower_energy: budgets, fractions of battery capacity in (0, 1].
+        params: game constants (game.toml by default).
+        built: a LapGame built earlier for this track and car.
+        options: solver options (from ``params`` by default).
+
+    Returns:
+        A LapGameSolution with method "follower", status "solved"; its Nash gap is NaN (no
+        equilibrium was sought) and its verification records the leader's infeasibility
+        against the follower's line (the leader does not yield).
+
+    Raises:
+        InputError: a bad gap or budget.
+        SolveError: a single-car lap or the follower's problem did not converge.
+    """
+    for name, value in (("leader_energy", leader_energy), ("follower_energy", follower_energy)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 < value <= 1.0:
+            raise InputError(f"{name}: must be in (0, 1] (fraction of battery capacity), got {value!r}")
+    if isinstance(gap, bool) or not isinstance(gap, int | float) or not gap > 0.0:
+        raise InputError(f"gap: the follower's gap must be > 0 s, got {gap!r}")
+    params = params or load_game_params()
+    lap = (built or build_lap_game(track, vehicle, params, slipstream)).with_values(
+        float(gap), float(leader_energy), float(follower_energy))
+    ocp = LapOCP(track, vehicle, lap.cars[0].config)
+    free = (ocp.solve(float(leader_energy)), ocp.solve(float(follower_energy)))
+    n = lap.cars[0].n
+    players = tuple(dataclasses.replace(pl, x0=f.w) for pl, f in zip(lap.game.players, free, strict=True))
+    game = Game(players, lap.game.p, lap.game.p_value, lap.game.homotopy)
+    solver = NashSolver(game, options or params.nash_options())
+    leader = _extend(free[0], n)
+    start = PlayerPoint(_offset_start(lap.cars[1], free[1].w, lap.params.follower_offset_m),
+                        None, None, float("nan"))
+    t0 = time.perf_counter()
+    br = solver.best_response(1, leader.x, start)
+    elapsed = time.perf_counter() - t0
+    if not br.success:
+        raise SolveError("follower: the follower's best response did not converge", br.status, br.iterations)
+    leader_point = PlayerPoint(leader.x, leader.lam_g, leader.lam_x,
+                               solver.responders[0].objective(leader.x, br.point.x))
+    check = Verification(kkt_residual=solver.responders[1].kkt_residual(br.point, leader.x),
+                         nash_gap=float("nan"), restarts=(), verified=False, time_s=0.0,
+                         infeasibility=solver.responders[0].infeasibility(leader.x, br.point.x))
+    result = GameSolution("follower", (leader_point, br.point), "solved", br.iterations, 1, elapsed, check)
+    return _package(lap, game, result, free, float(gap))

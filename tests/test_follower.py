@@ -1,0 +1,53 @@
+"""The follower's response to the leader's single-car lap (lapmodel/follower.py)."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from lapmodel.errors import InputError
+from lapmodel.follower import solve_follower_response
+from lapmodel.lap_game import build_lap_game
+
+
+@functools.lru_cache(maxsize=2)
+def _setup(ds: float = 50.0):
+    from lapmodel.track import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    track, vehicle = load_track("zandvoort", ds), load_vehicle("inmotion")
+    return track, vehicle, build_lap_game(track, vehicle)
+
+
+def test_far_behind_the_follower_drives_its_own_lap() -> None:
+    track, vehicle, built = _setup()
+    sol = solve_follower_response(track, vehicle, 3.0, 0.05, 0.05, built=built)
+    assert sol.status == "solved" and sol.method == "follower"
+    assert sol.lap_time_s[1] == pytest.approx(sol.free_air[1].lap_time_s, abs=0.05)
+    assert sol.lap_time_s[0] == pytest.approx(sol.free_air[0].lap_time_s, abs=1e-9)
+    assert sol.gap_end_s == pytest.approx(3.0, abs=0.05)
+    assert np.isnan(sol.nash.nash_gap)  # no equilibrium was sought
+
+
+@pytest.mark.slow
+def test_close_behind_the_slipstream_helps_and_the_ellipse_holds() -> None:
+    # on the dataset's 20 m grid (at 50 m the follower's best answer is a poorer local one)
+    track, vehicle, built = _setup(20.0)
+    sol = solve_follower_response(track, vehicle, 0.2, 0.048, 0.053, built=built)
+    # gap_end = t_B - t_A at the line: the follower (B) passes and ends further ahead than
+    # its free-air lap alone would put it
+    assert sol.gap_end_s < 0.0
+    assert sol.gap_end_s < sol.free_air_gap_end_s
+    assert sol.gap_end_s == pytest.approx(0.2 + sol.lap_time_s[1] - sol.lap_time_s[0], abs=1e-9)
+    assert min(sol.ellipse_margin[1]) >= -1e-6          # the follower keeps its own ellipse
+    assert sol.cars[1].energy_used <= 0.053 + 1e-6
+
+
+def test_bad_inputs() -> None:
+    track, vehicle, built = _setup()
+    with pytest.raises(InputError, match="gap"):
+        solve_follower_response(track, vehicle, 0.0, 0.05, 0.05, built=built)
+    with pytest.raises(InputError, match="follower_energy"):
+        solve_follower_response(track, vehicle, 0.5, 0.05, 1.5, built=built)
