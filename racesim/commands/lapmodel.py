@@ -44,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
     b.add_argument("--proximal", type=float, default=None,
                    help="proximal weight of the best responses (default: game.toml's)")
+    b.add_argument("--max-iter", type=int, default=None,
+                   help="IPOPT iteration limit of each solve (default: game.toml's max_iter); a "
+                        "start that will fail otherwise burns the whole limit before saying so")
     b.add_argument("--retry-failed", action="store_true", help="solve again the samples whose solve failed")
     b.add_argument("--max-solves", type=int, default=None,
                    help="stop after this many solves and merge (0: only merge what is done)")
@@ -128,6 +131,9 @@ def _build_plan(args: argparse.Namespace):
     frontier = load_frontier(track, vehicle, args.ds)
     tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
     overrides = () if args.proximal is None else (("proximal", float(args.proximal)),)
+    if args.max_iter is not None:
+        _count(args.max_iter, "--max-iter", 1)
+        overrides += (("max_iter", int(args.max_iter)),)
     if args.method not in ("ibr", "follower"):
         raise InputError(f"--method: must be 'ibr' or 'follower', got {args.method!r}")
     solve = NashSolve(args.track, args.vehicle, float(args.ds), args.method, overrides)
