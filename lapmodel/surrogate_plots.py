@@ -38,7 +38,7 @@ def write_validation_plots(s: Surrogate, table: pa.Table, out_dir: Path) -> list
     ax.scatter(exact["gap_after_s"], free, s=10, marker="x", alpha=0.6, label="free air (no interaction)")
     lim = [min(exact["gap_after_s"].min(), pred["gap_after_s"].min()), max(exact["gap_after_s"].max(), pred["gap_after_s"].max())]
     ax.plot(lim, lim, "k-", lw=0.8)
-    ax.set_xlabel("exact gap at the next line (Nash), s")
+    ax.set_xlabel("exact gap at the next line (dataset), s")
     ax.set_ylabel("predicted, s")
     ax.set_title(f"end gap, {len(keep)} test samples")
     ax.legend()
@@ -75,7 +75,7 @@ def write_dataset_map(table: pa.Table, target: Path) -> Path:
                    label=f"{status} ({len(idx)})")
     ax.set_xlabel("gap at the line, s (follower behind)")
     ax.set_ylabel("follower budget - leader budget, % of capacity")
-    ax.set_title(f"Nash dataset: {table.num_rows} solves")
+    ax.set_title(f"lap dataset: {table.num_rows} solves")
     ax.legend(fontsize=8)
     fig.tight_layout()
     target = Path(target)
