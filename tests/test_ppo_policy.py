@@ -159,3 +159,11 @@ def test_racing_a_policy_never_imports_torch(tmp_path, setup):
             "d = s.decide(o)\nassert d.energy is not None\nprint('torch' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_shipped_policy_named_from_the_repository_root_loads_from_any_directory(tmp_path, monkeypatch):
+    from strategies.ppo.policy import load_policy
+
+    monkeypatch.chdir(tmp_path)  # scenarios name shipped policies as ppo:strategies/ppo/data/NAME
+    policy = load_policy("strategies/ppo/data/surrogate-zandvoort.safetensors")
+    assert policy.physics_hash

@@ -90,7 +90,7 @@ GOOD = (SCENARIOS / "zandvoort-45.toml").read_text(encoding="utf-8")
     ("[race\ntrack = 1", "not valid TOML"),
     (GOOD.replace("laps = 45", "laps = -2"), "race.laps: must be > 0, got -2"),
     (GOOD.replace("laps = 45", "laps = 45\nlapz = 3"), "race.lapz: unknown key"),
-    (GOOD.replace('strategy = "zeta"', 'strategy = "nope"', 1), "cars[0].strategy: unknown strategy"),
+    (re.sub(r'(?m)^strategy = "[^"]*"', 'strategy = "nope"', GOOD, count=1), "cars[0].strategy: unknown strategy"),
     (GOOD.replace("soc = 1.0", "soc = 1.5", 1), "cars[0].soc: must lie in [0, 1], got 1.5"),
     (GOOD.replace("count = 2 ", "count = 0 "), "chargers.count: must be > 0, got 0"),
 ])

@@ -143,6 +143,12 @@ def load_policy_strategy(spec: str) -> PolicyStrategy:
 def _pair(path: str | Path) -> tuple[Path, Path]:
     p = Path(path)
     stem = p.with_suffix("") if p.suffix in (".safetensors", ".json") else p
+    if not p.is_absolute() and p.parts[:1] == ("strategies",) and not stem.with_suffix(".json").is_file():
+        # A shipped policy named from the repository root (ppo:strategies/ppo/data/NAME) is
+        # package data: found wherever the run starts and however racesim was installed.
+        packaged = Path(__file__).resolve().parents[2] / stem
+        if packaged.with_suffix(".json").is_file():
+            stem = packaged
     return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
 
 
