@@ -13,15 +13,22 @@ and its physics hash, so it is never mistaken for Nash rows.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 from lapmodel.errors import InputError, SolveError
-from lapmodel.game import Game, GameSolution, NashOptions, NashSolver
-from lapmodel.lap_game import (GameParams, LapGame, LapGameSolution, _extend, _offset_start, _package,
-                               build_lap_game, load_game_params)
+from lapmodel.game import GameSolution, NashOptions, NashSolver
+from lapmodel.lap_game import (
+    GameParams,
+    LapGame,
+    LapGameSolution,
+    _extend,
+    _offset_start,
+    _package,
+    check_budgets,
+    load_game_params,
+    prepare_game,
+)
 from lapmodel.nash_check import PlayerPoint, Verification
-from lapmodel.ocp import LapOCP
 from lapmodel.track import Track
 from lapmodel.vehicle import VehicleParams
 
@@ -52,19 +59,13 @@ def solve_follower_response(track: Track, vehicle: VehicleParams, gap: float, le
         InputError: a bad gap or budget.
         SolveError: a single-car lap or the follower's problem did not converge.
     """
-    for name, value in (("leader_energy", leader_energy), ("follower_energy", follower_energy)):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 < value <= 1.0:
-            raise InputError(f"{name}: must be in (0, 1] (fraction of battery capacity), got {value!r}")
+    check_budgets((("leader_energy", leader_energy), ("follower_energy", follower_energy)))
     if isinstance(gap, bool) or not isinstance(gap, int | float) or not gap > 0.0:
         raise InputError(f"gap: the follower's gap must be > 0 s, got {gap!r}")
     params = params or load_game_params()
-    lap = (built or build_lap_game(track, vehicle, params, slipstream)).with_values(
-        float(gap), float(leader_energy), float(follower_energy))
-    ocp = LapOCP(track, vehicle, lap.cars[0].config)
-    free = (ocp.solve(float(leader_energy)), ocp.solve(float(follower_energy)))
+    lap, game, free = prepare_game(track, vehicle, float(gap), float(leader_energy),
+                                   float(follower_energy), params, built, slipstream)
     n = lap.cars[0].n
-    players = tuple(dataclasses.replace(pl, x0=f.w) for pl, f in zip(lap.game.players, free, strict=True))
-    game = Game(players, lap.game.p, lap.game.p_value, lap.game.homotopy)
     solver = NashSolver(game, options or params.nash_options())
     leader = _extend(free[0], n)
     start = PlayerPoint(_offset_start(lap.cars[1], free[1].w, lap.params.follower_offset_m),

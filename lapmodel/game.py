@@ -317,7 +317,8 @@ class NashSolver:
                                     time.perf_counter() - start, tuple(history))
             objectives.append((pts[0].f, pts[1].f) if all_solved else (np.nan, np.nan))
             log.debug("ibr round %d: change %.3g, objectives %s", rnd, change,
-                      [round(o * pl.objective_scale, 4) for o, pl in zip(objectives[-1], self.game.players)])
+                      [round(o * pl.objective_scale, 4)
+                       for o, pl in zip(objectives[-1], self.game.players, strict=True)])
             if self._stalled(objectives) and checks < opts.max_checks:
                 # Along flat directions of a player's problem its nodes keep wandering while
                 # no objective moves any more: ask the verification directly whether the

@@ -364,9 +364,7 @@ def solve_game(track: Track | str, vehicle: VehicleParams, gap: float, energy_a:
     """
     from lapmodel.track import load_track  # noqa: PLC0415
 
-    for name, value in (("energy_a", energy_a), ("energy_b", energy_b)):
-        if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 < value <= 1.0:
-            raise InputError(f"{name}: must be in (0, 1] (fraction of battery capacity), got {value!r}")
+    check_budgets((("energy_a", energy_a), ("energy_b", energy_b)))
     if isinstance(gap, bool) or not isinstance(gap, int | float) or not np.isfinite(gap):
         raise InputError(f"gap: must be a finite number of seconds, got {gap!r}")
     if method not in ("ibr", "kkt"):
@@ -374,23 +372,38 @@ def solve_game(track: Track | str, vehicle: VehicleParams, gap: float, energy_a:
     if isinstance(track, str):
         track = load_track(track, ds)
     params = params or load_game_params()
-    lap = (built or build_lap_game(track, vehicle, params, slipstream)).with_values(
-        float(gap), float(energy_a), float(energy_b))
-    ocp = LapOCP(track, vehicle, lap.cars[0].config)
-    free = (ocp.solve(float(energy_a)), ocp.solve(float(energy_b)))
+    lap, game, free = prepare_game(track, vehicle, float(gap), float(energy_a), float(energy_b),
+                                   params, built, slipstream)
     n = lap.cars[0].n
     # The car that starts behind begins beside the rival's line, off the collision boundary.
     behind = 0 if gap < 0 else 1
     starts = [_extend(f, n) for f in free]
     offset_w = _offset_start(lap.cars[behind], free[behind].w, lap.params.follower_offset_m)
     starts[behind] = PlayerPoint(offset_w, None, None, float("nan"))
-    players = tuple(dataclasses.replace(pl, x0=f.w) for pl, f in zip(lap.game.players, free, strict=True))
-    game = Game(players, lap.game.p, lap.game.p_value, lap.game.homotopy)
     solver = NashSolver(game, options or params.nash_options())
     if method == "kkt":  # its Jacobi first step starts from the same (offset) points
         starts = [PlayerPoint(pt.x, None, None, float("nan")) for pt in starts]
     result = solver.solve(method, init=(starts[0], starts[1]))
     return _package(lap, game, result, free, float(gap))
+
+
+def check_budgets(budgets: tuple[tuple[str, Any], ...]) -> None:
+    """Raise InputError naming the first budget that is not a fraction in (0, 1]."""
+    for name, value in budgets:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 < value <= 1.0:
+            raise InputError(f"{name}: must be in (0, 1] (fraction of battery capacity), got {value!r}")
+
+
+def prepare_game(track: Track, vehicle: VehicleParams, gap: float, energy_a: float, energy_b: float,
+                 params: GameParams, built: LapGame | None, slipstream: bool
+                 ) -> tuple[LapGame, Game, tuple[LapSolution, LapSolution]]:
+    """The game with its boundary conditions set, each car's start (x0) its single-car lap,
+    and those two laps (solved here)."""
+    lap = (built or build_lap_game(track, vehicle, params, slipstream)).with_values(gap, energy_a, energy_b)
+    ocp = LapOCP(track, vehicle, lap.cars[0].config)
+    free = (ocp.solve(energy_a), ocp.solve(energy_b))
+    players = tuple(dataclasses.replace(pl, x0=f.w) for pl, f in zip(lap.game.players, free, strict=True))
+    return lap, Game(players, lap.game.p, lap.game.p_value, lap.game.homotopy), free
 
 
 def _package(lap: LapGame, game: Game, result: GameSolution, free: tuple[LapSolution, LapSolution],
