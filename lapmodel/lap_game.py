@@ -78,6 +78,12 @@ class GameParams:
         if not 0.0 < self.theta < 0.5:
             # theta >= 0.5 would shrink the leader's ellipse to nothing (1 - 2 theta <= 0)
             raise InputError(f"game.toml: theta: must be in (0, 0.5), got {self.theta!r}")
+        if self.ellipse_order not in ("held", "instant", "max"):
+            raise InputError(f"game.toml: ellipse_order: must be 'held', 'instant' or 'max', "
+                             f"got {self.ellipse_order!r}")
+        if not (self.repulsion_s >= 0.0 and self.repulsion_width > 0.0):
+            raise InputError(f"game.toml: repulsion_s must be >= 0 and repulsion_width > 0, "
+                             f"got {self.repulsion_s!r}, {self.repulsion_width!r}")
 
     def nash_options(self, **overrides: Any) -> NashOptions:
         """Solver options for this game: ``tol`` 1 in units of :func:`change_scale`."""

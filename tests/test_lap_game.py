@@ -108,6 +108,10 @@ def test_bad_inputs_name_the_field(coarse) -> None:
         GameParams(theta=0.6)
     with pytest.raises(InputError, match="unknown key"):
         load_game_params("[position]\nk_posx = 3\n")
+    with pytest.raises(InputError, match="ellipse_order"):
+        GameParams(ellipse_order="sideways")
+    with pytest.raises(InputError, match="repulsion"):
+        GameParams(repulsion_s=-1.0)
 
 
 def test_cli_bad_input_exit_2(capsys) -> None:
