@@ -82,3 +82,67 @@ def solve_follower_response(track: Track, vehicle: VehicleParams, gap: float, le
                          infeasibility=solver.responders[0].infeasibility(leader.x, br.point.x))
     result = GameSolution("follower", (leader_point, br.point), "solved", br.iterations, 1, elapsed, check)
     return _package(lap, game, result, free, float(gap))
+
+
+def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: float, energy_b: float,
+                   fixed: int, *, params: GameParams | None = None, built: LapGame | None = None,
+                   options: NashOptions | None = None, slipstream: bool = True
+                   ) -> tuple[LapGameSolution, dict[str, float | None]]:
+    """Car ``fixed`` (0 = A, 1 = B) drives its single-car lap; the other car best-responds.
+
+    The gap convention is the game's (``gap`` = t_B - t_A at the line, either sign). Unlike
+    :func:`solve_follower_response` the responder may start ahead: this is the question
+    "what can the rival do against this car's fastest lap", asked by
+    ``benchmarks/nash_deviation.py``. The responder's problem is solved from three starts --
+    its single-car lap offset laterally, the same lap cold, and the fixed car's line offset
+    (a start already in its tow) -- and the best converged answer is kept.
+
+    Returns:
+        The solution (method "response", status "solved", Nash gap NaN) and the responder's
+        objective in seconds of lap-time equivalent (``w_pos * f``) for each start (None
+        where that start failed), with the best under "best".
+
+    Raises:
+        InputError: a bad budget or ``fixed`` not 0 or 1.
+        SolveError: a single-car lap failed, or no start of the responder converged.
+    """
+    check_budgets((("energy_a", energy_a), ("energy_b", energy_b)))
+    if fixed not in (0, 1):
+        raise InputError(f"fixed: must be 0 (car A) or 1 (car B), got {fixed!r}")
+    params = params or load_game_params()
+    lap, game, free = prepare_game(track, vehicle, float(gap), float(energy_a), float(energy_b),
+                                   params, built, slipstream)
+    y = 1 - fixed
+    n = lap.cars[fixed].n
+    solver = NashSolver(game, options or params.nash_options())
+    responder = solver.responders[y]
+    held = _extend(free[fixed], n)
+    nan = float("nan")
+    offset = lap.params.follower_offset_m
+    starts = {
+        "own_lap_offset": PlayerPoint(_offset_start(lap.cars[y], free[y].w, offset), None, None, nan),
+        "own_lap": PlayerPoint(free[y].w, None, None, nan),
+        "rival_line_offset": PlayerPoint(_offset_start(lap.cars[y], free[fixed].w, offset), None, None, nan),
+    }
+    scale = game.players[y].objective_scale
+    t0 = time.perf_counter()
+    found: dict[str, float | None] = {}
+    best = None
+    iterations = 0
+    for name, start in starts.items():
+        br = responder.solve(held.x, start, warm=False, rho=0.0)
+        iterations += br.iterations
+        found[name] = br.point.f * scale if br.success else None
+        if br.success and (best is None or br.point.f < best.point.f):
+            best = br
+    elapsed = time.perf_counter() - t0
+    if best is None:
+        raise SolveError(f"response: no start of car {'AB'[y]}'s best response converged", br.status, iterations)
+    found["best"] = best.point.f * scale
+    held_point = PlayerPoint(held.x, held.lam_g, held.lam_x, solver.responders[fixed].objective(held.x, best.point.x))
+    pts = (held_point, best.point) if fixed == 0 else (best.point, held_point)
+    check = Verification(kkt_residual=responder.kkt_residual(best.point, held.x), nash_gap=nan, restarts=(),
+                         verified=False, time_s=0.0,
+                         infeasibility=solver.responders[fixed].infeasibility(held.x, best.point.x))
+    result = GameSolution("response", pts, "solved", iterations, 1, elapsed, check)
+    return _package(lap, game, result, free, float(gap)), found

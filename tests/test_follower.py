@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lapmodel.errors import InputError
-from lapmodel.follower import solve_follower_response
+from lapmodel.follower import solve_follower_response, solve_response
 from lapmodel.lap_game import build_lap_game
 
 
@@ -51,3 +51,33 @@ def test_bad_inputs() -> None:
         solve_follower_response(track, vehicle, 0.0, 0.05, 0.05, built=built)
     with pytest.raises(InputError, match="follower_energy"):
         solve_follower_response(track, vehicle, 0.5, 0.05, 1.5, built=built)
+
+
+def test_response_far_apart_is_each_cars_own_lap() -> None:
+    # B 3 s ahead with the same budget: A's answer to B's single-car lap is its own lap
+    track, vehicle, built = _setup()
+    sol, starts = solve_response(track, vehicle, -3.0, 0.05, 0.05, fixed=1, built=built)
+    assert sol.method == "response" and sol.status == "solved"
+    assert sol.lap_time_s[0] == pytest.approx(sol.free_air[0].lap_time_s, abs=0.05)
+    assert sol.lap_time_s[1] == pytest.approx(sol.free_air[1].lap_time_s, abs=1e-9)
+    assert starts["best"] == min(v for k, v in starts.items() if k != "best" and v is not None)
+
+
+@pytest.mark.slow
+def test_the_car_behind_beats_the_faster_cars_fastest_lap_in_its_tow() -> None:
+    # docs/nash.md: the paper's case, B (4.8 %) 0.2 s ahead answers A's (5.3 %) single-car
+    # lap; with the sourced wake B lets A by, tows and crosses the line first
+    track, vehicle, built = _setup(20.0)
+    sol, _ = solve_response(track, vehicle, -0.2, 0.053, 0.048, fixed=0, built=built)
+    assert sol.gap_end_s < 0.0                              # B ahead at the line
+    assert sol.lap_time_s[1] < sol.free_air[0].lap_time_s   # B's lap beats A's fastest
+    assert min(sol.ellipse_margin[1]) >= -1e-6
+    assert sol.cars[1].energy_used <= 0.048 + 1e-6
+
+
+def test_response_bad_inputs() -> None:
+    track, vehicle, built = _setup()
+    with pytest.raises(InputError, match="fixed"):
+        solve_response(track, vehicle, -0.2, 0.05, 0.05, fixed=2, built=built)
+    with pytest.raises(InputError, match="energy_b"):
+        solve_response(track, vehicle, -0.2, 0.05, 0.0, fixed=0, built=built)
