@@ -13,6 +13,7 @@ and its physics hash, so it is never mistaken for Nash rows.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from lapmodel.errors import InputError, SolveError
@@ -84,6 +85,38 @@ def solve_follower_response(track: Track, vehicle: VehicleParams, gap: float, le
     return _package(lap, game, result, free, float(gap))
 
 
+BEST_OF_STARTS = (("own_lap", 1.0), ("own_lap", -1.0), ("own_lap", 0.0), ("rival_line", 1.0), ("rival_line", -1.0))
+"""Starts of a best-of answer: (whose single-car lap, lateral offset in units of game.toml's
+``follower_offset_m``; + is left)."""
+
+
+def _starts(lap: LapGame, free, y: int, fixed: int, offset_m: float) -> dict[str, PlayerPoint]:
+    """The responder ``y``'s first guesses of :data:`BEST_OF_STARTS`, by name."""
+    nan = float("nan")
+    out = {}
+    for whose, k in BEST_OF_STARTS:
+        w = free[y].w if whose == "own_lap" else free[fixed].w
+        name = f"{whose}{k * offset_m:+.1f}m"
+        out[name] = PlayerPoint(_offset_start(lap.cars[y], w, k * offset_m) if k else w, None, None, nan)
+    return out
+
+
+def _best_of(responder, rival_x, starts: dict[str, PlayerPoint]):
+    """Solve from every start (cold); the best converged BestResponse (or the last failed one,
+    with the iterations of all attempts) and each start's objective (None where it failed)."""
+    scale = responder.player.objective_scale
+    found: dict[str, float | None] = {}
+    best, last, used = None, None, 0
+    for name, start in starts.items():
+        last = responder.solve(rival_x, start, warm=False, rho=0.0)
+        used += last.iterations
+        found[name] = last.point.f * scale if last.success else None
+        if last.success and (best is None or last.point.f < best.point.f):
+            best = last
+    pick = best or last
+    return dataclasses.replace(pick, iterations=used), found
+
+
 def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: float, energy_b: float,
                    fixed: int, *, params: GameParams | None = None, built: LapGame | None = None,
                    options: NashOptions | None = None, slipstream: bool = True
@@ -93,9 +126,9 @@ def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: f
     The gap convention is the game's (``gap`` = t_B - t_A at the line, either sign). Unlike
     :func:`solve_follower_response` the responder may start ahead: this is the question
     "what can the rival do against this car's fastest lap", asked by
-    ``benchmarks/nash_deviation.py``. The responder's problem is solved from three starts --
-    its single-car lap offset laterally, the same lap cold, and the fixed car's line offset
-    (a start already in its tow) -- and the best converged answer is kept.
+    ``benchmarks/nash_deviation.py``. The responder's problem is solved from the five starts
+    of :data:`BEST_OF_STARTS` (its own single-car lap to either side and straight, the fixed
+    car's line to either side: a start already in its tow) and the best converged answer is kept.
 
     Returns:
         The solution (method "response", status "solved", Nash gap NaN) and the responder's
@@ -118,27 +151,14 @@ def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: f
     responder = solver.responders[y]
     held = _extend(free[fixed], n)
     nan = float("nan")
-    offset = lap.params.follower_offset_m
-    starts = {
-        "own_lap_offset": PlayerPoint(_offset_start(lap.cars[y], free[y].w, offset), None, None, nan),
-        "own_lap": PlayerPoint(free[y].w, None, None, nan),
-        "rival_line_offset": PlayerPoint(_offset_start(lap.cars[y], free[fixed].w, offset), None, None, nan),
-    }
-    scale = game.players[y].objective_scale
     t0 = time.perf_counter()
-    found: dict[str, float | None] = {}
-    best = None
-    iterations = 0
-    for name, start in starts.items():
-        br = responder.solve(held.x, start, warm=False, rho=0.0)
-        iterations += br.iterations
-        found[name] = br.point.f * scale if br.success else None
-        if br.success and (best is None or br.point.f < best.point.f):
-            best = br
+    br, found = _best_of(responder, held.x, _starts(lap, free, y, fixed, lap.params.follower_offset_m))
+    best = br if br.success else None
+    iterations = br.iterations
     elapsed = time.perf_counter() - t0
     if best is None:
         raise SolveError(f"response: no start of car {'AB'[y]}'s best response converged", br.status, iterations)
-    found["best"] = best.point.f * scale
+    found["best"] = best.point.f * responder.player.objective_scale
     held_point = PlayerPoint(held.x, held.lam_g, held.lam_x, solver.responders[fixed].objective(held.x, best.point.x))
     pts = (held_point, best.point) if fixed == 0 else (best.point, held_point)
     check = Verification(kkt_residual=responder.kkt_residual(best.point, held.x), nash_gap=nan, restarts=(),
