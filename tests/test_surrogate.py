@@ -11,6 +11,7 @@ import json
 from dataclasses import asdict
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from lap_standin import StandinSolve, standin_frontier, standin_lap_time
 
@@ -30,7 +31,7 @@ def trained(tmp_path_factory):
     tasks = make_tasks(Design(), standin_lap_time, 160, 100, 6, 0)
     build_dataset(out, tasks, StandinSolve(fail_every=37), map, meta={"physics_hash": "p" * 64, "build": {}})
     table, _ = read_rows(out)
-    s, report = train_surrogate(table, asdict(Design()), TrainConfig(epochs=1500, hidden=(24, 24)),
+    s, report = train_surrogate(table, asdict(Design()), TrainConfig(epochs=1500, hidden=(24, 24), restarts=1),
                                 {"vehicle": "inmotion", "dataset_physics_hash": "p" * 64})
     return s, report, table, root
 
@@ -120,6 +121,29 @@ def test_inversion_hits_its_target_and_is_monotone(model):
     assert clamped and e == pytest.approx(model.surrogate.x_hi[2])
     gaps, leads = np.linspace(0.15, 2.5, 6), np.linspace(0.03, 0.09, 6)
     assert monotone_violations(model.gap_changes, gaps, leads) == 0
+
+
+def test_training_penalty_makes_the_network_monotone(trained):
+    # labels in which the follower's lap gets SLOWER with more energy (600 s per unit against
+    # the stand-in frontier's ~444 s per unit of gain at 6 %): fitted as they are, the gap
+    # change rises with the budget; with the penalty the network refuses to follow them
+    _, _, table, _ = trained
+    col = table.column_names.index("lap_time_follower_s")
+    bumped = table.set_column(col, "lap_time_follower_s", pa.array(
+        np.asarray(table["lap_time_follower_s"].to_numpy(zero_copy_only=False))
+        + 600.0 * np.asarray(table["follower_energy"].to_numpy())))
+    frontier = standin_frontier()
+    gaps, leads = np.linspace(0.15, 2.5, 5), np.linspace(0.03, 0.09, 5)
+    counts = {}
+    for weight in (0.0, 10.0):
+        config = TrainConfig(epochs=800, hidden=(16, 16), restarts=1, monotone_weight=weight)
+        s, report = train_surrogate(bumped, asdict(Design()), config, {"vehicle": "inmotion"},
+                                    lap_time=standin_lap_time)
+        assert report["monotone_weight"] == weight
+        counts[weight] = monotone_violations(SurrogateLapModel(frontier, s, candidates=201).gap_changes,
+                                             gaps, leads)
+    assert counts[0.0] > 50
+    assert counts[10.0] == 0
 
 
 def test_monotone_enforcement_on_a_bumpy_model(model):

@@ -179,6 +179,7 @@ def _design_dict(design) -> dict:
 def cmd_train(args: argparse.Namespace) -> int:
     """Train on a dataset and write the weights and sidecar."""
     from lapmodel.dataset_store import read_rows
+    from lapmodel.frontier import load_frontier
     from lapmodel.surrogate import surrogate_to_files
     from lapmodel.surrogate_train import TrainConfig, train_surrogate
 
@@ -199,7 +200,9 @@ def cmd_train(args: argparse.Namespace) -> int:
                   "method": build.get("method", "ibr"),
                   "dataset_physics_hash": meta.get("physics_hash"), "dataset": path.name}
     config = TrainConfig(hidden=hidden, epochs=args.epochs, seed=args.seed)
-    surrogate, report = train_surrogate(table, domain, config, provenance)
+    # the race's free-air frontier: the monotonicity penalty is on the gap change it predicts
+    frontier = load_frontier(build.get("track") or "zandvoort", build.get("vehicle") or "inmotion")
+    surrogate, report = train_surrogate(table, domain, config, provenance, lap_time=frontier.lap_times_at)
     files = surrogate_to_files(surrogate, args.out)
     report = {**report, "files": [str(f) for f in files]}
     print(json.dumps(report, indent=None if args.json else 1))
