@@ -282,6 +282,7 @@ class NashSolver:
         pts = list(init) if init is not None else [
             PlayerPoint(pl.x0, None, None, float("nan")) for pl in self.game.players]
         iterations, history, failures = 0, [], [0, 0]
+        hurt = [0.0, 0.0]
         objectives: list[tuple[float, float]] = []
         checks, answers = 0, list(pts)
         for rnd in range(1, opts.max_rounds + 1):
@@ -308,6 +309,7 @@ class NashSolver:
                 x_new = pts[i].x + opts.damping * (br.point.x - pts[i].x)
                 scale = self.game.players[i].x_scale
                 change = max(change, float(np.max(np.abs(x_new - pts[i].x) / scale)))
+                hurt[1 - i] = max(hurt[1 - i], self._hurt(1 - i, pts[1 - i].x, pts[i].x, x_new))
                 pts[i] = PlayerPoint(x_new, br.point.lam_g, br.point.lam_x, br.point.f)
                 if br.success:
                     answers[i] = br.point
@@ -336,8 +338,17 @@ class NashSolver:
                     return GameSolution("ibr", candidate, "solved", iterations, rnd,
                                         time.perf_counter() - start, check, tuple(history))
         raise SolveError(f"ibr: no convergence in {opts.max_rounds} rounds "
-                         f"(last change {history[-1]:.3g} > tol {opts.tol:g})",
+                         f"(last change {history[-1]:.3g} > tol {opts.tol:g}); largest loss a rival's answer caused: "
+                         f"{self.game.players[0].name} {hurt[0]:.3g}, {self.game.players[1].name} {hurt[1]:.3g}",
                          "max_rounds", iterations)
+
+    def _hurt(self, r: int, x_r: np.ndarray, rival_old: np.ndarray, rival_new: np.ndarray) -> float:
+        """How much the rival's move from ``rival_old`` to ``rival_new`` worsened player
+        ``r``'s objective at its fixed ``x_r`` (reporting units). Near an equilibrium it goes
+        to zero; when best responses cycle it stays as large as what is at stake."""
+        resp = self.responders[r]
+        d = (resp.objective(x_r, rival_new) - resp.objective(x_r, rival_old)) * self.game.players[r].objective_scale
+        return float(d) if np.isfinite(d) else 0.0
 
     def _project(self, pts: tuple[PlayerPoint, PlayerPoint]) -> tuple[PlayerPoint, PlayerPoint]:
         """The pair nearest to ``pts`` (Euclidean, in the players' O(1)-scaled variables)

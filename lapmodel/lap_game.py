@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from lapmodel.aero import InteractionParams, downforce_factor, drag_factor, interaction_params
-from lapmodel.errors import InputError
+from lapmodel.errors import InputError, SolveError
 from lapmodel.game import Game, GameSolution, NashOptions, NashSolver, Player
 from lapmodel.lapsolution import LapSolution
 from lapmodel.nash_check import PlayerPoint
@@ -389,7 +389,17 @@ def solve_game(track: Track | str, vehicle: VehicleParams, gap: float, energy_a:
     solver = NashSolver(game, options or params.nash_options())
     if method == "kkt":  # its Jacobi first step starts from the same (offset) points
         starts = [PlayerPoint(pt.x, None, None, float("nan")) for pt in starts]
-    result = solver.solve(method, init=(starts[0], starts[1]))
+    try:
+        result = solver.solve(method, init=(starts[0], starts[1]))
+    except SolveError as exc:
+        if exc.status != "max_rounds":
+            raise
+        # objectives are w_pos * f in seconds: a loss of about 2 w_pos is the order at the
+        # line changing hands with each answer, i.e. best responses cycle (docs/nash.md)
+        raise SolveError(f"{exc} s of lap-time equivalent; a loss near {2 * params.w_pos:g} s is the "
+                         "order at the line changing hands with each answer: test whether a pure equilibrium "
+                         "exists with benchmarks/nash_deviation.py (docs/nash.md)", exc.status,
+                         exc.iterations) from None
     return _package(lap, game, result, free, float(gap))
 
 

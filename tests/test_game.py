@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -100,6 +102,11 @@ def test_ibr_that_cannot_converge_raises() -> None:
     with pytest.raises(SolveError) as err:
         NashSolver(Game((a, b)), NashOptions(max_rounds=8)).solve("ibr")
     assert err.value.status == "max_rounds"
+    # the message says how much each player lost to the rival's next answer: x flips between
+    # -1 and 1, so each answer turns the other's -1 into +1 (a loss of 2), the mark of a
+    # cycle rather than a slow drift
+    jumps = re.search(r"largest loss a rival's answer caused: A ([0-9.e+-]+), B ([0-9.e+-]+)", str(err.value))
+    assert jumps and min(float(jumps[1]), float(jumps[2])) > 1.0
 
 
 def test_kkt_finds_the_equilibrium_best_response_cycles_around() -> None:
