@@ -187,9 +187,10 @@ def test_paper_case_without_slipstream() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="with slipstream, ibr cycles between 'A passes and holds' and 'B drafts "
-                          "and re-passes at the line' (docs/nash.md); kkt not run at 20 m yet",
-                   strict=False)
+@pytest.mark.xfail(reason="under the sourced wake this case has no pure equilibrium: whichever car "
+                          "wins, the other beats even its fastest lap in the tow "
+                          "(benchmarks/nash_deviation.py, docs/nash.md), so ibr cycles and kkt "
+                          "finds no verified point", strict=False)
 @pytest.mark.parametrize("method", ["ibr", "kkt"])
 def test_paper_case_with_slipstream(method: str) -> None:
     """The paper's claim: A ends ahead, further than the free-air prediction."""
