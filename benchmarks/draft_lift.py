@@ -9,6 +9,7 @@ too, and in the tow it is faster, so it passes; the lifter then tows it and atta
 
     python benchmarks/draft_lift.py --races 200
     python benchmarks/draft_lift.py --races 200 --energy 0.04
+    python benchmarks/draft_lift.py --races 200 --rival ppo:strategies/ppo/data/surrogate-zandvoort.safetensors
 
 Prints one JSON line per setting: wins of the lifting first starter out of ``--races``
 (seeds 0 .. races-1 of the scenario's noise), and the median finishing gap (rival minus lifter).
@@ -27,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="scenarios/paper-eval.toml")
     ap.add_argument("--races", type=int, default=200)
+    ap.add_argument("--rival", default="draft", help="the second starter's strategy (any registered name "
+                    "or ppo:PATH)")
     ap.add_argument("--lift-laps", type=int, default=1, help="laps from the start on which to lift")
     ap.add_argument("--energy", type=float, default=None,
                     help="budget of a lifted lap, fraction (default: the race's lowest)")
@@ -56,13 +59,13 @@ def main(argv: list[str] | None = None) -> int:
     setup = prepare(load_scenario(args.scenario))
     wins, gaps = 0, []
     for seed in range(args.races):
-        log = Race(setup, [LiftThenDraft(args.lift_laps, args.energy), make_strategy("draft")], seed).run()
+        log = Race(setup, [LiftThenDraft(args.lift_laps, args.energy), make_strategy(args.rival)], seed).run()
         me = next(c for c in log.cars if c["name"] == "A")   # the first starter, lifting
         rival = next(c for c in log.cars if c is not me)
         wins += me["status"] == "finished" and me["position"] == 1
         if me["race_time_s"] is not None and rival["race_time_s"] is not None:
             gaps.append(rival["race_time_s"] - me["race_time_s"])
-    print(json.dumps({"scenario": args.scenario, "lift_laps": args.lift_laps, "energy": args.energy,
+    print(json.dumps({"scenario": args.scenario, "rival": args.rival, "lift_laps": args.lift_laps, "energy": args.energy,
                       "races": args.races, "first_starter_lifts_and_wins": wins,
                       "win_rate": wins / args.races,
                       "median_gap_s": float(np.median(gaps)) if gaps else None}))
