@@ -1,8 +1,9 @@
 """The follower's response: the car behind answers the leader's free-air lap (no Nash).
 
-Where the two-car lap game has no verified equilibrium (issue 3: at close range iterated best
-response drifts or cycles, docs/nash.md), a lap can still be given a well-defined outcome by a
-Stackelberg-style reading of the rules of eq. 3: the car ahead keeps its line, so it drives its
+Where the cars meet on track the two-car lap game has no pure equilibrium under the sourced
+wake (docs/nash.md: whichever car wins at the line, the other beats even its fastest lap in
+the tow, :func:`solve_response`), so iterated best response cycles. A lap can still be given a
+well-defined outcome by a Stackelberg-style reading of the rules of eq. 3: the car ahead keeps its line, so it drives its
 own optimal lap, and the car behind makes the best of it. The follower solves its own problem
 of the game (Problem 1 with eq. 1-5, slipstream and its collision ellipse) with the leader's
 single-car lap fixed; the leader's outcome is that single-car lap. What this leaves out, and
