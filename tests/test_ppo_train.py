@@ -68,10 +68,27 @@ def test_the_shipped_training_file_is_valid():
     ({"train": {"scenario": "x"}, "pool": {"floor": 0}}, "pool.floor"),
     ({"train": {"scenario": "x"}, "pool": {"colour": 1}}, "pool.colour: unknown key"),
     ({"train": {"scenario": "x"}, "ppo": {"n_steps": 64, "batch_size": 128}}, "ppo.batch_size"),
+    ({"train": {"scenario": "x"}, "ppo": {"log_std_init_by_action": [-1.0, -2.0]}},
+     "ppo.log_std_init_by_action: must list one value per action"),
+    ({"train": {"scenario": "x"}, "ppo": {"log_std_init_by_action": ["wide", 0, 0]}},
+     "ppo.log_std_init_by_action: must be a list of numbers"),
 ])
 def test_bad_training_files_name_the_field(data, message):
     with pytest.raises(InputError, match=message.replace("(", r"\(")):
         train_config_from_dict(data, source="t.toml")
+
+
+def test_log_std_can_be_set_per_action():
+    from strategies.base import make_strategy
+    from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
+    from strategies.ppo.train import make_model
+
+    setup = setup_for(scenario_dict(laps=6))
+    cfg = train_config_from_dict({"train": {"scenario": "unused.toml"},
+                                  "ppo": {"log_std_init": -2.0, "log_std_init_by_action": [-0.5, -2.0, -1.5]}})
+    env = PoolRaceEnv(RaceParallelEnv(setup), lambda rng: ("zeta", make_strategy("zeta")))
+    std = make_model(cfg, env).policy.log_std.detach().numpy()
+    assert std.tolist() == pytest.approx([-0.5, -2.0, -1.5])
 
 
 def test_cli_train_with_a_bad_file_exits_2(tmp_path, capsys):

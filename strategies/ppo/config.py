@@ -48,6 +48,9 @@ class PPOSpec:
     head_hidden: int = 32
     log_std_init: float = 0.0
     """Initial log standard deviation of every action (SB3's default 0: std 1 on [-1, 1])."""
+    log_std_init_by_action: tuple[float, ...] = ()
+    """Per action (budget or gap target, pit threshold, charge), replacing ``log_std_init``
+    when given: exploration can then be wide on the budget and narrow on the pit rule."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,10 @@ def _beta(v: Any) -> str | None:
     return None if 0 <= v < 1 else "must lie in [0, 1)"
 
 
+def _three(v: Any) -> str | None:
+    return None if len(v) in (0, 3) else "must list one value per action (3), or none"
+
+
 def _widths(v: Any) -> str | None:
     return None if v and all(w > 0 for w in v) else "must be a non-empty list of positive widths"
 
@@ -118,7 +125,8 @@ _SECTIONS: dict[str, tuple[str, type, dict[str, Check]]] = {
     "ppo": ("ppo", PPOSpec, {"learning_rate": _gt0, "n_steps": _gt0, "batch_size": _gt0,
                              "n_epochs": _gt0, "gae_lambda": _unit, "clip_range": _gt0,
                              "ent_coef": _ge0, "adam_beta1": _beta, "adam_beta2": _beta,
-                             "adam_eps": _gt0, "trunk": _widths, "head_hidden": _gt0}),
+                             "adam_eps": _gt0, "trunk": _widths, "head_hidden": _gt0,
+                             "log_std_init_by_action": _three}),
     "reward": ("reward", RewardConfig, {"w_win": _ge0, "w_gap": _ge0, "w_pred": _ge0,
                                         "gamma": _unit, "gap_clip_s": _gt0}),
     "actions": ("actions", ActionSpec, {"gap_change_s": _gt0, "pit_threshold_delta": _ge0,
@@ -196,6 +204,10 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
         return tuple(value)
     if kind == "tuple[str, ...]" and isinstance(value, list) and all(isinstance(v, str) for v in value):
         return tuple(value)
+    if kind == "tuple[float, ...]" and isinstance(value, list) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+        return tuple(float(v) for v in value)
     words = {"int": "an integer", "float": "a number", "str": "a string",
-             "tuple[int, ...]": "a list of integers", "tuple[str, ...]": "a list of strings"}
+             "tuple[int, ...]": "a list of integers", "tuple[str, ...]": "a list of strings",
+             "tuple[float, ...]": "a list of numbers"}
     raise InputError(f"{where}: must be {words.get(kind, kind)}, got {value!r}")

@@ -62,10 +62,14 @@ def make_model(cfg: TrainConfig, env: PoolRaceEnv) -> PPO:
     kwargs = {"trunk": p.trunk, "head_hidden": p.head_hidden, "log_std_init": p.log_std_init,
               "optimizer_class": torch.optim.Adam,
               "optimizer_kwargs": {"betas": (p.adam_beta1, p.adam_beta2), "eps": p.adam_eps}}
-    return PPO(HeadsPolicy, env, learning_rate=p.learning_rate, n_steps=p.n_steps,
-               batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=cfg.reward.gamma,
-               gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
-               policy_kwargs=kwargs, seed=cfg.run.seed, device="cpu", verbose=0)
+    model = PPO(HeadsPolicy, env, learning_rate=p.learning_rate, n_steps=p.n_steps,
+                batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=cfg.reward.gamma,
+                gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
+                policy_kwargs=kwargs, seed=cfg.run.seed, device="cpu", verbose=0)
+    if p.log_std_init_by_action:
+        with torch.no_grad():
+            model.policy.log_std.copy_(torch.tensor(p.log_std_init_by_action, dtype=model.policy.log_std.dtype))
+    return model
 
 
 def learner_strategy(model: PPO, codec: Codec, physics_hash: str) -> Callable[[], PolicyStrategy]:
