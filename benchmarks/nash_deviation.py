@@ -22,8 +22,6 @@ cannot, a "yes" is a lap that IPOPT solved and that the script checks against eq
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -32,34 +30,19 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from nash_sweep import _pairs, _typed  # noqa: E402  (same KEY=VALUE handling as nash_sweep)
+from nash_sweep import case_parser, case_physics  # noqa: E402  (the same case arguments as nash_sweep)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gap", type=float, required=True, help="t_B - t_A at the line, s")
-    ap.add_argument("--energy-a", type=float, required=True, help="car A's budget, fraction")
-    ap.add_argument("--energy-b", type=float, required=True, help="car B's budget, fraction")
-    ap.add_argument("--ds", type=float, default=20.0, help="grid step, m (default 20)")
-    ap.add_argument("--game", action="append", default=[], metavar="KEY=VALUE",
-                    help="replace a game.toml constant (repeatable)")
-    ap.add_argument("--aero", action="append", default=[], metavar="KEY=VALUE",
-                    help="replace an [aero_interaction] constant of the car (repeatable)")
-    args = ap.parse_args(argv)
+    args = case_parser(__doc__).parse_args(argv)
 
     import numpy as np
 
-    from lapmodel.aero import InteractionParams
     from lapmodel.follower import solve_response
-    from lapmodel.lap_game import GameParams, build_lap_game, load_game_params
+    from lapmodel.lap_game import build_lap_game
     from lapmodel.track import load_track
-    from lapmodel.vehicle import load_vehicle
 
-    game_over = _typed(GameParams(), _pairs(args.game, "--game"), "--game")
-    aero_over = _typed(InteractionParams(), _pairs(args.aero, "--aero"), "--aero")
-    params = dataclasses.replace(load_game_params(), **game_over)
-    vehicle = load_vehicle("inmotion")
-    vehicle = dataclasses.replace(vehicle, aero_interaction={**vehicle.aero_interaction, **aero_over})
+    game_over, aero_over, params, vehicle = case_physics(args)
     track = load_track("zandvoort", ds=args.ds)
     built = build_lap_game(track, vehicle, params, True)
     names = ("A", "B")

@@ -51,34 +51,48 @@ def _typed(template: object, values: dict[str, str], where: str) -> dict[str, ob
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def case_parser(description: str | None) -> argparse.ArgumentParser:
+    """The arguments of one lap case: the gap, both budgets, ds and the replaced constants."""
+    ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--gap", type=float, required=True, help="t_B - t_A at the line, s")
     ap.add_argument("--energy-a", type=float, required=True, help="car A's budget, fraction")
     ap.add_argument("--energy-b", type=float, required=True, help="car B's budget, fraction")
     ap.add_argument("--ds", type=float, default=20.0, help="grid step, m (default 20)")
-    ap.add_argument("--method", default="ibr", choices=("ibr", "kkt"))
-    ap.add_argument("--no-slipstream", action="store_true")
     ap.add_argument("--game", action="append", default=[], metavar="KEY=VALUE",
                     help="replace a game.toml constant (repeatable)")
     ap.add_argument("--aero", action="append", default=[], metavar="KEY=VALUE",
                     help="replace an [aero_interaction] constant of the car (repeatable)")
-    ap.add_argument("--verbose", action="store_true", help="log every best-response round")
-    args = ap.parse_args(argv)
+    return ap
 
+
+def case_physics(args: argparse.Namespace):
+    """(game overrides, aero overrides, GameParams, vehicle) with ``--game``/``--aero`` applied."""
     from lapmodel.aero import InteractionParams
-    from lapmodel.errors import RacesimError
-    from lapmodel.lap_game import GameParams, load_game_params, solve_game
+    from lapmodel.lap_game import GameParams, load_game_params
     from lapmodel.vehicle import load_vehicle
 
-    if args.verbose:
-        logging.basicConfig(format="%(asctime)s %(message)s")
-        logging.getLogger("lapmodel.game").setLevel(logging.DEBUG)
     game_over = _typed(GameParams(), _pairs(args.game, "--game"), "--game")
     aero_over = _typed(InteractionParams(), _pairs(args.aero, "--aero"), "--aero")
     params = dataclasses.replace(load_game_params(), **game_over)
     vehicle = load_vehicle("inmotion")
     vehicle = dataclasses.replace(vehicle, aero_interaction={**vehicle.aero_interaction, **aero_over})
+    return game_over, aero_over, params, vehicle
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = case_parser(__doc__)
+    ap.add_argument("--method", default="ibr", choices=("ibr", "kkt"))
+    ap.add_argument("--no-slipstream", action="store_true")
+    ap.add_argument("--verbose", action="store_true", help="log every best-response round")
+    args = ap.parse_args(argv)
+
+    from lapmodel.errors import RacesimError
+    from lapmodel.lap_game import solve_game
+
+    if args.verbose:
+        logging.basicConfig(format="%(asctime)s %(message)s")
+        logging.getLogger("lapmodel.game").setLevel(logging.DEBUG)
+    game_over, aero_over, params, vehicle = case_physics(args)
     record: dict[str, object] = {"gap": args.gap, "energy_a": args.energy_a, "energy_b": args.energy_b,
                                  "ds": args.ds, "method": args.method, "slipstream": not args.no_slipstream,
                                  "game": game_over, "aero": aero_over}
