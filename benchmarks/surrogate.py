@@ -4,7 +4,9 @@ one BLAS thread), and the two-car 45-lap race with the surrogate beside the free
 Baselines, measured in the same run: the free-air lap model's lap and inversion (a table
 look-up), and the same race on the free-air model. The race is measured as in
 benchmarks/race_throughput.py: racesim.race.Race with its in-memory log, no file writes, no
-plots; the best of several batches is reported (least disturbed by other jobs).
+plots; the best of several batches is reported (least disturbed by other jobs). Both cars
+run ζ by default, so the figure is the lap model's cost: the scenario's own strategies
+(``--strategy scenario``, the shipped PPO policy) add their inference, about 50 µs a decision.
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/surrogate.py [--weights STEM|random]
 
@@ -29,6 +31,7 @@ from lapmodel.surrogate import load_surrogate  # noqa: E402
 from lapmodel.transition import FreeAirLapModel, SurrogateLapModel  # noqa: E402
 from racesim.race import Race, make_strategies, prepare  # noqa: E402
 from racesim.scenario import load_scenario  # noqa: E402
+from strategies.base import make_strategy  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "zandvoort-45.toml"
 
@@ -43,16 +46,22 @@ def _best_us(fn, n: int, repeats: int) -> float:
     return best * 1e6
 
 
-def _race_us_per_car_lap(setup, races: int, repeats: int) -> tuple[float, int, int]:
+def _race_us_per_car_lap(setup, races: int, repeats: int, strategy: str) -> tuple[float, int, int]:
     scenario = setup.scenario
-    log = Race(setup, make_strategies(scenario)).run()
+
+    def seats():
+        if strategy == "scenario":
+            return make_strategies(scenario)
+        return [make_strategy(strategy) for _ in scenario.cars]
+
+    log = Race(setup, seats()).run()
     car_laps = len(log.laps["car"])
     interacting = sum(1 for v in log.laps.get("interacting", []) if v)
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
         for i in range(races):
-            Race(setup, make_strategies(scenario), seed=i).run()
+            Race(setup, seats(), seed=i).run()
         best = min(best, (time.perf_counter() - t0) / races)
     return best * 1e6 / car_laps, car_laps, interacting
 
@@ -80,6 +89,9 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=20000, help="calls per timed batch")
     ap.add_argument("--races", type=int, default=30, help="races per timed batch")
     ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
+    ap.add_argument("--strategy", default="zeta",
+                    help="strategy of both cars in the race (default zeta: the lap model's cost, not a "
+                         "policy's inference; 'scenario': the scenario's own strategies)")
     args = ap.parse_args()
 
     s = _random_surrogate() if args.weights == "random" else load_surrogate(args.weights)
@@ -100,10 +112,11 @@ def main() -> None:
     base = prepare(load_scenario(SCENARIO))
     # the same prepared race with the surrogate (these weights) as its lap model
     with_sur = dataclasses.replace(base, lap_model=sur, info=dataclasses.replace(base.info, lap_model=sur))
-    rows = [(kind, *_race_us_per_car_lap(setup, args.races, r))
+    rows = [(kind, *_race_us_per_car_lap(setup, args.races, r, args.strategy))
             for kind, setup in (("free", base), ("surrogate", with_sur))]
     for kind, us, laps, inter in rows:
-        print(f"race {SCENARIO.name} ({laps} car-laps, {inter} interacting), lap_model={kind:9s}: {us:6.2f} us/car-lap")
+        print(f"race {SCENARIO.name} ({laps} car-laps, {inter} interacting, strategy {args.strategy}), "
+              f"lap_model={kind:9s}: {us:6.2f} us/car-lap")
     print(f"ratio surrogate race / free-air race: {rows[1][1] / rows[0][1]:.2f}   (target: <= 40 us/car-lap)")
 
 
