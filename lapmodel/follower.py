@@ -3,8 +3,8 @@
 Where the cars meet on track the two-car lap game has no pure equilibrium under the sourced
 wake (docs/nash.md: whichever car wins at the line, the other beats even its fastest lap in
 the tow, :func:`solve_response`), so iterated best response cycles. A lap can still be given a
-well-defined outcome by a Stackelberg-style reading of the rules of eq. 3: the car ahead keeps its line, so it drives its
-own optimal lap, and the car behind makes the best of it. The follower solves its own problem
+well-defined outcome by a Stackelberg-style reading of the rules of eq. 3: the car ahead keeps
+its line, so it drives its own optimal lap, and the car behind makes the best of it. The follower solves its own problem
 of the game (Problem 1 with eq. 1-5, slipstream and its collision ellipse) with the leader's
 single-car lap fixed; the leader's outcome is that single-car lap. What this leaves out, and
 the Nash game would not: the leader does not defend, and once passed it does not draft its
@@ -153,17 +153,16 @@ def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: f
     held = _extend(free[fixed], n)
     nan = float("nan")
     t0 = time.perf_counter()
-    br, found = _best_of(responder, held.x, _starts(lap, free, y, fixed, lap.params.follower_offset_m))
-    best = br if br.success else None
-    iterations = br.iterations
+    best, found = _best_of(responder, held.x, _starts(lap, free, y, fixed, lap.params.follower_offset_m))
     elapsed = time.perf_counter() - t0
-    if best is None:
-        raise SolveError(f"response: no start of car {'AB'[y]}'s best response converged", br.status, iterations)
+    if not best.success:
+        raise SolveError(f"response: no start of car {'AB'[y]}'s best response converged", best.status,
+                         best.iterations)
     found["best"] = best.point.f * responder.player.objective_scale
     held_point = PlayerPoint(held.x, held.lam_g, held.lam_x, solver.responders[fixed].objective(held.x, best.point.x))
     pts = (held_point, best.point) if fixed == 0 else (best.point, held_point)
     check = Verification(kkt_residual=responder.kkt_residual(best.point, held.x), nash_gap=nan, restarts=(),
                          verified=False, time_s=0.0,
                          infeasibility=solver.responders[fixed].infeasibility(held.x, best.point.x))
-    result = GameSolution("response", pts, "solved", iterations, 1, elapsed, check)
+    result = GameSolution("response", pts, "solved", best.iterations, 1, elapsed, check)
     return _package(lap, game, result, free, float(gap)), found

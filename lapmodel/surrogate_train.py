@@ -147,6 +147,12 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     xs = (x - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
     ys = (y - y_mean) / y_std
     mono = config.monotone_weight > 0 and lap_time is not None
+    xt, yt = torch.tensor(xs[~is_val]), torch.tensor(ys[~is_val])
+    xv, yv = torch.tensor(xs[is_val]), torch.tensor(ys[is_val])
+    mid_t, half_t = torch.tensor(0.5 * (x_hi + x_lo)), torch.tensor(0.5 * (x_hi - x_lo))
+    # gap change = T_f + r_f - T_l - r_l; only r_f - r_l depends on the net: its scale per unit
+    std_fl = torch.tensor(y_std[1]), torch.tensor(y_std[0])
+    need = -config.monotone_margin * config.monotone_step
 
     def fit(init_seed: int):
         torch.manual_seed(init_seed)
@@ -157,15 +163,10 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
             if i < len(sizes) - 2:
                 layers.append(torch.nn.Tanh())
         net = torch.nn.Sequential(*layers)
-        xt, yt = torch.tensor(xs[~is_val]), torch.tensor(ys[~is_val])
-        xv, yv = torch.tensor(xs[is_val]), torch.tensor(ys[is_val])
         opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
         best, best_state, history = float("inf"), None, []
         rng = np.random.default_rng(init_seed + 1)
-        mid_t, half_t = torch.tensor(0.5 * (x_hi + x_lo)), torch.tensor(0.5 * (x_hi - x_lo))
-        # gap change = T_f + r_f - T_l - r_l; only r_f - r_l depends on the net: its scale per unit
-        std_fl = torch.tensor(y_std[1]), torch.tensor(y_std[0])
         penalty = torch.tensor(0.0)
         for epoch in range(config.epochs):
             opt.zero_grad()
@@ -176,7 +177,6 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
                                                     config.monotone_step, rng)
                     c1t, c2t = (torch.tensor(c1) - mid_t) / half_t, (torch.tensor(c2) - mid_t) / half_t
                     dtft = torch.tensor(dtf)
-                    need = -config.monotone_margin * config.monotone_step
                 o1, o2 = net(c1t), net(c2t)
                 rise = dtft + std_fl[0] * (o2[:, 1] - o1[:, 1]) - std_fl[1] * (o2[:, 0] - o1[:, 0])
                 short = torch.relu(rise - need) / config.monotone_step   # s per unit of budget
