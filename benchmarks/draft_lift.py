@@ -34,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--energy", type=float, default=None,
                     help="budget of a lifted lap, fraction (default: the race's lowest)")
     args = ap.parse_args(argv)
+    if args.races < 1 or args.lift_laps < 0 or (args.energy is not None and not 0 < args.energy <= 1):
+        ap.error("--races must be >= 1, --lift-laps >= 0 and --energy in (0, 1]")
 
     import numpy as np
 

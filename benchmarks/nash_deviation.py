@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
+    from lapmodel.errors import InputError, SolveError
     from lapmodel.follower import solve_response
     from lapmodel.lap_game import build_lap_game
     from lapmodel.track import load_track
@@ -49,8 +50,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for fixed in (0, 1):
         t0 = time.perf_counter()
-        sol, starts = solve_response(track, vehicle, args.gap, args.energy_a, args.energy_b, fixed,
-                                     params=params, built=built)
+        try:
+            sol, starts = solve_response(track, vehicle, args.gap, args.energy_a, args.energy_b, fixed,
+                                         params=params, built=built)
+        except InputError as exc:
+            print(f"nash_deviation: {exc}", file=sys.stderr)
+            return 2
+        except SolveError as exc:
+            print(f"nash_deviation: solve failed: {exc} (status {exc.status})", file=sys.stderr)
+            return 1
         y = 1 - fixed
         gap_end = sol.gap_end_s
         responder_ahead = bool(gap_end > 0) if y == 0 else bool(gap_end < 0)
