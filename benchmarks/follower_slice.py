@@ -1,0 +1,172 @@
+"""The follower's answer along a line of budgets: why the surrogate's error stays near 1 s.
+
+Issue 5 asks the surrogate for 0.05 s away from the overtake boundary. This script looks at
+the function it learns. At one gap and one leader budget it solves, for each follower budget
+of a line, (a) the dataset's own label (``lapmodel.dataset.NashSolve`` with the shipped
+build's settings: one start, ``--method follower``, max_iter 300) and (b) the best of the
+five starts of ``lapmodel.follower.solve_response`` (a better answer to the same leader lap),
+and prints the end gap of each beside the free-air prediction and the shipped surrogate's.
+
+If the answer were a smooth function of the budget away from gap 0, the labels along the line
+would change about as fast as the free-air line does. Where they jump between neighbours
+(the follower switches from sitting in the tow and passing at the line to passing early and
+pulling away), no smooth model can be within 0.05 s near the jump, and each such jump spreads
+error over the samples around it.
+
+    python benchmarks/follower_slice.py --gap 0.5 --leader-energy 0.05 --points 12 --workers 2 \
+        --plot docs/images/follower-slice.png
+
+Prints one JSON line per budget and a summary: the largest jump of the label between
+neighbouring budgets, and the RMS error of the surrogate along the line (label and best).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+MAX_ITER = 300
+"""The shipped build's IPOPT limit (its build record: ``nash_overrides = {max_iter: 300}``)."""
+
+
+def _solve_point(item: tuple[float, float, float]) -> dict:
+    """Label and best-of-five answer at one (gap, leader budget, follower budget)."""
+    from lapmodel.dataset import NashSolve, Task, _built_game
+    from lapmodel.errors import RacesimError
+    from lapmodel.follower import solve_response
+
+    gap, e_l, e_f = item
+    label = NashSolve(method="follower", nash_overrides=(("max_iter", float(MAX_ITER)),))(
+        Task(0, 0, "slice", gap, e_l, e_f))
+    out = {"follower_energy": e_f, "label_status": label["status"],
+           "label_gap_after_s": label["gap_after_s"], "free_gap_after_s": gap
+           + label["free_lap_time_follower_s"] - label["free_lap_time_leader_s"],
+           "label_time_s": label["solve_time_s"]}
+    track, vehicle, built = _built_game("zandvoort", "inmotion", 20.0)
+    t0 = time.perf_counter()
+    try:
+        sol, found = solve_response(track, vehicle, gap, e_l, e_f, 0, built=built,
+                                    options=built.params.nash_options(max_iter=MAX_ITER))
+        out.update(best_gap_after_s=sol.gap_end_s, best_objective_s=found["best"],
+                   free_gap_after_s=sol.free_air_gap_end_s)
+    except RacesimError as exc:
+        out.update(best_gap_after_s=float("nan"), best_error=str(exc)[:200])
+    out["best_time_s"] = time.perf_counter() - t0
+    return out
+
+
+def _check(args: argparse.Namespace) -> str | None:
+    """The first bad argument, as the message to print (None when all are good)."""
+    if not (math.isfinite(args.gap) and 0.15 <= args.gap <= 2.5):
+        return f"--gap: the follower's gap must be in the design's 0.15..2.5 s, got {args.gap}"
+    if not (math.isfinite(args.leader_energy) and 0.03 <= args.leader_energy <= 0.09):
+        return f"--leader-energy: must be in the design's 0.03..0.09, got {args.leader_energy}"
+    if not (math.isfinite(args.dt_lo) and math.isfinite(args.dt_hi) and args.dt_lo < args.dt_hi):
+        return f"--dt: need lo < hi, got {args.dt_lo} {args.dt_hi}"
+    if args.points < 2:
+        return f"--points: must be >= 2, got {args.points}"
+    if args.workers < 1:
+        return f"--workers: must be >= 1, got {args.workers}"
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--gap", type=float, default=0.5, help="follower's gap behind the leader at the line, s")
+    ap.add_argument("--leader-energy", type=float, default=0.05, help="leader's budget, fraction")
+    ap.add_argument("--dt", type=float, nargs=2, default=(-4.0, 3.0), metavar=("LO", "HI"), dest="dt_range",
+                    help="free-air lap-time difference follower minus leader covered by the line, s "
+                         "(the design's band by default)")
+    ap.add_argument("--points", type=int, default=12, help="follower budgets on the line")
+    ap.add_argument("--workers", type=int, default=2, help="parallel solves")
+    ap.add_argument("--plot", default=None, help="PNG of the end gap along the line")
+    args = ap.parse_args(argv)
+    args.dt_lo, args.dt_hi = args.dt_range
+    problem = _check(args)
+    if problem:
+        print(f"follower_slice: {problem}", file=sys.stderr)
+        return 2
+
+    import numpy as np
+
+    from lapmodel.dataset import _budget_for_dt
+    from lapmodel.frontier import load_frontier
+    from lapmodel.surrogate import load_surrogate
+    from lapmodel.track import load_track
+    from lapmodel.vehicle import load_vehicle
+    from racesim.parallel import make_executor
+
+    frontier = load_frontier(load_track("zandvoort", 20.0), load_vehicle("inmotion"), 20.0)
+    dts = np.linspace(args.dt_hi, args.dt_lo, args.points)   # budgets rising
+    e_l = np.full(args.points, args.leader_energy)
+    budgets = _budget_for_dt(frontier.lap_times_at, e_l, dts, 0.03, 0.11)
+    rows = []
+    with make_executor(args.workers) as ex:
+        for row in ex.map(_solve_point, [(args.gap, args.leader_energy, float(e)) for e in budgets]):
+            rows.append(row)
+            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+
+    s = load_surrogate()
+    x = np.column_stack([np.full(len(rows), args.gap), e_l, [r["follower_energy"] for r in rows]])
+    r = s.residuals(np.clip(x, s.x_lo, s.x_hi))
+    free = np.array([r_["free_gap_after_s"] for r_ in rows])
+    pred = free + r[:, 1] - r[:, 0]
+    label = np.array([row["label_gap_after_s"] for row in rows])
+    best = np.array([row["best_gap_after_s"] for row in rows])
+    ok = np.isfinite(label)
+    steps = np.abs(np.diff(label))
+    free_steps = np.abs(np.diff(free))
+    summary = {
+        "gap_s": args.gap, "leader_energy": args.leader_energy, "points": args.points,
+        "labels_solved": int(ok.sum()),
+        "largest_label_jump_s": float(np.nanmax(steps)) if np.isfinite(steps).any() else float("nan"),
+        "free_air_step_s": float(np.median(free_steps)),
+        "label_vs_best_max_s": float(np.nanmax(np.abs(label - best))),
+        "surrogate_rmse_vs_label_s": float(np.sqrt(np.nanmean((pred - label) ** 2))),
+        "surrogate_rmse_vs_best_s": float(np.sqrt(np.nanmean((pred - best) ** 2))),
+    }
+    print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in summary.items()}))
+    if args.plot:
+        _plot(args, budgets, label, best, free, s, frontier)
+    return 0
+
+
+def _plot(args, budgets, label, best, free, s, frontier) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from lapmodel.surrogate_plots import _save_png
+
+    fine = np.linspace(budgets[0], budgets[-1], 200)
+    x = np.column_stack([np.full(fine.size, args.gap), np.full(fine.size, args.leader_energy), fine])
+    r = s.residuals(np.clip(x, s.x_lo, s.x_hi))
+    t_l = frontier.lap_time(args.leader_energy)
+    free_fine = args.gap + frontier.lap_times_at(fine) - t_l
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(100 * fine, free_fine, color="0.6", ls="--", label="free air (no interaction)")
+    ax.plot(100 * fine, free_fine + r[:, 1] - r[:, 0], color="C0", label="shipped surrogate")
+    ax.plot(100 * budgets, label, "o", color="C3", label="dataset label (one start)")
+    ax.plot(100 * budgets, best, "x", color="k", ms=8, label="best of five starts")
+    ax.axhline(0.0, color="0.3", lw=0.6)
+    ax.set_xlabel("follower's budget (% of battery)")
+    ax.set_ylabel("follower's gap at the next line (s)")
+    ax.set_title(f"follower {args.gap:g} s behind a leader at {100 * args.leader_energy:g} %")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save_png(fig, Path(args.plot))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
