@@ -12,7 +12,8 @@ test rows.
         --sizes 80 160 320
 
 Prints one JSON line per size and a last line with the slope of log(far RMSE) against
-log(N), and the N at which that trend would reach issue 5's 0.05 s.
+log(N), and the smallest N that reached issue 5's 0.05 s or, if none did, the N at which
+that trend would.
 """
 
 from __future__ import annotations
@@ -38,9 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     ap.add_argument("--sizes", type=int, nargs="+", required=True, help="training-design prefixes N")
     ap.add_argument("--restarts", type=int, default=None, help="fits per size (default: TrainConfig's)")
+    ap.add_argument("--epochs", type=int, default=None, help="epochs per fit (default: TrainConfig's)")
     args = ap.parse_args(argv)
-    if min(args.sizes) < 8 or (args.restarts is not None and args.restarts < 1):
-        print("surrogate_learning_curve: --sizes must be >= 8 and --restarts >= 1", file=sys.stderr)
+    if min(args.sizes) < 8 or any(v is not None and v < 1 for v in (args.restarts, args.epochs)):
+        print("surrogate_learning_curve: --sizes must be >= 8, --restarts and --epochs >= 1", file=sys.stderr)
         return 2
 
     import dataclasses
@@ -71,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     build = meta["build"]
     lap_time = load_frontier(build["track"], build["vehicle"]).lap_times_at
-    config = TrainConfig() if args.restarts is None else dataclasses.replace(TrainConfig(), restarts=args.restarts)
+    changes = {k: v for k, v in (("restarts", args.restarts), ("epochs", args.epochs)) if v is not None}
+    config = dataclasses.replace(TrainConfig(), **changes)
     points = []
     for n in sorted(args.sizes):
         ids = table["sample_id"]
@@ -87,9 +90,13 @@ def main(argv: list[str] | None = None) -> int:
         logn = np.log([p[0] for p in points])
         loge = np.log([p[1] for p in points])
         slope = float(np.polyfit(logn, loge, 1)[0])
-        n_target = (math.exp(logn[-1] + (math.log(TARGET_FAR_S) - loge[-1]) / slope)
-                    if slope < 0 else float("inf"))
+        reached = [n for n, far in points if far <= TARGET_FAR_S]
+        n_target = float("nan")
+        if not reached:
+            n_target = (math.exp(logn[-1] + (math.log(TARGET_FAR_S) - loge[-1]) / slope)
+                        if slope < 0 else float("inf"))
         print(json.dumps({"slope_log_far_rmse_per_log_n": round(slope, 3),
+                          "far_rmse_0.05_s_reached_at": reached[0] if reached else None,
                           "n_for_far_rmse_0.05_s_on_this_trend": (float(f"{n_target:.3g}")
                                                                   if math.isfinite(n_target) else None)}))
     return 0

@@ -41,3 +41,28 @@ def test_learning_curve_bad_input(args, field):
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+def test_learning_curve_falls_on_a_smooth_function(tmp_path):
+    """On the closed-form stand-in (smooth, no jumps) more design samples must mean less error."""
+    import json
+    from dataclasses import asdict
+
+    from lap_standin import StandinSolve, standin_lap_time
+
+    from lapmodel.dataset import Design, make_tasks
+    from lapmodel.dataset_store import build_dataset
+
+    design = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(Design()).items()}
+    out = tmp_path / "d.parquet"
+    build_dataset(out, make_tasks(Design(), standin_lap_time, 128, 60, 0, 0), StandinSolve(), map,
+                  meta={"physics_hash": "s" * 64, "build": {"design": design, "track": "zandvoort",
+                                                            "vehicle": "inmotion", "ds": 20.0}})
+    done = run_script("surrogate_learning_curve.py", "--dataset", str(out), "--sizes", "16", "128",
+                      "--restarts", "1", "--epochs", "600")
+    assert done.returncode == 0, done.stderr
+    lines = [json.loads(line) for line in done.stdout.splitlines()]
+    small, large, trend = lines
+    assert (small["design_samples"], large["design_samples"]) == (16, 128) and large["n_test"] == 60
+    assert large["heldout_rmse_gap_s"] < 0.7 * small["heldout_rmse_gap_s"]
+    assert trend["slope_log_far_rmse_per_log_n"] < 0 and trend["far_rmse_0.05_s_reached_at"] == 16
