@@ -17,7 +17,10 @@ error over the samples around it.
         --plot docs/images/follower-slice.png
 
 Prints one JSON line per budget and a summary: the largest jump of the label between
-neighbouring budgets, and the RMS error of the surrogate along the line (label and best).
+neighbouring budgets, how often the best answer's objective rises with more budget (it
+cannot at a global optimum), and the RMS error of the surrogate along the line. With
+``--continuation`` a second, sequential pass sweeps the budgets upwards and adds the answer
+at the previous budget to the five starts (a continuation), and reports the same for it.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ MAX_ITER = 300
 
 def _solve_point(item: tuple[float, float, float]) -> dict:
     """Label and best-of-five answer at one (gap, leader budget, follower budget)."""
-    from lapmodel.dataset import NashSolve, Task, _built_game
+    from lapmodel.dataset import NashSolve, Task, built_game
     from lapmodel.errors import RacesimError
     from lapmodel.follower import solve_response
 
@@ -51,7 +54,7 @@ def _solve_point(item: tuple[float, float, float]) -> dict:
            "label_gap_after_s": label["gap_after_s"], "free_gap_after_s": gap
            + label["free_lap_time_follower_s"] - label["free_lap_time_leader_s"],
            "label_time_s": label["solve_time_s"]}
-    track, vehicle, built = _built_game("zandvoort", "inmotion", 20.0)
+    track, vehicle, built = built_game("zandvoort", "inmotion", 20.0)
     t0 = time.perf_counter()
     try:
         sol, found = solve_response(track, vehicle, gap, e_l, e_f, 0, built=built,
@@ -64,12 +67,52 @@ def _solve_point(item: tuple[float, float, float]) -> dict:
     return out
 
 
+def _continuation(gap: float, e_l: float, budgets) -> list[dict]:
+    """The best of five starts plus the answer at the previous (smaller) budget, swept upwards.
+
+    The previous answer is feasible at the next budget (more energy, same leader), so a warm
+    start from it (primal point and multipliers) should keep or improve the objective: this
+    pass asks whether labels made that way are monotone along the follower's budget.
+    """
+    from lapmodel.dataset import built_game
+    from lapmodel.errors import RacesimError
+    from lapmodel.follower import solve_response
+
+    track, vehicle, built = built_game("zandvoort", "inmotion", 20.0)
+    options = built.params.nash_options(max_iter=MAX_ITER)
+    out, previous = [], None
+    for e_f in budgets:
+        extra = {} if previous is None else {"previous_budget": previous}
+        try:
+            sol, found = solve_response(track, vehicle, gap, e_l, float(e_f), 0, built=built, options=options,
+                                        extra_starts=extra)
+        except RacesimError as exc:
+            out.append({"cont_gap_after_s": float("nan"), "cont_error": str(exc)[:200]})
+            continue
+        previous = sol.nash.points[1]   # with its multipliers: a warm start
+        tried = {k: v for k, v in found.items() if k != "best" and v is not None}
+        out.append({"cont_gap_after_s": sol.gap_end_s, "cont_objective_s": found["best"],
+                    "cont_from": min(tried, key=tried.get) if tried else None})
+    return out
+
+
+def _rises(values) -> int:
+    """Steps along the line where a lap-time-equivalent objective rises by more than 1 ms."""
+    import numpy as np
+
+    v = np.asarray(values, dtype=float)
+    return int(np.sum(np.diff(v) > 1e-3))
+
+
 def _check(args: argparse.Namespace) -> str | None:
     """The first bad argument, as the message to print (None when all are good)."""
-    if not (math.isfinite(args.gap) and 0.15 <= args.gap <= 2.5):
-        return f"--gap: the follower's gap must be in the design's 0.15..2.5 s, got {args.gap}"
-    if not (math.isfinite(args.leader_energy) and 0.03 <= args.leader_energy <= 0.09):
-        return f"--leader-energy: must be in the design's 0.03..0.09, got {args.leader_energy}"
+    from lapmodel.dataset import Design
+
+    (g_lo, g_hi), (e_lo, e_hi) = Design().gap_s, Design().leader_energy
+    if not (math.isfinite(args.gap) and g_lo <= args.gap <= g_hi):
+        return f"--gap: the follower's gap must be in the design's {g_lo}..{g_hi} s, got {args.gap}"
+    if not (math.isfinite(args.leader_energy) and e_lo <= args.leader_energy <= e_hi):
+        return f"--leader-energy: must be in the design's {e_lo}..{e_hi}, got {args.leader_energy}"
     if not (math.isfinite(args.dt_lo) and math.isfinite(args.dt_hi) and args.dt_lo < args.dt_hi):
         return f"--dt: need lo < hi, got {args.dt_lo} {args.dt_hi}"
     if args.points < 2:
@@ -77,6 +120,11 @@ def _check(args: argparse.Namespace) -> str | None:
     if args.workers < 1:
         return f"--workers: must be >= 1, got {args.workers}"
     return None
+
+
+def _rounded(row: dict) -> dict:
+    """``row`` with its floats to 4 decimals, for printing."""
+    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,6 +136,9 @@ def main(argv: list[str] | None = None) -> int:
                          "(the design's band by default)")
     ap.add_argument("--points", type=int, default=12, help="follower budgets on the line")
     ap.add_argument("--workers", type=int, default=2, help="parallel solves")
+    ap.add_argument("--continuation", action="store_true",
+                    help="also sweep the budgets upwards, each answer started from the previous one "
+                         "too (sequential, one core)")
     ap.add_argument("--plot", default=None, help="PNG of the end gap along the line")
     args = ap.parse_args(argv)
     args.dt_lo, args.dt_hi = args.dt_range
@@ -98,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from lapmodel.dataset import _budget_for_dt
+    from lapmodel.dataset import Design, budget_for_dt
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate import load_surrogate
     from lapmodel.track import load_track
@@ -108,12 +159,17 @@ def main(argv: list[str] | None = None) -> int:
     frontier = load_frontier(load_track("zandvoort", 20.0), load_vehicle("inmotion"), 20.0)
     dts = np.linspace(args.dt_hi, args.dt_lo, args.points)   # budgets rising
     e_l = np.full(args.points, args.leader_energy)
-    budgets = _budget_for_dt(frontier.lap_times_at, e_l, dts, 0.03, 0.11)
+    budgets = budget_for_dt(frontier.lap_times_at, e_l, dts, *Design().follower_energy)
     rows = []
     with make_executor(args.workers) as ex:
         for row in ex.map(_solve_point, [(args.gap, args.leader_energy, float(e)) for e in budgets]):
             rows.append(row)
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+            print(json.dumps(_rounded(row)), flush=True)
+
+    if args.continuation:
+        for row, cont in zip(rows, _continuation(args.gap, args.leader_energy, budgets), strict=True):
+            row.update(cont)
+            print(json.dumps(_rounded({"follower_energy": row["follower_energy"], **cont})), flush=True)
 
     s = load_surrogate()
     x = np.column_stack([np.full(len(rows), args.gap), e_l, [r["follower_energy"] for r in rows]])
@@ -133,21 +189,30 @@ def main(argv: list[str] | None = None) -> int:
         "label_vs_best_max_s": float(np.nanmax(np.abs(label - best))),
         "surrogate_rmse_vs_label_s": float(np.sqrt(np.nanmean((pred - label) ** 2))),
         "surrogate_rmse_vs_best_s": float(np.sqrt(np.nanmean((pred - best) ** 2))),
+        "best_objective_rises": _rises([row.get("best_objective_s", np.nan) for row in rows]),
     }
-    print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in summary.items()}))
+    cont = np.array([row.get("cont_gap_after_s", np.nan) for row in rows]) if args.continuation else None
+    if cont is not None:
+        summary.update({
+            "continuation_objective_rises": _rises([row.get("cont_objective_s", np.nan) for row in rows]),
+            "continuation_largest_jump_s": float(np.nanmax(np.abs(np.diff(cont)))),
+            "continuation_gap_rises_s": float(np.nansum(np.maximum(np.diff(cont), 0.0))),
+            "surrogate_rmse_vs_continuation_s": float(np.sqrt(np.nanmean((pred - cont) ** 2))),
+        })
+    print(json.dumps(_rounded(summary)))
     if args.plot:
-        _plot(args, budgets, label, best, free, s, frontier)
+        _plot(args, budgets, label, best, cont, s, frontier)
     return 0
 
 
-def _plot(args, budgets, label, best, free, s, frontier) -> None:
+def _plot(args, budgets, label, best, cont, s, frontier) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from lapmodel.surrogate_plots import _save_png
+    from lapmodel.surrogate_plots import save_png
 
     fine = np.linspace(budgets[0], budgets[-1], 200)
     x = np.column_stack([np.full(fine.size, args.gap), np.full(fine.size, args.leader_energy), fine])
@@ -159,13 +224,16 @@ def _plot(args, budgets, label, best, free, s, frontier) -> None:
     ax.plot(100 * fine, free_fine + r[:, 1] - r[:, 0], color="C0", label="shipped surrogate")
     ax.plot(100 * budgets, label, "o", color="C3", label="dataset label (one start)")
     ax.plot(100 * budgets, best, "x", color="k", ms=8, label="best of five starts")
+    if cont is not None:
+        ax.plot(100 * budgets, cont, "s", mfc="none", color="C2", ms=9,
+                label="best of five and the previous budget's answer")
     ax.axhline(0.0, color="0.3", lw=0.6)
     ax.set_xlabel("follower's budget (% of battery)")
     ax.set_ylabel("follower's gap at the next line (s)")
     ax.set_title(f"follower {args.gap:g} s behind a leader at {100 * args.leader_energy:g} %")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _save_png(fig, Path(args.plot))
+    save_png(fig, Path(args.plot))
 
 
 if __name__ == "__main__":

@@ -44,12 +44,12 @@ INTERACTS_S = 0.05
 
 def _ask(item: tuple[int, float, float, float]) -> dict:
     """Both questions at one sample (the game's gap = the follower's gap: A leads, B follows)."""
-    from lapmodel.dataset import _built_game
+    from lapmodel.dataset import built_game
     from lapmodel.errors import RacesimError
     from lapmodel.follower import solve_response
 
     sample_id, gap, e_l, e_f = item
-    track, vehicle, built = _built_game("zandvoort", "inmotion", 20.0)
+    track, vehicle, built = built_game("zandvoort", "inmotion", 20.0)
     options = built.params.nash_options(max_iter=MAX_ITER)
     row: dict = {"sample_id": sample_id, "gap_s": gap, "leader_energy": e_l, "follower_energy": e_f}
     t0 = time.perf_counter()
@@ -79,6 +79,11 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return (centre - half, centre + half)
+
+
+def _rounded(row: dict) -> dict:
+    """``row`` with its floats to 4 decimals, for printing."""
+    return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -117,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     with make_executor(args.workers) as ex:
         for row in ex.map(_ask, items):
             rows.append(row)
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
+            print(json.dumps(_rounded(row)), flush=True)
     asked = [r for r in rows if r["no_pure_equilibrium"] is not None]
     k = sum(r["no_pure_equilibrium"] for r in asked)
     lo, hi = wilson(k, len(asked))

@@ -30,12 +30,17 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
 
 from lapmodel.errors import InputError, RacesimError
+
+if TYPE_CHECKING:  # the game pulls in CasADi: imported only where a solve happens
+    from lapmodel.lap_game import LapGame
+    from lapmodel.track import Track
+    from lapmodel.vehicle import VehicleParams
 
 SCHEMA_NAME = "racesim.lapdataset/1"
 TEST_ID_OFFSET = 1_000_000
@@ -94,7 +99,7 @@ LapTimeFn = Callable[[np.ndarray], np.ndarray]
 """Vectorised free-air lap time of a budget (``Frontier.lap_times_at``)."""
 
 
-def _budget_for_dt(lap_time: LapTimeFn, e_lead: np.ndarray, dt: np.ndarray, lo: float, hi: float) -> np.ndarray:
+def budget_for_dt(lap_time: LapTimeFn, e_lead: np.ndarray, dt: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """Follower budgets whose free-air lap is ``dt`` slower than the leader's (bisection)."""
     target = lap_time(e_lead) + dt
     a, b = np.full_like(dt, lo), np.full_like(dt, hi)
@@ -117,7 +122,7 @@ def design_points(design: Design, unit: np.ndarray, lap_time: LapTimeFn) -> np.n
     dt_lo = np.maximum(design.dt_free_s[0], lap_time(np.full_like(e_l, f_hi)) - t_l)
     dt_hi = np.minimum(design.dt_free_s[1], lap_time(np.full_like(e_l, f_lo)) - t_l)
     dt = dt_lo + (dt_hi - dt_lo) * u[:, 2]
-    e_f = _budget_for_dt(lap_time, e_l, dt, f_lo, f_hi)
+    e_f = budget_for_dt(lap_time, e_l, dt, f_lo, f_hi)
     return np.column_stack([gap, e_l, e_f])
 
 
@@ -209,7 +214,7 @@ class NashSolve:
 
         from lapmodel.lap_game import solve_game
 
-        track, vehicle, built = _built_game(self.track, self.vehicle, float(self.ds))
+        track, vehicle, built = built_game(self.track, self.vehicle, float(self.ds))
         if task.repeat:
             params = dataclasses.replace(built.params, follower_offset_m=START_OFFSETS_M[task.repeat])
             built = dataclasses.replace(built, params=params)
@@ -241,7 +246,7 @@ class NashSolve:
 
 
 @functools.lru_cache(maxsize=2)
-def _built_game(track_name: str, vehicle_name: str, ds: float):
+def built_game(track_name: str, vehicle_name: str, ds: float) -> tuple[Track, VehicleParams, LapGame]:
     """(track, vehicle, LapGame), built once per process: the graph build is the slow part."""
     from lapmodel.lap_game import build_lap_game
     from lapmodel.track import load_track

@@ -103,13 +103,14 @@ def _starts(lap: LapGame, free, y: int, fixed: int, offset_m: float) -> dict[str
 
 
 def _best_of(responder, rival_x, starts: dict[str, PlayerPoint]):
-    """Solve from every start (cold); the best converged BestResponse (or the last failed one,
-    with the iterations of all attempts) and each start's objective (None where it failed)."""
+    """Solve from every start (warm where it carries multipliers, else cold); the best converged
+    BestResponse (or the last failed one, with the iterations of all attempts) and each start's
+    objective (None where it failed)."""
     scale = responder.player.objective_scale
     found: dict[str, float | None] = {}
     best, last, used = None, None, 0
     for name, start in starts.items():
-        last = responder.solve(rival_x, start, warm=False, rho=0.0)
+        last = responder.solve(rival_x, start, warm=start.lam_g is not None, rho=0.0)
         used += last.iterations
         found[name] = last.point.f * scale if last.success else None
         if last.success and (best is None or last.point.f < best.point.f):
@@ -120,7 +121,8 @@ def _best_of(responder, rival_x, starts: dict[str, PlayerPoint]):
 
 def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: float, energy_b: float,
                    fixed: int, *, params: GameParams | None = None, built: LapGame | None = None,
-                   options: NashOptions | None = None, slipstream: bool = True
+                   options: NashOptions | None = None, slipstream: bool = True,
+                   extra_starts: dict[str, PlayerPoint] | None = None,
                    ) -> tuple[LapGameSolution, dict[str, float | None]]:
     """Car ``fixed`` (0 = A, 1 = B) drives its single-car lap; the other car best-responds.
 
@@ -129,7 +131,9 @@ def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: f
     "what can the rival do against this car's fastest lap", asked by
     ``benchmarks/nash_deviation.py``. The responder's problem is solved from the five starts
     of :data:`BEST_OF_STARTS` (its own single-car lap to either side and straight, the fixed
-    car's line to either side: a start already in its tow) and the best converged answer is kept.
+    car's line to either side: a start already in its tow), and from ``extra_starts`` (e.g. the
+    answer at a neighbouring budget with its multipliers: a warm start), and the best converged
+    answer is kept.
 
     Returns:
         The solution (method "response", status "solved", Nash gap NaN) and the responder's
@@ -153,7 +157,8 @@ def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: f
     held = _extend(free[fixed], n)
     nan = float("nan")
     t0 = time.perf_counter()
-    best, found = _best_of(responder, held.x, _starts(lap, free, y, fixed, lap.params.follower_offset_m))
+    starts = {**_starts(lap, free, y, fixed, lap.params.follower_offset_m), **(extra_starts or {})}
+    best, found = _best_of(responder, held.x, starts)
     elapsed = time.perf_counter() - t0
     if not best.success:
         raise SolveError(f"response: no start of car {'AB'[y]}'s best response converged", best.status,

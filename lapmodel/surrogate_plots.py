@@ -52,7 +52,7 @@ def write_validation_plots(s: Surrogate, table: pa.Table, out_dir: Path) -> list
     ax.legend()
     fig.tight_layout()
     target = Path(out_dir) / "surrogate_vs_exact.png"
-    _save_png(fig, target)
+    save_png(fig, target)
     return [target]
 
 
@@ -79,11 +79,11 @@ def write_dataset_map(table: pa.Table, target: Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     target = Path(target)
-    _save_png(fig, target)
+    save_png(fig, target)
     return target
 
 
-def _save_png(fig: Any, target: Path) -> None:
+def save_png(fig: Any, target: Path) -> None:
     """Write ``fig`` to ``target`` atomically (temp file, rename) and close it."""
     import matplotlib.pyplot as plt
     target.parent.mkdir(parents=True, exist_ok=True)
