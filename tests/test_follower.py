@@ -31,6 +31,20 @@ def test_far_behind_the_follower_drives_its_own_lap() -> None:
     assert np.isnan(sol.nash.nash_gap)  # no equilibrium was sought
 
 
+def test_a_warm_start_from_a_smaller_budget_keeps_or_improves_the_answer() -> None:
+    # the answer at 5 % is feasible at 5.2 % (only the energy bound moved): warm from it, with
+    # its multipliers, the solver must not end worse than that start, and the start is reported
+    track, vehicle, built = _setup()
+    first, _ = solve_response(track, vehicle, -3.0, 0.05, 0.05, fixed=1, built=built)
+    start = first.nash.points[0]
+    sol, starts = solve_response(track, vehicle, -3.0, 0.052, 0.05, fixed=1, built=built,
+                                 extra_starts={"previous_budget": start})
+    assert starts["previous_budget"] is not None
+    assert starts["previous_budget"] <= starts["own_lap+0.0m"] + 1e-3
+    assert sol.lap_time_s[0] < first.lap_time_s[0]                 # more energy: a faster lap
+    assert starts["best"] == min(v for k, v in starts.items() if k != "best" and v is not None)
+
+
 @pytest.mark.slow
 def test_close_behind_the_slipstream_helps_and_the_ellipse_holds() -> None:
     # on the dataset's 20 m grid (at 50 m the follower's best answer is a poorer local one)
