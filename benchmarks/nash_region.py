@@ -30,7 +30,6 @@ import math
 import os
 import sys
 import time
-from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -99,10 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     from lapmodel.dataset import TEST_ID_OFFSET
     from lapmodel.dataset_store import read_rows
     from lapmodel.errors import RacesimError
-    from racesim.commands.lapmodel import shipped_dataset_path
+    from racesim.commands.lapmodel import dataset_path
     from racesim.parallel import make_executor
 
-    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    path = dataset_path(args.dataset)
     try:
         table, _ = read_rows(path)
     except RacesimError as exc:

@@ -46,7 +46,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     import dataclasses
-    from pathlib import Path
 
     import numpy as np
     import pyarrow.compute as pc
@@ -57,9 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate_check import validation_report
     from lapmodel.surrogate_train import TrainConfig, train_surrogate
-    from racesim.commands.lapmodel import shipped_dataset_path
+    from racesim.commands.lapmodel import dataset_path
 
-    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    path = dataset_path(args.dataset)
     try:
         table, meta = read_rows(path)
     except RacesimError as exc:

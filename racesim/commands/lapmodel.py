@@ -81,10 +81,13 @@ def _count(value: int, flag: str, minimum: int = 0) -> int:
     return value
 
 
-def shipped_dataset_path() -> Path:
-    """Where the shipped dataset lives (``lapmodel/data/datasets/``)."""
+def dataset_path(given: str | None = None) -> Path:
+    """The dataset file ``given`` (a ``--dataset`` argument), else the shipped one
+    (``lapmodel/data/datasets/``)."""
     from importlib import resources
 
+    if given:
+        return Path(given)
     return Path(str(resources.files("lapmodel"))) / "data" / "datasets" / SHIPPED_DATASET
 
 
@@ -190,7 +193,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if not hidden or min(hidden) < 1:
         raise InputError(f"--hidden: widths must be >= 1, got {args.hidden!r}")
     _count(args.epochs, "--epochs", 1)
-    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    path = dataset_path(args.dataset)
     table, meta = read_rows(path)
     build = meta.get("build", {})
     domain = {k: tuple(v) for k, v in build.get("design", {}).items() if isinstance(v, list)}
@@ -217,7 +220,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     from lapmodel.dataset_store import read_rows
 
-    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    path = dataset_path(args.dataset)
     table, meta = read_rows(path)
     cols = table.to_pydict()
     times = np.asarray(cols["solve_time_s"], float)
@@ -245,7 +248,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from lapmodel.surrogate_check import validation_report
 
     surrogate = load_surrogate(args.weights)
-    path = Path(args.dataset) if args.dataset else shipped_dataset_path()
+    path = dataset_path(args.dataset)
     table, meta = read_rows(path)
     if meta.get("physics_hash") != surrogate.meta.get("dataset_physics_hash"):
         raise InputError(f"{path}: physics_hash: the surrogate was trained on another dataset "
