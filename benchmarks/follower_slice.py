@@ -48,7 +48,7 @@ def _solve_point(item: tuple[float, float, float]) -> dict:
     from lapmodel.follower import solve_response
 
     gap, e_l, e_f = item
-    label = NashSolve(method="follower", nash_overrides=(("max_iter", float(MAX_ITER)),))(
+    label = NashSolve(method="follower", nash_overrides=(("max_iter", MAX_ITER),))(
         Task(0, 0, "slice", gap, e_l, e_f))
     out = {"follower_energy": e_f, "label_status": label["status"],
            "label_gap_after_s": label["gap_after_s"], "free_gap_after_s": gap
