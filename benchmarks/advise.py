@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-from racesim.advise import advise
+from racesim.advise.rollouts import advise
 from racesim.parallel import ProcessPoolExecutor
 from racesim.race import Race, make_strategies, prepare
 from racesim.scenario import load_scenario

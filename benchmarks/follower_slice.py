@@ -2,9 +2,9 @@
 
 Issue 5 asks the surrogate for 0.05 s away from the overtake boundary. This script looks at
 the function it learns. At one gap and one leader budget it solves, for each follower budget
-of a line, (a) the dataset's own label (``lapmodel.dataset.NashSolve`` with the shipped
+of a line, (a) the dataset's own label (``lapmodel.surrogate.dataset.NashSolve`` with the shipped
 build's settings: one start, ``--method follower``, max_iter 300) and (b) the best of the
-five starts of ``lapmodel.follower.solve_response`` (a better answer to the same leader lap),
+five starts of ``lapmodel.nash.follower.solve_response`` (a better answer to the same leader lap),
 and prints the end gap of each beside the free-air prediction and the shipped surrogate's.
 
 If the answer were a smooth function of the budget away from gap 0, the labels along the line
@@ -43,9 +43,9 @@ MAX_ITER = 300
 
 def _solve_point(item: tuple[float, float, float]) -> dict:
     """Label and best-of-five answer at one (gap, leader budget, follower budget)."""
-    from lapmodel.dataset import NashSolve, Task, built_game
     from lapmodel.errors import RacesimError
-    from lapmodel.follower import solve_response
+    from lapmodel.nash.follower import solve_response
+    from lapmodel.surrogate.dataset import NashSolve, Task, built_game
 
     gap, e_l, e_f = item
     label = NashSolve(method="follower", nash_overrides=(("max_iter", MAX_ITER),))(
@@ -74,9 +74,9 @@ def _continuation(gap: float, e_l: float, budgets) -> list[dict]:
     start from it (primal point and multipliers) should keep or improve the objective: this
     pass asks whether labels made that way are monotone along the follower's budget.
     """
-    from lapmodel.dataset import built_game
     from lapmodel.errors import RacesimError
-    from lapmodel.follower import solve_response
+    from lapmodel.nash.follower import solve_response
+    from lapmodel.surrogate.dataset import built_game
 
     track, vehicle, built = built_game("zandvoort", "inmotion", 20.0)
     options = built.params.nash_options(max_iter=MAX_ITER)
@@ -106,7 +106,7 @@ def _rises(values) -> int:
 
 def _check(args: argparse.Namespace) -> str | None:
     """The first bad argument, as the message to print (None when all are good)."""
-    from lapmodel.dataset import Design
+    from lapmodel.surrogate.dataset import Design
 
     (g_lo, g_hi), (e_lo, e_hi) = Design().gap_s, Design().leader_energy
     if not (math.isfinite(args.gap) and g_lo <= args.gap <= g_hi):
@@ -149,10 +149,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from lapmodel.dataset import Design, budget_for_dt
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate import load_surrogate
-    from lapmodel.track import load_track
+    from lapmodel.surrogate.dataset import Design, budget_for_dt
+    from lapmodel.surrogate.model import load_surrogate
+    from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
     from racesim.parallel import make_executor
 
@@ -212,7 +212,7 @@ def _plot(args, budgets, label, best, cont, s, frontier) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from lapmodel.surrogate_plots import save_png
+    from lapmodel.surrogate.plots import save_png
 
     fine = np.linspace(budgets[0], budgets[-1], 200)
     x = np.column_stack([np.full(fine.size, args.gap), np.full(fine.size, args.leader_energy), fine])

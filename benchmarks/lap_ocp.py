@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from lapmodel.ocp import LapOCP
-from lapmodel.track import load_track
+from lapmodel.track.circuit import load_track
 from lapmodel.vehicle import load_vehicle
 
 

@@ -18,9 +18,9 @@ import argparse
 import time
 
 from lapmodel.errors import SolveError
-from lapmodel.lap_game import build_lap_game, solve_game
+from lapmodel.nash.lap_game import build_lap_game, solve_game
 from lapmodel.ocp import LapOCP
-from lapmodel.track import load_track
+from lapmodel.track.circuit import load_track
 from lapmodel.vehicle import load_vehicle
 
 

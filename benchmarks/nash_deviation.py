@@ -12,7 +12,7 @@ round by a unilateral change worth about ``2 w_pos`` (two units of Delta p): the
 pure equilibrium, and iterated best response must cycle, as it does (docs/nash.md).
 
 Y's best response is tried from three starts and the best answer is kept: its own single-car
-lap laterally offset (as ``lapmodel.follower``), the same cold, and X's line offset (a start
+lap laterally offset (as ``lapmodel.nash.follower``), the same cold, and X's line offset (a start
 already in X's tow). These are local solves: a "no" (Y does not pass) is not a proof that Y
 cannot, a "yes" is a lap that IPOPT solved and that the script checks against eq. 3.
 
@@ -39,9 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from lapmodel.errors import InputError, SolveError
-    from lapmodel.follower import solve_response
-    from lapmodel.lap_game import build_lap_game
-    from lapmodel.track import load_track
+    from lapmodel.nash.follower import solve_response
+    from lapmodel.nash.lap_game import build_lap_game
+    from lapmodel.track.circuit import load_track
 
     game_over, aero_over, params, vehicle = case_physics(args)
     track = load_track("zandvoort", ds=args.ds)

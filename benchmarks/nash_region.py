@@ -9,7 +9,7 @@ estimate of how much of the domain the race asks about has no pure equilibrium: 
 dataset cannot have rows.
 
 For each sample: (1) the leader drives its single-car lap and the follower answers
-(``lapmodel.follower.solve_response``, best of five starts): does the follower cross first?
+(``lapmodel.nash.follower.solve_response``, best of five starts): does the follower cross first?
 (2) the follower drives its single-car lap and the leader answers: does the leader cross
 first? Both yes: "no pure equilibrium" (each car that loses at the line can turn the lap round
 against even the winner's fastest lap). These are local solves: a "no" is not proof that no
@@ -43,9 +43,9 @@ INTERACTS_S = 0.05
 
 def _ask(item: tuple[int, float, float, float]) -> dict:
     """Both questions at one sample (the game's gap = the follower's gap: A leads, B follows)."""
-    from lapmodel.dataset import built_game
     from lapmodel.errors import RacesimError
-    from lapmodel.follower import solve_response
+    from lapmodel.nash.follower import solve_response
+    from lapmodel.surrogate.dataset import built_game
 
     sample_id, gap, e_l, e_f = item
     track, vehicle, built = built_game("zandvoort", "inmotion", 20.0)
@@ -95,9 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         print("nash_region: --samples and --workers must be >= 1", file=sys.stderr)
         return 2
 
-    from lapmodel.dataset import TEST_ID_OFFSET
-    from lapmodel.dataset_store import read_rows
     from lapmodel.errors import RacesimError
+    from lapmodel.surrogate.dataset import TEST_ID_OFFSET
+    from lapmodel.surrogate.store import read_rows
     from racesim.commands.lapmodel import dataset_path
     from racesim.parallel import make_executor
 

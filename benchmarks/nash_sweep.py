@@ -1,7 +1,7 @@
 """Solve one two-car lap under changed game or slipstream constants, one JSON line per run.
 
 The experiments of docs/nash.md ("what was tried") come from this script: each run is the
-same call as ``racesim lap nash`` (``lapmodel.lap_game.solve_game``) with some constants of
+same call as ``racesim lap nash`` (``lapmodel.nash.lap_game.solve_game``) with some constants of
 ``lapmodel/data/game.toml`` (``--game KEY=VALUE``) or of the car's ``[aero_interaction]``
 table (``--aero KEY=VALUE``) replaced, so a finding can be re-run without editing the
 shipped files. With ``--verbose`` every best-response round is logged to stderr.
@@ -68,7 +68,7 @@ def case_parser(description: str | None) -> argparse.ArgumentParser:
 def case_physics(args: argparse.Namespace):
     """(game overrides, aero overrides, GameParams, vehicle) with ``--game``/``--aero`` applied."""
     from lapmodel.aero import InteractionParams
-    from lapmodel.lap_game import GameParams, load_game_params
+    from lapmodel.nash.lap_game import GameParams, load_game_params
     from lapmodel.vehicle import load_vehicle
 
     game_over = _typed(GameParams(), _pairs(args.game, "--game"), "--game")
@@ -87,11 +87,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     from lapmodel.errors import RacesimError
-    from lapmodel.lap_game import solve_game
+    from lapmodel.nash.lap_game import solve_game
 
     if args.verbose:
         logging.basicConfig(format="%(asctime)s %(message)s")
-        logging.getLogger("lapmodel.game").setLevel(logging.DEBUG)
+        logging.getLogger("lapmodel.nash.game").setLevel(logging.DEBUG)
     game_over, aero_over, params, vehicle = case_physics(args)
     record: dict[str, object] = {"gap": args.gap, "energy_a": args.energy_a, "energy_b": args.energy_b,
                                  "ds": args.ds, "method": args.method, "slipstream": not args.no_slipstream,

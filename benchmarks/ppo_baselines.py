@@ -34,13 +34,13 @@ def main(argv: list[str] | None = None) -> int:
 
     from lapmodel.errors import InputError
     from racesim.race import prepare
+    from racesim.rl.config import load_train_config
+    from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+    from racesim.rl.pool import Member, evaluate
+    from racesim.rl.train import learner_strategy, make_model
     from racesim.scenario import load_scenario
     from strategies.base import make_strategy
-    from strategies.ppo.config import load_train_config
-    from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
     from strategies.ppo.policy import PolicyStrategy, RandomActionStrategy, load_policy
-    from strategies.ppo.pool import Member, evaluate
-    from strategies.ppo.train import learner_strategy, make_model
 
     torch.set_num_threads(1)
     try:

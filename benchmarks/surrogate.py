@@ -27,7 +27,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads: one BL
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from lapmodel.frontier import load_frontier  # noqa: E402
-from lapmodel.surrogate import load_surrogate  # noqa: E402
+from lapmodel.surrogate.model import load_surrogate  # noqa: E402
 from lapmodel.transition import FreeAirLapModel, SurrogateLapModel  # noqa: E402
 from racesim.race import Race, make_strategies, prepare  # noqa: E402
 from racesim.scenario import load_scenario  # noqa: E402
@@ -69,8 +69,8 @@ def _race_us_per_car_lap(setup, races: int, repeats: int, strategy: str) -> tupl
 def _random_surrogate():
     import numpy as np
 
-    from lapmodel.dataset import Design
-    from lapmodel.surrogate import Surrogate
+    from lapmodel.surrogate.dataset import Design
+    from lapmodel.surrogate.model import Surrogate
 
     rng, d = np.random.default_rng(0), Design()
     sizes = (3, 32, 32, 4)

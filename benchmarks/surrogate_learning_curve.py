@@ -1,7 +1,7 @@
 """How the surrogate's held-out error falls with the size of the training design.
 
 The training design is a scrambled Sobol sequence whose prefix is the same for any sample
-count (``lapmodel/dataset.py``), so the first N training samples of a dataset are the design
+count (``lapmodel/surrogate/dataset.py``), so the first N training samples of a dataset are the design
 a build of N samples would have made. For each N of ``--sizes`` this trains the surrogate on
 them (the shipped settings of ``racesim lapmodel train-surrogate``: ``TrainConfig()`` with the
 monotonicity penalty) and validates it on the dataset's whole independent test design, the
@@ -50,12 +50,12 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
     import pyarrow.compute as pc
 
-    from lapmodel.dataset import TEST_ID_OFFSET
-    from lapmodel.dataset_store import read_rows
     from lapmodel.errors import RacesimError
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate_check import validation_report
-    from lapmodel.surrogate_train import TrainConfig, train_surrogate
+    from lapmodel.surrogate.check import validation_report
+    from lapmodel.surrogate.dataset import TEST_ID_OFFSET
+    from lapmodel.surrogate.store import read_rows
+    from lapmodel.surrogate.train import TrainConfig, train_surrogate
     from racesim.commands.lapmodel import dataset_path
 
     path = dataset_path(args.dataset)

@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
+from lapmodel.charger import ChargeCurve
 from lapmodel.frontier import Frontier
-from racesim.charging import ChargeCurve
 from strategies.zeta import ZetaTable
 
 

@@ -24,7 +24,7 @@ from PIL import Image
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from racesim.car_colours import car_colour  # noqa: E402
+from racesim.replay.colours import car_colour  # noqa: E402
 from tests.headless_chromium import screenshot_when  # noqa: E402
 
 

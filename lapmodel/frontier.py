@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -19,9 +18,10 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from lapmodel.errors import ArtifactError, InputError
+from lapmodel.files import write_text
 from lapmodel.ocp_config import OCPConfig
 from lapmodel.physics import LAP_CODE_VERSION, physics_hash
-from lapmodel.track import Track, load_track
+from lapmodel.track.circuit import Track, load_track
 from lapmodel.vehicle import VehicleParams, load_vehicle
 
 
@@ -203,18 +203,7 @@ def frontier_from_json(text: str, where: str) -> Frontier:
 
 def save_frontier(frontier: Frontier, path: str | Path) -> Path:
     """Write the frontier to ``path`` atomically (a temporary file, then a rename)."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(frontier_to_json(frontier))
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; a cache is for every run
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    return write_text(frontier_to_json(frontier), path)
 
 
 def cache_dir() -> Path:

@@ -41,7 +41,7 @@ import numpy as np
 from lapmodel.errors import InputError, SolveError
 from lapmodel.lapsolution import LapSolution
 from lapmodel.ocp_config import OCPConfig
-from lapmodel.track import Track
+from lapmodel.track.circuit import Track
 from lapmodel.vehicle import G, VehicleParams, build_node_model
 
 # Scales of the decision variables: unscaled = scale * w (t is measured from t0).

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from lapmodel.track import Track
+from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
 
 LAP_CODE_VERSION = "lap-ocp-2"

@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
+from lapmodel.files import write_text
+
 if TYPE_CHECKING:
     from lapmodel.frontier import Frontier
 
@@ -129,7 +131,7 @@ class FreeAirLapModel:
 # apart and differ only in how they treat two cars close together.
 
 class SurrogateLapModel:
-    """The neural surrogate of the Nash lap (:mod:`lapmodel.surrogate`) on a frontier.
+    """The neural surrogate of the Nash lap (:mod:`lapmodel.surrogate.model`) on a frontier.
 
     ``lap`` adds the surrogate's residuals to the free-air laps of ``frontier``. Inputs
     outside the trained domain are clamped into it for the residual (the free-air part
@@ -140,7 +142,7 @@ class SurrogateLapModel:
 
     Args:
         frontier: the race's free-air frontier.
-        surrogate: the trained network (``lapmodel.surrogate.load_surrogate()``).
+        surrogate: the trained network (``lapmodel.surrogate.model.load_surrogate()``).
         candidates: budgets tried per inversion.
     """
 
@@ -222,7 +224,7 @@ class SurrogateLapModel:
 class NashLapModel:
     """The exact lap model: each interacting lap solved as the Nash game, cached on disk.
 
-    A pair closer than ``gap_max`` is solved by ``solve`` (a :class:`lapmodel.dataset.NashSolve`)
+    A pair closer than ``gap_max`` is solved by ``solve`` (a :class:`lapmodel.surrogate.dataset.NashSolve`)
     at its inputs rounded to ``decimals`` (gap s, leader budget, follower budget); the
     result is the game's residual against its own free-air laps added to ``frontier``'s,
     exactly as the surrogate does, so the two differ only in the residual. Solved (and
@@ -257,10 +259,8 @@ class NashLapModel:
 
     def _row(self, gap: float, e_l: float, e_f: float) -> dict:
         import json
-        import os
-        import tempfile
 
-        from lapmodel.dataset import Task
+        from lapmodel.surrogate.dataset import Task
 
         path = self.cache_dir / f"lap_{gap:.{self.decimals[0]}f}_{e_l:.{self.decimals[1]}f}_{e_f:.{self.decimals[2]}f}.json"
         if path.is_file():
@@ -272,11 +272,7 @@ class NashLapModel:
                 pass  # a damaged cache entry is solved again
         row = self.solve(Task(-1, 0, "race", gap, e_l, e_f))
         self.solves += 1
-        self.cache_dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=self.cache_dir)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(row, fh)
-        os.replace(tmp, path)
+        write_text(json.dumps(row), path)
         return row
 
     def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:

@@ -24,8 +24,8 @@ def load_checked_surrogate(scenario: Scenario):
         InputError: the scenario's vehicle or track is not the surrogate's (naming both).
         ArtifactError: the weights are missing or unreadable, or the physics changed.
     """
-    from lapmodel.dataset import dataset_physics_hash
-    from lapmodel.surrogate import load_surrogate
+    from lapmodel.surrogate.dataset import dataset_physics_hash
+    from lapmodel.surrogate.model import load_surrogate
 
     race = scenario.race
     s = load_surrogate()
@@ -64,7 +64,7 @@ def make_lap_model(scenario: Scenario, frontier: Frontier, *, nash_fallback: boo
     surrogate = SurrogateLapModel(frontier, s)
     if kind == "surrogate":
         return surrogate
-    from lapmodel.dataset import NashSolve, dataset_physics_hash
+    from lapmodel.surrogate.dataset import NashSolve, dataset_physics_hash
 
     race, ds = scenario.race, float(s.meta["ds"])
     method = str(s.meta.get("method", "ibr"))

@@ -9,18 +9,14 @@ scenario and seed give byte-identical files. Schemas: docs/scenarios.md.
 from __future__ import annotations
 
 import json
-import math
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
-from lapmodel.errors import InputError
+from lapmodel.files import jsonable, write_parquet, write_text
 
 if TYPE_CHECKING:
     from racesim.race import _Car
@@ -158,70 +154,8 @@ class RaceLog:
     def write(self, out_dir: str | Path) -> list[Path]:
         """Write laps.parquet, events.parquet and summary.json into ``out_dir`` atomically."""
         out = Path(out_dir)
-        paths = [write_parquet(self.lap_table(), out / "laps.parquet"),
-                 write_parquet(self.event_table(), out / "events.parquet")]
+        paths = [write_parquet(self.lap_table(), out / "laps.parquet", compression="zstd"),
+                 write_parquet(self.event_table(), out / "events.parquet", compression="zstd")]
         paths.append(write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n",
                                 out / "summary.json"))
         return paths
-
-
-def write_parquet(table: pa.Table, path: str | Path) -> Path:
-    """Write ``table`` to ``path`` through a temporary file in the same directory, then rename."""
-    p = Path(path)
-    fd, tmp = temp_file_beside(p)
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
-
-
-def write_text(text: str, path: str | Path) -> Path:
-    """Write a text file atomically (temporary file, then rename)."""
-    p = Path(path)
-    fd, tmp = temp_file_beside(p)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
-
-
-def ensure_dir(d: str | Path) -> Path:
-    """Create an output directory up front, so a bad ``--out`` fails before any work.
-
-    Raises:
-        InputError: it cannot be created (e.g. a file is in the way).
-    """
-    p = Path(d)
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{p}: cannot write output there: {exc.strerror or exc}") from None
-    return p
-
-
-def temp_file_beside(p: Path) -> tuple[int, str]:
-    """A temporary file in ``p``'s directory (created if needed), so the rename is atomic."""
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        return tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    except OSError as exc:
-        raise InputError(f"{p.parent}: cannot write output there: {exc.strerror or exc}") from None
-
-
-def jsonable(x: Any) -> Any:
-    """NaN and infinity are not JSON: write them as null."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
-    return x

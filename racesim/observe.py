@@ -22,8 +22,8 @@ from typing import Protocol
 
 import numpy as np
 
+from lapmodel.charger import ChargeCurve
 from lapmodel.frontier import Frontier
-from racesim.charging import ChargeCurve
 from strategies.base import Observation, RaceInfo
 
 

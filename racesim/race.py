@@ -32,7 +32,8 @@ from collections.abc import Generator, Sequence
 import numpy as np
 import simpy
 
-from racesim.charging import ChargeCurve, ChargerBank
+from lapmodel.charger import ChargeCurve
+from racesim.charging import ChargerBank
 from racesim.log import RaceLog
 from racesim.observe import TimingBoard
 from racesim.race_setup import RaceSetup, make_strategies, prepare
@@ -120,7 +121,7 @@ class Race:
             else:
                 noise = silent  # read only
             car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise)
-            if restart is not None:  # a race from a mid-race state (racesim/state.py)
+            if restart is not None:  # a race from a mid-race state (racesim/advise/state.py)
                 car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
             strategy.reset(CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
                            setup.info, np.random.Generator(np.random.PCG64(children[2 + 2 * i])))
@@ -232,7 +233,7 @@ class Race:
     def _begin_lap(self, car: _Car) -> Generator[simpy.Event, Decision, bool]:
         """Observe, decide, resolve the lap; False when the car retires here.
 
-        A generator: a strategy decided from outside the race (strategies.ppo.env) returns
+        A generator: a strategy decided from outside the race (racesim.rl.env) returns
         an untriggered event from ``decide``, and the car waits for the Decision it carries.
         """
         now = self.env.now

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
 from lapmodel.transition import LapModel
-from racesim.charging import ChargeCurve
 from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
@@ -88,7 +88,7 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
 def make_strategies(scenario: Scenario) -> list[Strategy]:
     """Fresh strategies for the cars, by their registered names (or a state's plans)."""
     if scenario.state is not None:
-        from racesim.fixed_plans import state_strategies
+        from racesim.advise.fixed_plans import state_strategies
 
         return state_strategies(scenario)
     return [make_strategy(car.strategy) for car in scenario.cars]

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from lapmodel.errors import InputError
-from racesim.state import RaceState, parse_state
+from racesim.advise.state import RaceState, parse_state
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ class Scenario:
     constants: ConstantsSpec = field(default_factory=ConstantsSpec)
     tournament: TournamentSpec | None = None
     state: RaceState | None = None
-    """A mid-race moment to restart from (racesim/state.py); None: the start."""
+    """A mid-race moment to restart from (racesim/advise/state.py); None: the start."""
     source: str = "<dict>"
     """The file it came from, for messages."""
 
@@ -231,7 +231,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if c is not None and c.energy_min > c.energy_max:
         raise InputError(f"{source}: constants.energy_min: must be <= energy_max ({c.energy_max!r}), "
                          f"got {c.energy_min!r}")
-    if "state" in data:  # a race from a mid-race moment (racesim/state.py)
+    if "state" in data:  # a race from a mid-race moment (racesim/advise/state.py)
         parts["state"] = parse_state(data["state"], [car.name for car in cars], parts["race"].laps,
                                      (c or ConstantsSpec()).battery_reserve, source)
     return Scenario(cars=cars, source=source, **parts)

@@ -25,7 +25,7 @@ import numpy as np
 import pyarrow as pa
 
 from lapmodel.errors import InputError
-from racesim.log import temp_file_beside, write_parquet
+from lapmodel.files import write_parquet, write_via
 from racesim.parallel import Executor
 from racesim.scenario import Scenario
 
@@ -185,15 +185,13 @@ def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
              "gap_s": [o.gap_s for o in result["outcomes"]]}
     schema = pa.schema([("seat0", pa.string()), ("seat1", pa.string()), ("seed", pa.int64()),
                         ("winner_seat", pa.int8()), ("gap_s", pa.float64())])
-    paths = [write_parquet(pa.Table.from_pydict(rows), out / "tournament.parquet"),
-             write_parquet(pa.Table.from_pydict(races, schema=schema), out / "races.parquet"),
+    paths = [write_parquet(pa.Table.from_pydict(rows), out / "tournament.parquet", compression="zstd"),
+             write_parquet(pa.Table.from_pydict(races, schema=schema), out / "races.parquet", compression="zstd"),
              _heatmap(result, out / "heatmap.png")]
     return paths
 
 
 def _heatmap(result: dict[str, Any], path: Path) -> Path:
-    import os
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -215,12 +213,8 @@ def _heatmap(result: dict[str, Any], path: Path) -> Path:
     fig.colorbar(im, ax=ax, label="win rate")
     ax.set_title("row beats column (Wilson 95 %)")
     fig.tight_layout()
-    fd, tmp = temp_file_beside(path)
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
-        os.replace(tmp, path)
+        write_via(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None}))
     finally:
         plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
     return path

@@ -19,9 +19,9 @@ import numpy as np
 from lapmodel.errors import InputError
 
 if TYPE_CHECKING:  # only for annotations: racesim imports strategies, not the other way
+    from lapmodel.charger import ChargeCurve
     from lapmodel.frontier import Frontier
     from lapmodel.transition import LapModel
-    from racesim.charging import ChargeCurve
 
 
 @dataclass(frozen=True)

@@ -43,8 +43,8 @@ from strategies.base import Decision, Observation, register
 from strategies.zeta_dp import best_cut, pit_now, stay_out, threshold_soc
 
 if TYPE_CHECKING:
+    from lapmodel.charger import ChargeCurve
     from lapmodel.frontier import Frontier
-    from racesim.charging import ChargeCurve
     from strategies.base import CarInfo, RaceInfo
 
 DEFAULT_SOC_STEP = 0.0005
@@ -116,7 +116,7 @@ class ZetaTable:
 
     >>> import numpy as np
     >>> from lapmodel.frontier import Frontier
-    >>> from racesim.charging import ChargeCurve
+    >>> from lapmodel.charger import ChargeCurve
     >>> e = np.linspace(0.03, 0.12, 10)
     >>> f = Frontier(e, 100 + 12 * ((0.12 - e) / 0.09) ** 2, 0.12, 100.0, 17.0, "doc")
     >>> z = ZetaTable.build(f, ChargeCurve(), 17.0, laps=5, energy_bounds=(0.03, 0.12))

@@ -8,8 +8,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lapmodel.dataset import Task, failed_row
 from lapmodel.frontier import Frontier
+from lapmodel.surrogate.dataset import Task, failed_row
 
 
 def standin_lap_time(e: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ import hashlib
 
 import numpy as np
 
-from lapmodel.track import PitLane, Track
+from lapmodel.track.circuit import PitLane, Track
 
 
 def oval_track(ds: float = 20.0, straight: float = 400.0, radius: float = 60.0, half_width: float = 6.0,

@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from racesim.advise import RolloutJob, advise, run_rollouts
+from racesim.advise.fixed_plans import ForcedFirstLap, LapChoice
+from racesim.advise.rollouts import RolloutJob, advise, run_rollouts
 from racesim.cli import main
-from racesim.fixed_plans import ForcedFirstLap, LapChoice
 from racesim.race import Race, make_strategies, prepare
 from racesim.scenario import scenario_from_dict
 from racesim.tournament import tournament_seeds
@@ -211,7 +211,7 @@ def test_a_setup_is_reused_only_for_the_same_race(close_setup):
 
 
 def test_shipped_policy_is_found_through_paper_eval(tmp_path, monkeypatch):
-    import racesim.candidates as cand
+    import racesim.advise.candidates as cand
 
     monkeypatch.setattr(cand, "PAPER_EVAL", tmp_path / "scenarios" / "paper-eval.toml")
     assert cand.shipped_policy()[0] is None and "does not exist" in cand.shipped_policy()[1]

@@ -50,8 +50,8 @@ def test_learning_curve_falls_on_a_smooth_function(tmp_path):
 
     from lap_standin import StandinSolve, standin_lap_time
 
-    from lapmodel.dataset import Design, make_tasks
-    from lapmodel.dataset_store import build_dataset
+    from lapmodel.surrogate.dataset import Design, make_tasks
+    from lapmodel.surrogate.store import build_dataset
 
     design = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(Design()).items()}
     out = tmp_path / "d.parquet"

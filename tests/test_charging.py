@@ -2,8 +2,8 @@
 
 import pytest
 
+from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
-from racesim.charging import ChargeCurve
 
 
 def test_ideal_curve_times_match_the_parameters():

@@ -11,9 +11,9 @@ import pyarrow.parquet as pq
 import pytest
 from lap_standin import StandinSolve, standin_lap_time
 
-from lapmodel.dataset import TEST_ID_OFFSET, Design, make_tasks
-from lapmodel.dataset_store import build_dataset, read_rows
 from lapmodel.errors import ArtifactError, InputError
+from lapmodel.surrogate.dataset import TEST_ID_OFFSET, Design, make_tasks
+from lapmodel.surrogate.store import build_dataset, read_rows
 from racesim.parallel import make_executor
 
 META = {"physics_hash": "h" * 64, "build": {"seed": 3}}
@@ -187,8 +187,8 @@ def test_cli_build_dataset_runs_and_resumes(tmp_path, monkeypatch, capsys):
 
     from lap_standin import standin_frontier
 
-    import lapmodel.dataset as dataset_module
     import lapmodel.frontier as frontier_module
+    import lapmodel.surrogate.dataset as dataset_module
     from racesim.cli import main
 
     # the real solve and frontier are slow; the command's own logic is what is tested here
@@ -235,7 +235,7 @@ def test_show_dataset_counts_statuses_and_plots(tmp_path, capsys):
 @pytest.mark.slow
 def test_real_nash_solve_row_convention():
     """A real game, far enough apart to converge: the leader is car A, the follower car B."""
-    from lapmodel.dataset import NashSolve, Task
+    from lapmodel.surrogate.dataset import NashSolve, Task
 
     row = NashSolve("zandvoort", "inmotion", 20.0)(Task(0, 0, "train", 1.5, 0.07, 0.04))
     assert row["status"] == "solved", row["message"]

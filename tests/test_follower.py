@@ -1,4 +1,4 @@
-"""The follower's response to the leader's single-car lap (lapmodel/follower.py)."""
+"""The follower's response to the leader's single-car lap (lapmodel/nash/follower.py)."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from lapmodel.errors import InputError
-from lapmodel.follower import solve_follower_response, solve_response
-from lapmodel.lap_game import build_lap_game
+from lapmodel.nash.follower import solve_follower_response, solve_response
+from lapmodel.nash.lap_game import build_lap_game
 
 
 @functools.lru_cache(maxsize=2)
 def _setup(ds: float = 50.0):
-    from lapmodel.track import load_track
+    from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
     track, vehicle = load_track("zandvoort", ds), load_vehicle("inmotion")

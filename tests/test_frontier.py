@@ -155,7 +155,7 @@ def test_shipped_zandvoort_frontier_loads_without_solving(monkeypatch):
 
 @pytest.mark.slow
 def test_shipped_points_equal_lap_solve():
-    from lapmodel.track import load_track
+    from lapmodel.track.circuit import load_track
 
     fr = load_frontier("zandvoort", "inmotion", 10.0)
     ocp = LapOCP(load_track("zandvoort", 10.0), load_vehicle())

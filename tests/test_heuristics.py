@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
 from lapmodel.transition import FreeAirLapModel
-from racesim.charging import ChargeCurve
 from strategies.base import Observation, RaceInfo, Strategy, available, make_strategy
 from strategies.heuristics import DraftStrategy, EarlyPitStrategy
 from strategies.zeta import ZetaTable

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from lapmodel.errors import InputError
-from lapmodel.lap_game import (
+from lapmodel.nash.lap_game import (
     GameParams,
     build_lap_game,
     load_game_params,
     measurement_nodes,
     solve_game,
 )
-from lapmodel.track import load_track
+from lapmodel.track.circuit import load_track
 from lapmodel.vehicle import load_vehicle
 
 
@@ -28,7 +28,7 @@ def coarse():
 
 def _same_line(lap, y_offset_b: float = 0.0):
     """Both cars on the same guessed lap; B shifted sideways by y_offset_b metres."""
-    from lapmodel.lap_game import _offset_start
+    from lapmodel.nash.lap_game import _offset_start
 
     wa = lap.cars[0].w0
     wb = _offset_start(lap.cars[1], lap.cars[1].w0, y_offset_b) if y_offset_b else lap.cars[1].w0

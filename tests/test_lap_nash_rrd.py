@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from racesim.cli import main
-from racesim.rerun_scene import rerun_binary
+from racesim.replay.scene import rerun_binary
 
 
 def test_bad_rrd_path_is_refused_before_solving(tmp_path, capsys):

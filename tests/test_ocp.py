@@ -119,7 +119,7 @@ def test_builder_hooks_for_the_game(oval, flat):
 
 @pytest.mark.slow
 def test_zandvoort_physical_sense_and_grid_independence():
-    from lapmodel.track import load_track
+    from lapmodel.track.circuit import load_track
 
     vp = load_vehicle()
     coarse = LapOCP(load_track("zandvoort", 10.0), vp)

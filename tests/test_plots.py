@@ -10,8 +10,8 @@ from PIL import Image
 from synthetic_run import synthetic_tables
 
 from lapmodel.errors import InputError
-from racesim.plots import race_figure, race_plot, two_car_gap
-from racesim.run_output import laps_from_table
+from racesim.replay.plots import race_figure, race_plot, two_car_gap
+from racesim.replay.run_output import laps_from_table
 
 
 @pytest.fixture

@@ -16,9 +16,9 @@ from racesim_fixtures import Constant, scenario_dict, setup_for
 
 from racesim.cli import main
 from racesim.race import prepare
+from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.scenario import load_scenario
 from strategies.base import Decision, Observation, make_strategy
-from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
 
 

@@ -12,9 +12,9 @@ from racesim_fixtures import scenario_dict, setup_for
 
 from lapmodel.errors import ArtifactError
 from racesim.race import Race
+from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+from racesim.rl.networks import HeadsPolicy, SeparateHeads, architecture, export_actor
 from strategies.base import make_strategy
-from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
-from strategies.ppo.networks import HeadsPolicy, SeparateHeads, architecture, export_actor
 from strategies.ppo.policy import actor_from_arrays, load_policy, load_policy_strategy
 from strategies.ppo.spaces import Codec
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from racesim_fixtures import scenario_dict, setup_for
 
+from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, sparse
 from strategies.base import make_strategy
-from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
-from strategies.ppo.reward import RewardConfig, finishing_gap, potential, shaping, sparse
 
 CFG = RewardConfig(w_win=1.0, w_gap=0.01, w_pred=0.3, gamma=0.97, gap_clip_s=600.0)
 

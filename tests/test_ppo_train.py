@@ -13,10 +13,10 @@ from racesim_fixtures import scenario_dict, setup_for
 
 import strategies.base
 from lapmodel.errors import InputError
-from strategies.ppo.config import load_train_config, train_config_from_dict
+from racesim.rl.config import load_train_config, train_config_from_dict
+from racesim.rl.pool import Member, OpponentPool, evaluate, sampling_probabilities
+from racesim.rl.train import train
 from strategies.ppo.policy import PolicyStrategy, RandomActionStrategy, load_policy
-from strategies.ppo.pool import Member, OpponentPool, evaluate, sampling_probabilities
-from strategies.ppo.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,9 +79,9 @@ def test_bad_training_files_name_the_field(data, message):
 
 
 def test_log_std_can_be_set_per_action():
+    from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+    from racesim.rl.train import make_model
     from strategies.base import make_strategy
-    from strategies.ppo.env import PoolRaceEnv, RaceParallelEnv
-    from strategies.ppo.train import make_model
 
     setup = setup_for(scenario_dict(laps=6))
     cfg = train_config_from_dict({"train": {"scenario": "unused.toml"},

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from lap_standin import StandinSolve, standin_lap_time
 
-from lapmodel.dataset import Design, make_tasks
-from lapmodel.dataset_store import build_dataset, read_rows
+from lapmodel.surrogate.dataset import Design, make_tasks
+from lapmodel.surrogate.store import build_dataset, read_rows
 from racesim.parallel import RayExecutor, make_executor
 
 ray = pytest.importorskip("ray")

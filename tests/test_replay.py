@@ -16,12 +16,12 @@ import pyarrow.parquet as pq
 import pytest
 from synthetic_run import synthetic_tables, write_synthetic_run
 
-from lapmodel.track import load_track
-from racesim.car_motion import sample_car
+from lapmodel.track.circuit import load_track
 from racesim.cli import main
-from racesim.lap_profile import estimated_profile, profile_from_times
-from racesim.replay import charger_occupancy, lap_game_cars, record_lap_game
-from racesim.run_output import RaceEvent, laps_from_table, read_run
+from racesim.replay.lap_profile import estimated_profile, profile_from_times
+from racesim.replay.motion import sample_car
+from racesim.replay.race_replay import charger_occupancy, lap_game_cars, record_lap_game
+from racesim.replay.run_output import RaceEvent, laps_from_table, read_run
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 RACESIM = str(Path(sys.executable).with_name("racesim"))
@@ -210,7 +210,7 @@ def test_solved_profile_moves_the_car_by_its_times(track) -> None:
 
 def test_lap_game_recording(tmp_path: Path, track) -> None:
     s = np.asarray(track.s)
-    # The shape of lapmodel.lap_game.LapGameSolution: .cars, each a LapSolution; B leads by 0.2 s.
+    # The shape of lapmodel.nash.lap_game.LapGameSolution: .cars, each a LapSolution; B leads by 0.2 s.
     lap = SimpleNamespace(s=s, v=np.full(s.size, 50.0), P_motor=np.full(s.size, 2e5))
     solution = SimpleNamespace(cars=(
         SimpleNamespace(**vars(lap), t=s / 50.0, y=np.full(s.size, 1.0)),
@@ -298,10 +298,10 @@ def test_a_retired_car_leaves_the_map(tmp_path: Path) -> None:
 
 
 def test_docstring_examples_hold() -> None:
-    import racesim.car_colours
-    import racesim.lap_profile
-    import racesim.replay
+    import racesim.replay.colours
+    import racesim.replay.lap_profile
+    import racesim.replay.race_replay
 
-    for module in (racesim.car_colours, racesim.lap_profile, racesim.replay):
+    for module in (racesim.replay.colours, racesim.replay.lap_profile, racesim.replay.race_replay):
         result = doctest.testmod(module)
         assert result.attempted > 0 and result.failed == 0, module.__name__

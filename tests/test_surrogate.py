@@ -15,12 +15,12 @@ import pyarrow as pa
 import pytest
 from lap_standin import StandinSolve, standin_frontier, standin_lap_time
 
-from lapmodel.dataset import Design, Task, make_tasks
-from lapmodel.dataset_store import build_dataset, read_rows
 from lapmodel.errors import ArtifactError
-from lapmodel.surrogate import load_surrogate, surrogate_to_files
-from lapmodel.surrogate_check import monotone_violations, validation_report
-from lapmodel.surrogate_train import TrainConfig, train_surrogate
+from lapmodel.surrogate.check import monotone_violations, validation_report
+from lapmodel.surrogate.dataset import Design, Task, make_tasks
+from lapmodel.surrogate.model import load_surrogate, surrogate_to_files
+from lapmodel.surrogate.store import build_dataset, read_rows
+from lapmodel.surrogate.train import TrainConfig, train_surrogate
 from lapmodel.transition import FreeAirLapModel, LapModel, SurrogateLapModel
 
 
@@ -212,7 +212,7 @@ class _CountingSolve:
         self.calls = 0
 
     def __call__(self, task):
-        from lapmodel.dataset import failed_row
+        from lapmodel.surrogate.dataset import failed_row
 
         self.calls += 1
         if task.leader_energy > 0.08:
@@ -326,9 +326,9 @@ def test_validate_refuses_weights_of_another_dataset(cli_dataset, tmp_path, caps
 def test_race_refuses_a_surrogate_of_another_car_or_physics(trained, monkeypatch):
     import dataclasses
 
-    import lapmodel.surrogate as surrogate_module
-    from lapmodel.dataset import dataset_physics_hash
+    import lapmodel.surrogate.model as surrogate_module
     from lapmodel.errors import InputError
+    from lapmodel.surrogate.dataset import dataset_physics_hash
     from racesim.lap_models import load_checked_surrogate
     from racesim.scenario import scenario_from_dict
 

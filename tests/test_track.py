@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lapmodel.derive_points import lap_time_s, point_mass_lap
 from lapmodel.errors import InputError
-from lapmodel.track import braking_zone_ends, known_tracks, load_track, load_track_file
+from lapmodel.track.circuit import braking_zone_ends, known_tracks, load_track, load_track_file
+from lapmodel.track.points import lap_time_s, point_mass_lap
 
 G = 9.81
 REFERENCE_LENGTH_M = 4259.0  # ferrari.com / lapmeta (physical-parameters.md section 1)
@@ -166,7 +166,7 @@ def test_point_mass_lap_is_plausible_and_brakes_for_the_hairpins(track):
 def test_derive_points_prints_toml_lines(capsys):
     import tomllib
 
-    from lapmodel.derive_points import main
+    from lapmodel.track.points import main
 
     assert main(["--source", "pointmass", "--ds", "10"]) == 0
     out = capsys.readouterr().out
@@ -179,7 +179,7 @@ def test_derive_points_prints_toml_lines(capsys):
 @pytest.mark.slow
 def test_frozen_points_match_the_ocp_flat_out_lap(track):
     # The TOML's points were derived from the flat-out OCP lap and frozen; this re-derives them.
-    from lapmodel.derive_points import ocp_flat_out_speed
+    from lapmodel.track.points import ocp_flat_out_speed
 
     v = ocp_flat_out_speed(track)
     derived = braking_zone_ends(track.s, v)
@@ -318,7 +318,7 @@ def test_oversmoothing_is_refused(tmp_path):
 
 
 def test_plot_writes_a_png(track, tmp_path):
-    from lapmodel.track_plot import plot_track
+    from lapmodel.track.plot import plot_track
 
     out = tmp_path / "track.png"
     plot_track(track, out)

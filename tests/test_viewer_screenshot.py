@@ -25,10 +25,10 @@ import rerun as rr
 from headless_chromium import chromium_path, screenshot_when
 from synthetic_run import write_synthetic_run
 
-from lapmodel.track import load_track
-from racesim.car_colours import car_colour
-from racesim.replay import log_track_map, race_blueprint
-from racesim.rerun_scene import RACE_TIME, rerun_binary, save_atomically
+from lapmodel.track.circuit import load_track
+from racesim.replay.colours import car_colour
+from racesim.replay.race_replay import log_track_map, race_blueprint
+from racesim.replay.scene import RACE_TIME, rerun_binary, save_atomically
 
 pytestmark = pytest.mark.skipif(chromium_path() is None,
                                 reason="chromium is not installed (.ci/run installs it)")

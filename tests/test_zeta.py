@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier, frontier_from_json
-from racesim.charging import ChargeCurve
 from strategies.base import Decision, Observation, RaceInfo, make_strategy
 from strategies.zeta import ZetaTable
 

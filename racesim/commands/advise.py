@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from lapmodel.errors import InputError
 
 if TYPE_CHECKING:
-    from racesim.advice_report import Advice, Paired
+    from racesim.advise.report import Advice, Paired
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,8 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_advise(args: argparse.Namespace) -> int:
     """Load the state, run the rollouts, print the table (or the JSON)."""
-    from racesim.advise import advise
-    from racesim.state import load_state_scenario
+    from racesim.advise.rollouts import advise
+    from racesim.advise.state import load_state_scenario
 
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed: must be >= 0, got {args.seed}")

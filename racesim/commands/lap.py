@@ -10,17 +10,17 @@ import argparse
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from lapmodel.errors import InputError
+from lapmodel.files import write_via
 
 # The track (scipy) and the solver stack load in the subcommands, so that `racesim --help`
 # and the other command groups do not pay for them.
 if TYPE_CHECKING:
     from lapmodel.lapsolution import LapSolution
-    from lapmodel.track import Track
+    from lapmodel.track.circuit import Track
     from lapmodel.vehicle import VehicleParams
 
 
@@ -74,7 +74,7 @@ def parse_fraction(text: str, field: str) -> float:
 
 def resolve_track(name: str, ds_text: str) -> Track:
     """A shipped track by name, or one from a TOML path, on grid ``ds``."""
-    from lapmodel.track import load_track, load_track_file  # noqa: PLC0415 (scipy)
+    from lapmodel.track.circuit import load_track, load_track_file  # noqa: PLC0415 (scipy)
 
     try:
         ds = float(ds_text)
@@ -161,22 +161,11 @@ def write_outputs(sol: LapSolution, track: Track, out_dir: Path) -> list[Path]:
                        metadata={"lap_time_s": repr(sol.lap_time_s), "energy_used": repr(sol.energy_used),
                                  "energy_budget": repr(sol.energy_budget), "track": track.name})
     table = pa.table({k: pa.array(v, pa.float64()) for k, v in profiles.items()}, schema=schema)
-    parquet = _atomic(out_dir / "profiles.parquet", lambda tmp: pq.write_table(table, tmp))
-    png = _atomic(out_dir / "lap.png", lambda tmp: _plot(sol, track).savefig(tmp, format="png", dpi=110))
+    parquet = write_via(out_dir / "profiles.parquet", lambda tmp: pq.write_table(table, tmp))
+    png = write_via(out_dir / "lap.png", lambda tmp: _plot(sol, track).savefig(tmp, format="png", dpi=110))
     return [parquet, png]
 
 
-def _atomic(target: Path, write) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; outputs are for sharing
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
 
 
 def _plot(sol: LapSolution, track: Track):

@@ -70,8 +70,8 @@ def run_nash(args: argparse.Namespace) -> int:
         import logging  # noqa: PLC0415
 
         logging.basicConfig(format="%(asctime)s %(message)s")
-        logging.getLogger("lapmodel.game").setLevel(logging.DEBUG)
-    from lapmodel.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
+        logging.getLogger("lapmodel.nash.game").setLevel(logging.DEBUG)
+    from lapmodel.nash.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
     from racesim.commands.lap import resolve_track, resolve_vehicle  # noqa: PLC0415
 
     track = resolve_track(args.track, args.ds)
@@ -81,11 +81,11 @@ def run_nash(args: argparse.Namespace) -> int:
     summary = sol.summary()
     summary.update({"track": track.name, "vehicle": vehicle.name, "ds": track.ds})
     if args.out:
-        from racesim.nash_output import write_nash_outputs  # noqa: PLC0415
+        from racesim.commands.nash_output import write_nash_outputs  # noqa: PLC0415
 
         summary["outputs"] = [str(p) for p in write_nash_outputs(sol, track, vehicle, Path(args.out))]
     if rrd is not None and sol.status == "solved":  # an unverified point is no result to replay
-        from racesim.replay import lap_game_cars, record_lap_game  # noqa: PLC0415
+        from racesim.replay.race_replay import lap_game_cars, record_lap_game  # noqa: PLC0415
 
         summary["rrd"] = str(record_lap_game(track, lap_game_cars(sol), rrd))
     if args.json:

@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--method", default="ibr",
                    help="ibr: each sample is the two-car Nash game (iterated best response, verified); "
                         "follower: the follower's best response to the leader's single-car lap "
-                        "(lapmodel/follower.py; no equilibrium, used where the game does not settle)")
+                        "(lapmodel/nash/follower.py; no equilibrium, used where the game does not settle)")
     b.add_argument("--track", default="zandvoort")
     b.add_argument("--vehicle", default="inmotion")
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
@@ -95,7 +95,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     """Build (or continue) a dataset with a progress bar; print what was done."""
     from collections import Counter
 
-    from lapmodel.dataset_store import build_dataset, pending, read_rows
+    from lapmodel.surrogate.store import build_dataset, pending, read_rows
     from racesim.parallel import make_executor
 
     tasks, solve, meta = _build_plan(args)
@@ -115,9 +115,9 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def _build_plan(args: argparse.Namespace):
     """(tasks, solve, meta) of a build from the command's arguments (checked)."""
-    from lapmodel.dataset import Design, NashSolve, dataset_physics_hash, make_tasks
     from lapmodel.frontier import load_frontier
-    from lapmodel.track import load_track
+    from lapmodel.surrogate.dataset import Design, NashSolve, dataset_physics_hash, make_tasks
+    from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
     n = _count(args.samples, "--samples", 1)
@@ -181,10 +181,10 @@ def _design_dict(design) -> dict:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Train on a dataset and write the weights and sidecar."""
-    from lapmodel.dataset_store import read_rows
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate import surrogate_to_files
-    from lapmodel.surrogate_train import TrainConfig, train_surrogate
+    from lapmodel.surrogate.model import surrogate_to_files
+    from lapmodel.surrogate.store import read_rows
+    from lapmodel.surrogate.train import TrainConfig, train_surrogate
 
     try:
         hidden = tuple(int(h) for h in args.hidden.split(","))
@@ -218,7 +218,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from lapmodel.dataset_store import read_rows
+    from lapmodel.surrogate.store import read_rows
 
     path = dataset_path(args.dataset)
     table, meta = read_rows(path)
@@ -234,7 +234,7 @@ def cmd_show(args: argparse.Namespace) -> int:
                             "failed_median": float(np.median(times[~solved])) if (~solved).any() else None,
                             "total": float(times.sum())}}
     if args.plot:
-        from lapmodel.surrogate_plots import write_dataset_map
+        from lapmodel.surrogate.plots import write_dataset_map
 
         out["plot"] = str(write_dataset_map(table, Path(args.plot)))
     print(json.dumps(out, indent=1))
@@ -243,9 +243,9 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Held-out figures of the surrogate on its dataset's test design."""
-    from lapmodel.dataset_store import read_rows
-    from lapmodel.surrogate import load_surrogate
-    from lapmodel.surrogate_check import validation_report
+    from lapmodel.surrogate.check import validation_report
+    from lapmodel.surrogate.model import load_surrogate
+    from lapmodel.surrogate.store import read_rows
 
     surrogate = load_surrogate(args.weights)
     path = dataset_path(args.dataset)
@@ -256,7 +256,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     report = validation_report(surrogate, table)
     report["monotone_violations"] = _monotone(surrogate)
     if args.plots:
-        from lapmodel.surrogate_plots import write_validation_plots
+        from lapmodel.surrogate.plots import write_validation_plots
 
         report["plots"] = [str(p) for p in write_validation_plots(surrogate, table, Path(args.plots))]
     if args.json:
@@ -272,7 +272,7 @@ def _monotone(surrogate) -> int:
     import numpy as np
 
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate_check import monotone_violations
+    from lapmodel.surrogate.check import monotone_violations
     from lapmodel.transition import SurrogateLapModel
 
     meta = surrogate.meta

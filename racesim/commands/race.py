@@ -11,7 +11,7 @@ from typing import Any
 
 from lapmodel.errors import InputError
 
-POST_RUN_WRITERS: tuple[str, ...] = ("racesim.plots:write_race_plot",)
+POST_RUN_WRITERS: tuple[str, ...] = ("racesim.replay.plots:write_race_plot",)
 """``"module:function"`` hooks called after every ``racesim run`` as
 ``function(log, scenario, out_dir) -> Path``, e.g. the race plot (issue 7) adds its own here."""
 
@@ -43,7 +43,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run the race, write its logs, print the summary."""
     from rich.console import Console
 
-    from racesim.log import ensure_dir, write_text
+    from lapmodel.files import ensure_dir, write_text
     from racesim.race import prepare, run_race
     from racesim.scenario import load_scenario
     from racesim.verdict import explain
@@ -67,7 +67,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         module, _, name = hook.partition(":")
         files.append(getattr(importlib.import_module(module), name)(log, scenario, out))
     if args.rrd is not None:
-        from racesim.replay import save_race_recording
+        from racesim.replay.race_replay import save_race_recording
 
         with console.status("writing the replay ..."):
             files.append(save_race_recording(out, args.rrd))
@@ -75,7 +75,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
     summary["why"] = explain(summary, log.lap_table().to_pylist(), setup.frontier.pit_loss_s)
     if args.json:
-        from racesim.log import jsonable
+        from lapmodel.files import jsonable
 
         print(json.dumps(jsonable(summary), indent=2))
     else:
@@ -88,7 +88,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from racesim.log import ensure_dir
+    from lapmodel.files import ensure_dir
     from racesim.parallel import make_executor
     from racesim.scenario import load_scenario
     from racesim.tournament import plan, run_tournament, write_outputs
@@ -114,7 +114,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     result.update({"races_per_pair": races, "workers": args.workers, "seed": scenario.race.seed,
                    "files": [str(f) for f in files]})
     if args.json:
-        from racesim.log import jsonable
+        from lapmodel.files import jsonable
 
         print(json.dumps(jsonable(result), indent=2))
     else:

@@ -19,9 +19,9 @@ from lapmodel.errors import InputError, RacesimError, SolveError
 # Rerun, the track (scipy) and the run reader (pyarrow) load when a replay is made, so
 # `racesim --help` and `racesim lap nash` (which uses rrd_path) do not pay for them.
 if TYPE_CHECKING:
-    from lapmodel.track import Track
-    from racesim.lap_profile import LapProfile
-    from racesim.run_output import RunOutput
+    from lapmodel.track.circuit import Track
+    from racesim.replay.lap_profile import LapProfile
+    from racesim.replay.run_output import RunOutput
 
 DEFAULT_RRD = "race.rrd"
 DEFAULT_VEHICLE = "inmotion"
@@ -61,9 +61,9 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.rate <= 0:
         raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
     save_to = rrd_path(args.save) if args.save else None
-    from lapmodel.track import load_track  # noqa: PLC0415
-    from racesim.replay import DEFAULT_TRACK, save_race_recording  # noqa: PLC0415 (rerun)
-    from racesim.run_output import read_run  # noqa: PLC0415 (pyarrow)
+    from lapmodel.track.circuit import load_track  # noqa: PLC0415
+    from racesim.replay.race_replay import DEFAULT_TRACK, save_race_recording  # noqa: PLC0415 (rerun)
+    from racesim.replay.run_output import read_run  # noqa: PLC0415 (pyarrow)
 
     if args.serve:
         for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
@@ -91,7 +91,7 @@ def _spawn_viewer(args: argparse.Namespace, kwargs: dict) -> int:
     """Send the recording to a native Rerun viewer (started if none is running)."""
     import rerun as rr  # noqa: PLC0415
 
-    from racesim.replay import APPLICATION_ID, build_recording, race_blueprint  # noqa: PLC0415
+    from racesim.replay.race_replay import APPLICATION_ID, build_recording, race_blueprint  # noqa: PLC0415
 
     rec = rr.RecordingStream(APPLICATION_ID)
     rec.spawn(default_blueprint=race_blueprint())
@@ -107,8 +107,8 @@ def _serve(args: argparse.Namespace, kwargs: dict) -> int:
     The bundled ``rerun`` binary serves a saved file; unlike ``rr.serve_grpc`` it can bind to
     127.0.0.1 only, so the replay is not offered to the whole network.
     """
-    from racesim.replay import save_race_recording  # noqa: PLC0415 (rerun)
-    from racesim.rerun_scene import rerun_binary  # noqa: PLC0415
+    from racesim.replay.race_replay import save_race_recording  # noqa: PLC0415 (rerun)
+    from racesim.replay.scene import rerun_binary  # noqa: PLC0415
 
     with tempfile.TemporaryDirectory(prefix="racesim-replay-") as tmp:
         rrd = save_race_recording(args.run_dir, Path(tmp) / DEFAULT_RRD, **kwargs)
@@ -167,7 +167,7 @@ def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> 
     """The in-lap motion the ``--lap`` option asks for."""
     import numpy as np  # noqa: PLC0415
 
-    from racesim.lap_profile import (  # noqa: PLC0415 (pyarrow)
+    from racesim.replay.lap_profile import (  # noqa: PLC0415 (pyarrow)
         estimated_profile,
         profile_from_parquet,
         solved_profile,

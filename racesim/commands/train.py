@@ -29,7 +29,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from lapmodel.errors import InputError
-    from strategies.ppo.config import load_train_config
+    from racesim.rl.config import load_train_config
 
     cfg = load_train_config(args.file)
     if args.timesteps is not None:
@@ -39,7 +39,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     # the machine is shared: one BLAS thread (set before torch loads)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from strategies.ppo.train import train
+    from racesim.rl.train import train
 
     console = Console(stderr=True)
     start = time.monotonic()

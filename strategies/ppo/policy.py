@@ -1,7 +1,7 @@
 """A trained PPO policy as a race strategy: ``ppo:<path>``, run in numpy (no torch per lap).
 
 A policy is two files side by side: ``NAME.safetensors`` (the actor's arrays, named as in
-strategies.ppo.networks.export_actor) and ``NAME.json`` (schema, architecture, the
+racesim.rl.networks.export_actor) and ``NAME.json`` (schema, architecture, the
 observation/action scaling of strategies.ppo.spaces.Codec, and the hash of the physics it
 was trained on). Loading executes no code (safetensors and JSON only). The hash is
 checked against the race's frontier when the race starts: a policy trained on other
@@ -14,8 +14,6 @@ physics is refused with an ArtifactError instead of racing silently wrong.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from lapmodel.errors import ArtifactError
-from racesim.log import jsonable
+from lapmodel.files import jsonable, write_text, write_via
 from strategies.base import CarInfo, Decision, Observation, RaceInfo
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
 
@@ -221,24 +219,10 @@ def save_policy(path: str | Path, arrays: dict[str, np.ndarray], architecture: d
     from safetensors.numpy import save_file
 
     weights, sidecar = _pair(path)
-    weights.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{weights.name}.", suffix=".tmp", dir=weights.parent)
-    os.close(fd)
-    try:
-        save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp)
-        os.replace(tmp, weights)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_via(weights, lambda tmp: save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp))
     doc = {"schema": SCHEMA, "architecture": architecture, "codec": codec.to_dict(),
            "physics_hash": physics_hash, "meta": jsonable(meta or {})}
-    fd, tmp = tempfile.mkstemp(prefix=f".{sidecar.name}.", suffix=".tmp", dir=sidecar.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, sidecar)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_text(json.dumps(doc, indent=2) + "\n", sidecar)
     return weights, sidecar
 
 

@@ -1,6 +1,6 @@
 """The one mapping between the race and a policy network: Observation <-> vector, action -> Decision.
 
-The environment (strategies.ppo.env) and the trained-policy strategy (strategies.ppo.policy)
+The environment (racesim.rl.env) and the trained-policy strategy (strategies.ppo.policy)
 both use :class:`Codec`, so a policy sees in a race exactly what it saw in training.
 
 Observation vector (9 components, each scaled to about [-1, 1]); the first eight are the

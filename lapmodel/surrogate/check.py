@@ -1,0 +1,101 @@
+"""Validation of the lap surrogate against the exact solves it never saw.
+
+Every figure compares like with like: the surrogate's residuals are added to the
+*dataset's* free-air laps (the same grid as the exact solves), so the error is the
+surrogate's alone. The keys are those of ``racesim lapmodel validate --json``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+
+from lapmodel.surrogate.model import Surrogate
+
+FAR_FROM_PASS_S = 0.3
+"""A test sample is "far" from the overtake boundary when its exact gap at the next line is
+at least this far from zero (two t_min of the collision ellipse): the pass-or-not step sits
+at 0 and a smooth model cannot be sharp there."""
+
+
+def predict_rows(s: Surrogate, table: pa.Table) -> dict[str, np.ndarray]:
+    """Predicted outcomes of each row, on the rows' own free-air laps (clamped like the race)."""
+    cols = table.to_pydict()
+    x = np.column_stack([np.asarray(cols[k], float) for k in ("gap_s", "leader_energy", "follower_energy")])
+    r = s.residuals(np.clip(x, s.x_lo, s.x_hi))
+    t_l = np.asarray(cols["free_lap_time_leader_s"], float) + r[:, 0]
+    t_f = np.asarray(cols["free_lap_time_follower_s"], float) + r[:, 1]
+    return {"lap_time_leader_s": t_l, "lap_time_follower_s": t_f,
+            "energy_used_leader": np.asarray(cols["free_energy_used_leader"], float) + r[:, 2],
+            "energy_used_follower": np.asarray(cols["free_energy_used_follower"], float) + r[:, 3],
+            "gap_after_s": x[:, 0] + t_f - t_l}
+
+
+def repeat_noise(table: pa.Table) -> tuple[float, int]:
+    """RMS over repeated samples of the spread (std, ddof 1) of the exact end gap, and the count.
+
+    Only samples whose every solve is "solved" count; NaN when there are none.
+    """
+    cols = table.to_pydict()
+    by_id: dict[int, list[float]] = {}
+    bad: set[int] = set()
+    for sid, status, gap in zip(cols["sample_id"], cols["status"], cols["gap_after_s"], strict=True):
+        if status != "solved":
+            bad.add(sid)
+        by_id.setdefault(sid, []).append(gap)
+    spreads = [np.std(v, ddof=1) for sid, v in by_id.items() if len(v) > 1 and sid not in bad]
+    if not spreads:
+        return float("nan"), 0
+    return float(np.sqrt(np.mean(np.square(spreads)))), len(spreads)
+
+
+def monotone_violations(gap_changes, gaps: np.ndarray, leader_energies: np.ndarray, tol: float = 1e-9) -> int:
+    """Grid points where the raw predicted gap change rises with the follower's budget.
+
+    Args:
+        gap_changes: ``(gap, leader_energy) -> (budgets, gap change)``, e.g.
+            :meth:`lapmodel.transition.SurrogateLapModel.gap_changes` (before enforcement).
+        gaps, leader_energies: the grid.
+        tol: rise (s) that counts as a violation.
+    """
+    count = 0
+    for g in gaps:
+        for e in leader_energies:
+            _, change = gap_changes(float(g), float(e))
+            count += int(np.sum(np.diff(change) > tol))
+    return count
+
+
+def validation_report(s: Surrogate, table: pa.Table) -> dict[str, float | int]:
+    """The held-out figures on the test design, and the dataset's counts."""
+    cols = table.to_pydict()
+    status, split, rep = cols["status"], cols["split"], cols["repeat"]
+    test_idx = [i for i in range(table.num_rows) if status[i] == "solved" and split[i] == "test" and rep[i] == 0]
+    train_n = sum(1 for i in range(table.num_rows) if status[i] == "solved" and split[i] == "train" and rep[i] == 0)
+    test = table.take(pa.array(test_idx, type=pa.int64()))
+    noise, n_rep = repeat_noise(table)
+    out: dict[str, float | int] = {
+        "n_train": train_n, "n_test": len(test_idx),
+        "n_failed": sum(1 for v in status if v != "solved"), "n_rows": table.num_rows,
+        "repeat_solve_noise_s": noise, "n_repeated": n_rep,
+    }
+    if not test_idx:
+        return out
+    pred = predict_rows(s, test)
+    exact = {k: np.asarray(test[k].to_pylist(), float) for k in pred}
+    err_gap = pred["gap_after_s"] - exact["gap_after_s"]
+    far = np.abs(exact["gap_after_s"]) >= FAR_FROM_PASS_S
+    out.update({
+        "heldout_rmse_gap_s": float(np.sqrt(np.mean(err_gap**2))),
+        "heldout_rmse_gap_far_s": float(np.sqrt(np.mean(err_gap[far] ** 2))) if far.any() else float("nan"),
+        "n_test_far": int(far.sum()),
+        "overtake_accuracy": float(np.mean((pred["gap_after_s"] < 0) == (exact["gap_after_s"] < 0))),
+        "heldout_mae_lap_time_s": float(np.mean(np.abs(np.concatenate(
+            [pred[k] - exact[k] for k in ("lap_time_leader_s", "lap_time_follower_s")])))),
+        "heldout_mae_energy": float(np.mean(np.abs(np.concatenate(
+            [pred[k] - exact[k] for k in ("energy_used_leader", "energy_used_follower")])))),
+        "free_air_rmse_gap_s": float(np.sqrt(np.mean(
+            (np.asarray(test["free_lap_time_follower_s"].to_pylist()) - np.asarray(test["free_lap_time_leader_s"].to_pylist())
+             + np.asarray(test["gap_s"].to_pylist()) - exact["gap_after_s"]) ** 2))),
+    })
+    return out

@@ -1,0 +1,272 @@
+"""The lap-transition dataset: boundary conditions sampled, each solved as a Nash game.
+
+A sample is one lap of a leader and the follower ``gap`` seconds behind it (the paper's
+rho, eq. 6): inputs ``(gap, leader budget, follower budget)``, outputs both lap times, both
+energies used and the gap at the next line (``t_follower - t_leader``). The game's cars are
+A = leader (starts at t = 0) and B = follower (starts at ``t = gap``), so the game's
+``gap = t_B - t_A`` is the follower's positive gap and its ``gap_end`` is ``gap_after``.
+
+The design (:class:`Design`) samples the gap, the leader's budget and the free-air lap-time
+difference ``dt = T_free(e_f) - T_free(e_l)`` rather than the follower's budget itself: with
+budgets drawn independently most pairs would differ by tens of seconds a lap (3 % is 138 s,
+9 % is 97 s at Zandvoort) and never race each other, while the race asks mostly for pairs a
+few seconds apart. ``dt`` is drawn within what the follower's budget range allows at that
+leader budget, so no sample is wasted at a bound. The training design is a scrambled Sobol
+sequence (a prefix of it is the same for any sample count, so a build can be extended); the
+test design is an independent uniform random draw; a few training samples are solved again
+from other warm starts to measure the repeat-solve noise.
+
+Rows (:data:`COLUMNS`) are written in chunks to ``<out>.parts/``, each chunk atomically, and
+merged into ``out`` at the end (atomically) by :mod:`lapmodel.surrogate.store`, so an
+interrupted build continues where it stopped and never duplicates or drops a sample; a
+failed solve is a row with its status.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pyarrow as pa
+
+from lapmodel.errors import InputError, RacesimError
+
+if TYPE_CHECKING:  # the game pulls in CasADi: imported only where a solve happens
+    from lapmodel.nash.lap_game import LapGame
+    from lapmodel.track.circuit import Track
+    from lapmodel.vehicle import VehicleParams
+
+SCHEMA_NAME = "racesim.lapdataset/1"
+TEST_ID_OFFSET = 1_000_000
+"""Test-design sample ids start here, so train and test ids never meet."""
+
+START_OFFSETS_M = (0.8, 0.4, 1.4)
+"""Lateral offsets of the follower's first guess (game.toml ``follower_offset_m``) for the
+repeat solves: repeat 0 is the shipped game's start, the others move it."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """The domain of a sampling design (the sample counts are given to :func:`make_tasks`).
+
+    Attributes:
+        gap_s: (lo, hi) follower's gap behind the leader at the line, s. The low end is the
+            collision ellipse's t_min (closer, a car cannot be behind on the same line); the
+            high end is beyond the 2 s interaction horizon.
+        leader_energy: (lo, hi) leader's budget, fraction of capacity (the paper's 3-9 %).
+        follower_energy: (lo, hi) follower's budget, fraction (wider than the leader's).
+        dt_free_s: (lo, hi) free-air lap-time difference follower minus leader, s.
+        gap_power: gaps are ``lo + (hi - lo) * u ** gap_power``: > 1 puts more samples close
+            up, where the slipstream and the overtake make the outcome change fastest.
+    """
+
+    gap_s: tuple[float, float] = (0.15, 2.5)
+    leader_energy: tuple[float, float] = (0.03, 0.09)
+    follower_energy: tuple[float, float] = (0.03, 0.11)
+    dt_free_s: tuple[float, float] = (-4.0, 3.0)
+    gap_power: float = 1.5
+
+    def __post_init__(self) -> None:
+        for name in ("gap_s", "leader_energy", "follower_energy", "dt_free_s"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise InputError(f"design: {name}: need lo < hi, got {(lo, hi)!r}")
+        if not self.gap_s[0] > 0:
+            raise InputError(f"design: gap_s: must start above 0, got {self.gap_s!r}")
+        if not self.gap_power > 0:
+            raise InputError(f"design: gap_power: must be > 0, got {self.gap_power!r}")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One solve to do: a sample (or a repeat of one) and its boundary conditions."""
+
+    sample_id: int
+    repeat: int
+    split: str
+    gap_s: float
+    leader_energy: float
+    follower_energy: float
+
+
+LapTimeFn = Callable[[np.ndarray], np.ndarray]
+"""Vectorised free-air lap time of a budget (``Frontier.lap_times_at``)."""
+
+
+def budget_for_dt(lap_time: LapTimeFn, e_lead: np.ndarray, dt: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Follower budgets whose free-air lap is ``dt`` slower than the leader's (bisection)."""
+    target = lap_time(e_lead) + dt
+    a, b = np.full_like(dt, lo), np.full_like(dt, hi)
+    for _ in range(50):  # lap time falls with budget; 50 halvings of 8 % reach 1e-16
+        mid = 0.5 * (a + b)
+        slower = lap_time(mid) > target
+        a, b = np.where(slower, mid, a), np.where(slower, b, mid)
+    return 0.5 * (a + b)
+
+
+def design_points(design: Design, unit: np.ndarray, lap_time: LapTimeFn) -> np.ndarray:
+    """Map points of the unit cube (n, 3) to (gap, leader budget, follower budget)."""
+    u = np.asarray(unit, dtype=float)
+    g_lo, g_hi = design.gap_s
+    gap = g_lo + (g_hi - g_lo) * u[:, 0] ** design.gap_power
+    e_l = design.leader_energy[0] + (design.leader_energy[1] - design.leader_energy[0]) * u[:, 1]
+    f_lo, f_hi = design.follower_energy
+    t_l = lap_time(e_l)
+    # the dt the follower's budget range allows at this leader budget, cut to the design's
+    dt_lo = np.maximum(design.dt_free_s[0], lap_time(np.full_like(e_l, f_hi)) - t_l)
+    dt_hi = np.minimum(design.dt_free_s[1], lap_time(np.full_like(e_l, f_lo)) - t_l)
+    dt = dt_lo + (dt_hi - dt_lo) * u[:, 2]
+    e_f = budget_for_dt(lap_time, e_l, dt, f_lo, f_hi)
+    return np.column_stack([gap, e_l, e_f])
+
+
+def make_tasks(design: Design, lap_time: LapTimeFn, n_train: int, n_test: int, n_repeat: int,
+               seed: int) -> list[Task]:
+    """Every solve of a build, in a fixed order that mixes train, test and repeats.
+
+    The order interleaves the three by their fraction done, so a build stopped early
+    still holds a test set and some repeats in proportion.
+    """
+    from scipy.stats import qmc
+
+    for name, n in (("samples", n_train), ("test_samples", n_test), ("repeats", n_repeat)):
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise InputError(f"--{name.replace('_', '-')}: must be an integer >= 0, got {n!r}")
+    if n_repeat > n_train:
+        raise InputError(f"--repeats: at most --samples ({n_train}), got {n_repeat}")
+    seeds = np.random.SeedSequence(int(seed)).spawn(2)
+    with warnings.catch_warnings():  # Sobol balance warnings for counts that are no power of 2
+        warnings.simplefilter("ignore")
+        unit_train = qmc.Sobol(3, scramble=True, seed=np.random.default_rng(seeds[0])).random(n_train)
+    unit_test = np.random.default_rng(seeds[1]).random((n_test, 3))
+    train = design_points(design, unit_train, lap_time) if n_train else np.zeros((0, 3))
+    test = design_points(design, unit_test, lap_time) if n_test else np.zeros((0, 3))
+    keyed: list[tuple[float, int, Task]] = []
+    for i, x in enumerate(train):
+        keyed.append(((i + 0.5) / n_train, 0, Task(i, 0, "train", *map(float, x))))
+    for j, x in enumerate(test):
+        keyed.append(((j + 0.5) / n_test, 1, Task(TEST_ID_OFFSET + j, 0, "test", *map(float, x))))
+    for i in range(n_repeat):  # a Sobol prefix is spread over the design already
+        for r in range(1, len(START_OFFSETS_M)):
+            keyed.append(((i + 0.5) / n_repeat, 1 + r, Task(i, r, "train", *map(float, train[i]))))
+    keyed.sort(key=lambda item: (item[0], item[1]))
+    return [task for _, _, task in keyed]
+
+
+COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
+    ("sample_id", pa.int64()), ("repeat", pa.int32()), ("split", pa.string()),
+    ("gap_s", pa.float64()), ("leader_energy", pa.float64()), ("follower_energy", pa.float64()),
+    ("status", pa.string()), ("lap_time_leader_s", pa.float64()), ("lap_time_follower_s", pa.float64()),
+    ("energy_used_leader", pa.float64()), ("energy_used_follower", pa.float64()),
+    ("gap_after_s", pa.float64()), ("free_lap_time_leader_s", pa.float64()),
+    ("free_lap_time_follower_s", pa.float64()), ("free_energy_used_leader", pa.float64()),
+    ("free_energy_used_follower", pa.float64()), ("iterations", pa.int64()),
+    ("nash_gap_s", pa.float64()), ("solve_time_s", pa.float64()), ("message", pa.string()),
+)
+"""The dataset's columns. ``status`` is "solved" (verified Nash equilibrium), "unverified"
+(converged but the Nash-gap check failed) or the failure ("error: <status>"); only
+"solved" rows are results, the others are kept to be counted and reported."""
+
+SCHEMA = pa.schema([pa.field(n, t) for n, t in COLUMNS])
+_NAN = float("nan")
+
+
+def failed_row(task: Task, status: str, message: str, iterations: int, solve_time_s: float) -> dict[str, Any]:
+    """The row of a solve that did not give a result (outputs NaN)."""
+    row = {**asdict(task), "status": status, "iterations": int(iterations), "solve_time_s": solve_time_s,
+           "message": message}
+    for name, _ in COLUMNS:
+        row.setdefault(name, _NAN)  # every column not set above is a float output
+    return row
+
+
+SolveFn = Callable[[Task], dict[str, Any]]
+"""Solves one task and returns its row (every column of :data:`COLUMNS`). Must be picklable
+(a module-level function or a frozen dataclass) to run in a process pool or on Ray."""
+
+
+@dataclass(frozen=True)
+class NashSolve:
+    """The exact solve of one sample: the two-car lap game (iterated best response), or
+    with ``method = "follower"`` the follower's best response to the leader's single-car lap
+    (:mod:`lapmodel.nash.follower`; no equilibrium, its Nash gap is NaN).
+
+    The LapGame is built once per worker process (cached by track, vehicle and ds) and
+    reused through ``solve_game(built=...)``; repeat ``r`` starts the follower's guess
+    ``START_OFFSETS_M[r]`` to the side instead of the game's default.
+    """
+
+    track: str = "zandvoort"
+    vehicle: str = "inmotion"
+    ds: float = 20.0
+    method: str = "ibr"
+    nash_overrides: tuple[tuple[str, float], ...] = ()
+    """Solver options that differ from game.toml's (``NashOptions`` fields), e.g. proximal."""
+
+    def __call__(self, task: Task) -> dict[str, Any]:
+        import dataclasses
+
+        from lapmodel.nash.lap_game import solve_game
+
+        track, vehicle, built = built_game(self.track, self.vehicle, float(self.ds))
+        if task.repeat:
+            params = dataclasses.replace(built.params, follower_offset_m=START_OFFSETS_M[task.repeat])
+            built = dataclasses.replace(built, params=params)
+        t0 = time.perf_counter()
+        try:
+            options = built.params.nash_options(**dict(self.nash_overrides))
+            if self.method == "follower":
+                from lapmodel.nash.follower import solve_follower_response
+
+                sol = solve_follower_response(track, vehicle, task.gap_s, task.leader_energy,
+                                              task.follower_energy, built=built, options=options)
+            else:
+                sol = solve_game(track, vehicle, task.gap_s, task.leader_energy, task.follower_energy,
+                                 method=self.method, built=built, options=options)
+        except RacesimError as exc:
+            status = getattr(exc, "status", type(exc).__name__)
+            return failed_row(task, f"error: {status}", str(exc)[:300], getattr(exc, "iterations", -1),
+                              time.perf_counter() - t0)
+        return {**asdict(task), "status": sol.status,
+                "lap_time_leader_s": sol.lap_time_s[0], "lap_time_follower_s": sol.lap_time_s[1],
+                "energy_used_leader": sol.cars[0].energy_used, "energy_used_follower": sol.cars[1].energy_used,
+                "gap_after_s": sol.gap_end_s,
+                "free_lap_time_leader_s": sol.free_air[0].lap_time_s,
+                "free_lap_time_follower_s": sol.free_air[1].lap_time_s,
+                "free_energy_used_leader": sol.free_air[0].energy_used,
+                "free_energy_used_follower": sol.free_air[1].energy_used,
+                "iterations": int(sol.nash.iterations), "nash_gap_s": float(sol.nash.verification.nash_gap),
+                "solve_time_s": time.perf_counter() - t0, "message": ""}
+
+
+@functools.lru_cache(maxsize=2)
+def built_game(track_name: str, vehicle_name: str, ds: float) -> tuple[Track, VehicleParams, LapGame]:
+    """(track, vehicle, LapGame), built once per process: the graph build is the slow part."""
+    from lapmodel.nash.lap_game import build_lap_game
+    from lapmodel.track.circuit import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    track, vehicle = load_track(track_name, ds), load_vehicle(vehicle_name)
+    return track, vehicle, build_lap_game(track, vehicle)
+
+
+def dataset_physics_hash(track: str, vehicle: str, ds: float, method: str = "ibr") -> str:
+    """The physics hash of a lap dataset: track, car with its slipstream table, ds, the
+    game's constants (game.toml), the single-car transcription settings, and whether the
+    rows are Nash equilibria ("ibr", "kkt") or follower responses ("follower")."""
+    from lapmodel.nash.lap_game import load_game_params
+    from lapmodel.ocp import OCPConfig
+    from lapmodel.physics import physics_hash
+    from lapmodel.track.circuit import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    tr = load_track(track, ds)
+    return physics_hash(tr, load_vehicle(vehicle), tr.ds, free_air=False,
+                        extra={"game": load_game_params(), "ocp": OCPConfig(), "artifact": SCHEMA_NAME,
+                               "lap_solution": "nash" if method in ("ibr", "kkt") else method})

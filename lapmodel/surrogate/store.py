@@ -1,0 +1,187 @@
+"""Writing and reading the lap-transition dataset: resumable chunks, atomic merge, checks.
+
+A build writes its rows in chunks to ``<out>.parts/chunk_<n>.parquet`` (each to a temporary
+file, then renamed), so a build killed at any moment leaves only whole chunks. Run again with
+the same arguments, it reads the ids already done (in ``out`` and in the parts), solves only
+the rest, and merges everything into ``out`` (again via a temporary file) sorted by
+``(sample_id, repeat)``, one row per solve. The physics hash and the build settings are in
+the Parquet schema metadata; a resume with other physics or settings is refused.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lapmodel.errors import ArtifactError
+from lapmodel.files import write_parquet
+from lapmodel.surrogate.dataset import COLUMNS, SCHEMA, SCHEMA_NAME, SolveFn, Task
+
+MapFn = Callable[[SolveFn, Sequence[Task]], Any]
+"""``executor.map``: applies the solve to tasks, results in order."""
+
+
+@dataclass(frozen=True)
+class BuildReport:
+    """What a build did: rows solved now, rows found done, failures among all rows."""
+
+    solved_now: int
+    already_done: int
+    failed: int
+    total: int
+    path: Path
+
+
+def _atomic_write(table: pa.Table, target: Path) -> None:
+    write_parquet(table, target)
+
+
+def _with_meta(table: pa.Table, meta: dict[str, Any]) -> pa.Table:
+    return table.replace_schema_metadata({b"racesim": json.dumps({"schema": SCHEMA_NAME, **meta},
+                                                                 sort_keys=True).encode()})
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """The ``racesim`` metadata of a dataset or chunk file.
+
+    Raises:
+        ArtifactError: unreadable, not Parquet, or not a racesim lap dataset.
+    """
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise ArtifactError(f"{path}: cannot read as a Parquet dataset ({exc})") from None
+    raw = (schema.metadata or {}).get(b"racesim")
+    try:
+        meta = json.loads(raw) if raw else {}
+    except json.JSONDecodeError:
+        meta = {}
+    if meta.get("schema") != SCHEMA_NAME:
+        raise ArtifactError(f"{path}: schema: expected {SCHEMA_NAME!r}, got {meta.get('schema')!r}")
+    missing = [n for n, _ in COLUMNS if n not in schema.names]
+    if missing:
+        raise ArtifactError(f"{path}: columns: missing {', '.join(missing)}")
+    return meta
+
+
+def read_rows(path: str | Path, physics_hash: str | None = None) -> tuple[pa.Table, dict[str, Any]]:
+    """A dataset's table and metadata, checked.
+
+    Args:
+        path: the Parquet file.
+        physics_hash: when given, the dataset must have been made with this physics.
+
+    Raises:
+        ArtifactError: missing, unreadable, wrong schema, or other physics.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ArtifactError(f"{p}: dataset not found")
+    meta = read_meta(p)
+    if physics_hash is not None and meta.get("physics_hash") != physics_hash:
+        raise ArtifactError(f"{p}: physics_hash: made with other physics ({str(meta.get('physics_hash'))[:12]}), "
+                            f"expected {physics_hash[:12]}; rebuild it with `racesim lapmodel build-dataset`")
+    try:
+        table = pq.read_table(p).select([n for n, _ in COLUMNS]).cast(SCHEMA)
+    except (OSError, pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+        raise ArtifactError(f"{p}: cannot read the dataset's columns ({exc})") from None
+    return table, meta
+
+
+def _parts_dir(out: Path) -> Path:
+    return out.with_name(out.name + ".parts")
+
+
+def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False) -> tuple[list[pa.Table], set[tuple[int, int]]]:
+    """Tables already written (the merged file, then chunk files in order) and the (id, repeat)
+    keys that are done (with ``retry_failed``, only the solved ones)."""
+    tables: list[pa.Table] = []
+    files = ([out] if out.is_file() else []) + sorted(_parts_dir(out).glob("chunk_*.parquet"))
+    for f in files:
+        found = read_meta(f)
+        for key in ("physics_hash", "build"):
+            if found.get(key) != meta.get(key):
+                raise ArtifactError(f"{f}: {key}: differs from this build's ({found.get(key)!r} vs "
+                                    f"{meta.get(key)!r}); use another --out or the same settings")
+        tables.append(pq.read_table(f).select([n for n, _ in COLUMNS]).cast(SCHEMA))
+    keys = {(int(i), int(r)) for t in tables
+            for i, r, s in zip(t["sample_id"].to_pylist(), t["repeat"].to_pylist(), t["status"].to_pylist(),
+                               strict=True)
+            if not retry_failed or s == "solved"}
+    return tables, keys
+
+
+def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any], retry_failed: bool = False) -> list[Task]:
+    """The tasks of a build that ``out`` (and its parts) does not hold yet."""
+    _, done = _done(Path(out), meta, retry_failed)
+    return [t for t in tasks if (t.sample_id, t.repeat) not in done]
+
+
+def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn: MapFn, *,
+                  meta: dict[str, Any], chunk_size: int = 8,
+                  on_row: Callable[[dict[str, Any]], None] | None = None,
+                  retry_failed: bool = False, max_solves: int | None = None) -> BuildReport:
+    """Solve every task not yet in ``out``, chunk by chunk, and merge into ``out``.
+
+    Args:
+        out: the dataset file (Parquet).
+        tasks: every solve of the build (:func:`lapmodel.surrogate.dataset.make_tasks`), in order.
+        solve: the solve of one task (picklable for a pool or Ray).
+        map_fn: an executor's ``map`` (results in submission order).
+        meta: ``physics_hash`` and ``build`` (the design and settings) stored with the rows;
+            a resume must match them.
+        chunk_size: solves per chunk file (the most a kill can lose).
+        on_row: called with each finished row (progress bars).
+        retry_failed: solve again the tasks whose rows failed (e.g. after a solver fix);
+            the new row replaces the old one.
+        max_solves: stop after this many solves and merge what is done (0: merge only);
+            the rest stays pending for the next run.
+
+    Raises:
+        ArtifactError: existing rows were made with other physics or settings.
+    """
+    target = Path(out)
+    tables, done = _done(target, meta, retry_failed)
+    todo = [t for t in tasks if (t.sample_id, t.repeat) not in done]
+    if max_solves is not None:
+        todo = todo[:max(0, max_solves)]
+    parts = _parts_dir(target)
+    next_chunk = len(list(parts.glob("chunk_*.parquet"))) if parts.is_dir() else 0
+    solved = 0
+    for start in range(0, len(todo), chunk_size):
+        chunk = todo[start:start + chunk_size]
+        rows = []
+        for row in map_fn(solve, chunk):
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+        table = _with_meta(pa.Table.from_pylist(rows, schema=SCHEMA), meta)
+        _atomic_write(table, parts / f"chunk_{next_chunk:06d}.parquet")
+        tables.append(table)
+        next_chunk += 1
+        solved += len(rows)
+    merged = _merge(tables, meta)
+    _atomic_write(merged, target)
+    if parts.is_dir():  # every chunk is in the merged file now (a kill before here only repeats the merge)
+        for f in [*parts.glob("chunk_*.parquet"), *parts.glob(".*.tmp")]:  # .tmp: a killed write
+            f.unlink()
+        parts.rmdir()
+    failed = sum(1 for s in merged["status"].to_pylist() if s != "solved")
+    return BuildReport(solved, len(done), failed, merged.num_rows, target)
+
+
+def _merge(tables: list[pa.Table], meta: dict[str, Any]) -> pa.Table:
+    if not tables:
+        return _with_meta(SCHEMA.empty_table(), meta)
+    table = pa.concat_tables([t.replace_schema_metadata(None) for t in tables])
+    rows: dict[tuple[int, int], dict[str, Any]] = {}
+    for row in table.to_pylist():  # oldest first: a retried solve replaces its failed row
+        rows[(row["sample_id"], row["repeat"])] = row
+    ordered = [rows[k] for k in sorted(rows)]
+    return _with_meta(pa.Table.from_pylist(ordered, schema=SCHEMA), meta)

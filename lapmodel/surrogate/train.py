@@ -1,0 +1,210 @@
+"""Training the lap surrogate with torch (never imported on the race path).
+
+Rows come from a lap dataset (:mod:`lapmodel.surrogate.store`): only "solved" rows of the
+training design, first solves (repeat 0), are used; they are split into training and
+validation by sample id (a seeded permutation of the ids), and the test design stays out of
+training entirely. Targets are the residuals against the dataset's own free-air laps
+(:mod:`lapmodel.surrogate.model`), standardised; inputs are scaled to [-1, 1] over the design's
+domain. Full-batch Adam with a cosine learning rate; the weights of the epoch with the
+lowest validation loss are kept.
+
+Monotonicity (issue 5): more energy never costs the follower time, so the predicted gap
+change ``T_free(e_f) + r_f - T_free(e_l) - r_l`` must fall with the follower's budget. Given
+the free-air lap-time curve, training adds a hinge penalty on collocation pairs
+``(e_f, e_f + h)`` drawn over the whole domain (not only where there are rows): a pair whose
+predicted gap change does not fall by at least ``monotone_margin`` s per unit of budget costs
+the square of the shortfall. The race still enforces the property at inversion (a
+cumulative minimum); the penalty makes the network itself satisfy it, which
+``racesim lapmodel validate`` counts on a dense grid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from lapmodel.errors import ArtifactError
+from lapmodel.surrogate.model import Surrogate
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of one training run.
+
+    Attributes:
+        hidden: widths of the hidden layers.
+        epochs: full-batch steps.
+        lr: peak learning rate of Adam.
+        weight_decay: L2 weight (AdamW), keeps a small dataset's fit smooth.
+        val_fraction: share of training sample ids held out for validation.
+        seed: seed of the split and of the initial weights.
+        monotone_weight: weight of the monotonicity penalty (0: off, or when no free-air
+            lap-time curve is given).
+        monotone_points: collocation pairs, redrawn every ``monotone_redraw`` epochs.
+        monotone_step: budget step h of a pair, fraction of capacity.
+        monotone_margin: required fall of the gap change, s per unit of budget (the free-air
+            curve alone falls by ~700 s per unit here).
+        restarts: fits from different initial weights (same split); the one with the lowest
+            validation loss (plus penalty) is kept.
+    """
+
+    hidden: tuple[int, ...] = (32, 32)
+    epochs: int = 4000
+    lr: float = 3e-3
+    weight_decay: float = 1e-5
+    val_fraction: float = 0.15
+    seed: int = 0
+    monotone_weight: float = 100.0
+    monotone_points: int = 4096
+    monotone_redraw: int = 100
+    monotone_step: float = 2e-4
+    monotone_margin: float = 40.0
+    restarts: int = 5
+
+
+def training_arrays(table: pa.Table, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sample ids, inputs (n, 3), residual targets (n, 4)) of the solved first solves of ``split``."""
+    cols = table.to_pydict()
+    keep = [i for i, (s, r, sp) in enumerate(zip(cols["status"], cols["repeat"], cols["split"], strict=True))
+            if s == "solved" and r == 0 and sp == split]
+
+    def col(name: str) -> np.ndarray:
+        return np.asarray(cols[name], dtype=float)[keep]
+
+    ids = np.asarray(cols["sample_id"], dtype=np.int64)[keep]
+    x = np.column_stack([col("gap_s"), col("leader_energy"), col("follower_energy")])
+    y = np.column_stack([col("lap_time_leader_s") - col("free_lap_time_leader_s"),
+                         col("lap_time_follower_s") - col("free_lap_time_follower_s"),
+                         col("energy_used_leader") - col("free_energy_used_leader"),
+                         col("energy_used_follower") - col("free_energy_used_follower")])
+    return ids, x, y
+
+
+LapTimeFn = Callable[[np.ndarray], np.ndarray]
+
+
+def collocation_pairs(domain: dict, lap_time: LapTimeFn, n: int, step: float,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` pairs of inputs (n, 3) that differ by ``step`` in the follower's budget, both
+    inside the domain and its free-air band, and the free-air lap-time change T(e+h) - T(e)."""
+    g_lo, g_hi = domain["gap_s"]
+    l_lo, l_hi = domain["leader_energy"]
+    f_lo, f_hi = domain["follower_energy"]
+    d_lo, d_hi = domain["dt_free_s"]
+    out: list[np.ndarray] = []
+    have = 0
+    while have < n:
+        m = 4 * (n - have) + 64
+        g = rng.uniform(g_lo, g_hi, m)
+        e_l = rng.uniform(l_lo, l_hi, m)
+        e_f = rng.uniform(f_lo, f_hi - step, m)
+        dt = lap_time(e_f) - lap_time(e_l)
+        dt2 = lap_time(e_f + step) - lap_time(e_l)
+        ok = (dt <= d_hi) & (dt2 >= d_lo)
+        out.append(np.column_stack([g, e_l, e_f])[ok])
+        have += int(ok.sum())
+    x1 = np.vstack(out)[:n]
+    x2 = x1.copy()
+    x2[:, 2] += step
+    return x1, x2, lap_time(x2[:, 2]) - lap_time(x1[:, 2])
+
+
+def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainConfig(),
+                    meta: dict | None = None, lap_time: LapTimeFn | None = None) -> tuple[Surrogate, dict]:
+    """Fit the MLP to the dataset's training rows.
+
+    Args:
+        table: the dataset rows.
+        domain: ``gap_s``, ``leader_energy``, ``follower_energy``, ``dt_free_s`` as (lo, hi).
+        config: the training settings.
+        meta: provenance to store in the sidecar (track, vehicle, ds, physics hash).
+        lap_time: the race's free-air lap time of a budget (vectorised), for the
+            monotonicity penalty; without it the penalty is off.
+
+    Returns:
+        The surrogate and a report (sample counts, losses).
+
+    Raises:
+        ArtifactError: too few solved training rows to split and fit.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    ids, x, y = training_arrays(table, "train")
+    if len(ids) < 8:
+        raise ArtifactError(f"dataset: only {len(ids)} solved training rows; need at least 8 to train")
+    order = np.random.default_rng(config.seed).permutation(np.unique(ids))
+    n_val = max(1, int(round(config.val_fraction * len(order))))
+    val_ids = set(order[:n_val].tolist())
+    is_val = np.array([i in val_ids for i in ids])
+    x_lo = np.array([domain["gap_s"][0], domain["leader_energy"][0], domain["follower_energy"][0]], float)
+    x_hi = np.array([domain["gap_s"][1], domain["leader_energy"][1], domain["follower_energy"][1]], float)
+    y_mean = y[~is_val].mean(axis=0)
+    y_std = np.maximum(y[~is_val].std(axis=0), 1e-9)
+    xs = (x - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
+    ys = (y - y_mean) / y_std
+    mono = config.monotone_weight > 0 and lap_time is not None
+    xt, yt = torch.tensor(xs[~is_val]), torch.tensor(ys[~is_val])
+    xv, yv = torch.tensor(xs[is_val]), torch.tensor(ys[is_val])
+    mid_t, half_t = torch.tensor(0.5 * (x_hi + x_lo)), torch.tensor(0.5 * (x_hi - x_lo))
+    # gap change = T_f + r_f - T_l - r_l; only r_f - r_l depends on the net: its scale per unit
+    std_fl = torch.tensor(y_std[1]), torch.tensor(y_std[0])
+    need = -config.monotone_margin * config.monotone_step
+
+    def fit(init_seed: int):
+        torch.manual_seed(init_seed)
+        sizes = (3, *config.hidden, 4)
+        layers: list[torch.nn.Module] = []
+        for i in range(len(sizes) - 1):
+            layers.append(torch.nn.Linear(sizes[i], sizes[i + 1], dtype=torch.float64))
+            if i < len(sizes) - 2:
+                layers.append(torch.nn.Tanh())
+        net = torch.nn.Sequential(*layers)
+        opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
+        best, best_state, history = float("inf"), None, []
+        rng = np.random.default_rng(init_seed + 1)
+        penalty = torch.tensor(0.0)
+        for epoch in range(config.epochs):
+            opt.zero_grad()
+            loss = torch.mean((net(xt) - yt) ** 2)
+            if mono:
+                if epoch % config.monotone_redraw == 0:
+                    c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points,
+                                                    config.monotone_step, rng)
+                    c1t, c2t = (torch.tensor(c1) - mid_t) / half_t, (torch.tensor(c2) - mid_t) / half_t
+                    dtft = torch.tensor(dtf)
+                o1, o2 = net(c1t), net(c2t)
+                rise = dtft + std_fl[0] * (o2[:, 1] - o1[:, 1]) - std_fl[1] * (o2[:, 0] - o1[:, 0])
+                short = torch.relu(rise - need) / config.monotone_step   # s per unit of budget
+                penalty = config.monotone_weight * torch.mean((short / 100.0) ** 2)
+                loss = loss + penalty
+            loss.backward()
+            opt.step()
+            sched.step()
+            if epoch % 20 == 0 or epoch == config.epochs - 1:
+                with torch.no_grad():
+                    val = float(torch.mean((net(xv) - yv) ** 2))
+                history.append((epoch, float(loss.detach()), val))
+                val += float(penalty.detach())   # keep an epoch that fits AND is monotone
+                if val < best:
+                    best, best_state = val, {k: v.clone() for k, v in net.state_dict().items()}
+        net.load_state_dict(best_state)
+        return net, best, history
+
+    # restarts differ only in the initial weights (the split is config.seed's), so their
+    # validation losses compare like with like; the lowest is kept
+    fits = [fit(config.seed + 1000 * k) for k in range(config.restarts)]
+    net, best, history = min(fits, key=lambda f: f[1])
+    linear = [m for m in net if isinstance(m, torch.nn.Linear)]
+    weights = tuple((m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in linear)
+    report = {"n_train": int((~is_val).sum()), "n_val": int(is_val.sum()), "best_val_mse_scaled": best,
+              "final_train_mse_scaled": history[-1][1], "epochs": config.epochs, "hidden": list(config.hidden),
+              "seed": config.seed, "restarts": config.restarts,
+              "validation_by_restart": [f[1] for f in fits], "monotone_weight": config.monotone_weight if mono else 0.0}
+    sidecar = {**(meta or {}), "training": report}
+    dt = (float(domain["dt_free_s"][0]), float(domain["dt_free_s"][1]))
+    return Surrogate(weights, x_lo, x_hi, y_mean, y_std, dt, sidecar), report

@@ -1,0 +1,1 @@
+"""The pit wall: race states, the decisions open to a car, their odds by rollouts, the report."""

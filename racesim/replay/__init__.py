@@ -1,0 +1,1 @@
+"""Watching a race or a lap: Rerun recordings, car motion, colours, plots, run outputs."""

@@ -1,0 +1,284 @@
+"""The two-car race as RL environments: a PettingZoo ParallelEnv and a Gymnasium pool env.
+
+Both run the race of ``racesim run`` (:class:`racesim.race.Race`) — there is no second race
+loop. A car driven by an agent has an :class:`OutsideStrategy`: at its lap start its
+``decide`` returns an untriggered SimPy event (the race's one stepping hook) and the car
+waits. The environment steps the simulation one event at a time until such a request is
+open, hands the agent the observation, and answers with the Decision its action means
+(:class:`~strategies.ppo.spaces.Codec`). The answer is scheduled ahead of everything else
+at that instant, so the race goes on exactly as if ``decide`` had returned at once: an
+episode with fixed actions reproduces the laps.parquet of ``racesim run`` with a strategy
+that maps observations to the same decisions (tests/test_ppo_env.py).
+
+Agents act asynchronously, at their own lap starts, in the order the race reaches them.
+A :class:`RaceParallelEnv` step is one lap start: ``infos[agent]["acting"]`` names the agent
+whose decision is open (its observation is fresh; the others' are their latest), and only
+that agent's action is used. An agent's reward for a decision (the shaping ``γΦ(s') - Φ(s)``)
+is paid at its next decision, its last one's (``r_sparse - Φ(s_{N-1})``) when the race ends;
+every agent terminates then. :class:`PoolRaceEnv` is the single-agent view: the learner in
+a seat drawn per episode, the other car driven in-race by an opponent from a pool.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import simpy
+from pettingzoo import ParallelEnv
+
+from lapmodel.errors import InputError
+from racesim.race import Race, RaceSetup
+from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, sparse
+from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
+from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+
+_FIRST = -1
+"""Priority of an answer: before SimPy's URGENT (0) events at the same instant."""
+
+
+class DecisionRequest(simpy.Event):
+    """An open lap start of an agent's car: triggered by :meth:`answer` with the Decision."""
+
+    def __init__(self, env: simpy.Environment, agent: str, obs: Observation) -> None:
+        super().__init__(env)
+        self.agent, self.obs = agent, obs
+
+    def answer(self, decision: Decision) -> None:
+        """Give the car its decision, ahead of every other event at this instant."""
+        # a custom event triggers itself as SimPy's own Timeout and Initialize do; succeed()
+        # cannot take a priority, and NORMAL would let other same-instant events run first
+        self._ok = True
+        self._value = decision
+        self.env.schedule(self, priority=_FIRST)
+
+
+class OutsideStrategy:
+    """The strategy of a car whose decisions come from outside the race (an RL agent)."""
+
+    name = "agent"
+
+    def __init__(self, agent: str, inbox: list[DecisionRequest]) -> None:
+        self.agent, self._inbox = agent, inbox
+        self.env: simpy.Environment | None = None
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
+        """Nothing to prepare; the environment attaches the simulation afterwards."""
+
+    def decide(self, obs: Observation) -> DecisionRequest:
+        """Open a request; the race waits for its answer."""
+        request = DecisionRequest(self.env, self.agent, obs)
+        self._inbox.append(request)
+        return request
+
+
+class RaceParallelEnv(ParallelEnv):
+    """A two-car race in which the cars not given a strategy are driven by agents.
+
+    Args:
+        setup: the race's prepared physics (racesim.race.prepare); its scenario's noise applies.
+        reward: reward weights and the discount.
+        codec: observation and action scaling (default: the race's, with default scales).
+
+    Reset options: ``"strategies"``: {car name: Strategy} for cars driven in-race (not by an
+    agent); ``"race_seed"``: the race's seed (default: drawn from the env's generator).
+    """
+
+    metadata = {"name": "racesim_race_v0", "render_modes": []}
+
+    def __init__(self, setup: RaceSetup, reward: RewardConfig | None = None,
+                 codec: Codec | None = None) -> None:
+        cars = setup.scenario.cars
+        if len(cars) != 2:
+            raise InputError(f"{setup.scenario.source}: cars: the RL environment races two cars, "
+                             f"got {len(cars)}")
+        self.setup = setup
+        self.reward_config = reward or RewardConfig()
+        self.codec = codec or Codec.for_race(setup.info)
+        self.possible_agents = [c.name for c in cars]
+        self.agents: list[str] = []
+        self.race: Race | None = None
+        self._obs_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
+        self._act_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
+        self._rng = np.random.default_rng()
+        self._inbox: list[DecisionRequest] = []
+
+    def observation_space(self, agent: str) -> gym.spaces.Box:
+        """The scaled observation (strategies.ppo.spaces); the same object every call."""
+        return self._obs_space
+
+    def action_space(self, agent: str) -> gym.spaces.Box:
+        """Budget-or-gap-change, pit-threshold and charge deviations, each in [-1, 1]."""
+        return self._act_space
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        """Start a race; returns observations and infos of every agent."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        options = options or {}
+        fixed: dict[str, Strategy] = dict(options.get("strategies", {}))
+        unknown = set(fixed) - set(self.possible_agents)
+        if unknown:
+            raise ValueError(f"options['strategies']: unknown cars {sorted(unknown)}")
+        race_seed = options.get("race_seed")
+        if race_seed is None:
+            race_seed = int(self._rng.integers(2**31 - 1))
+        self._inbox = []
+        outside = {a: OutsideStrategy(a, self._inbox) for a in self.possible_agents if a not in fixed}
+        strategies = [fixed.get(a) or outside[a] for a in self.possible_agents]
+        self.race = Race(self.setup, strategies, int(race_seed))
+        for s in outside.values():
+            s.env = self.race.env
+        self.agents = list(outside)
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._phi: dict[str, float | None] = dict.fromkeys(self.agents)  # None: not yet acted
+        self._obs = {a: np.zeros(OBS_DIM, np.float32) for a in self.agents}
+        self._done = False
+        self._advance()
+        self._settle()
+        return dict(self._obs), self._infos()
+
+    def step(self, actions: dict[str, np.ndarray]
+             ) -> tuple[dict, dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
+        """Answer the open request with its agent's action; run to the next one (or the end)."""
+        if self.race is None or self._done:
+            raise RuntimeError("step() called before reset() or after the race ended")
+        request = self._inbox[0]
+        if request.agent not in actions:
+            raise ValueError(f"actions: {request.agent!r} decides now (infos[...]['acting']), "
+                             f"got actions for {sorted(actions)}")
+        self._inbox.pop(0)
+        request.answer(self.codec.decision(actions[request.agent], request.obs))
+        self._advance()
+        rewards = self._settle()
+        terminated = dict.fromkeys(self.agents, self._done)
+        truncated = dict.fromkeys(self.agents, False)
+        infos = self._infos()
+        obs = dict(self._obs)
+        if self._done:
+            self.agents = []
+        return obs, rewards, terminated, truncated, infos
+
+    # ------------------------------------------------------------------ the race
+    def _advance(self) -> None:
+        """Step the simulation until a request is open or nothing is left to happen."""
+        env = self.race.env
+        while not self._inbox and env.peek() != float("inf"):
+            env.step()
+        if not self._inbox:
+            self.race.run()  # the queue is empty: this only classifies the finish
+            self._done = True
+
+    def _settle(self) -> dict[str, float]:
+        """Rewards paid now: the acting agent's shaping, or everyone's terminal reward."""
+        cfg = self.reward_config
+        rewards = dict.fromkeys(self.agents, 0.0)
+        if self._done:
+            self._finish = {}
+            for a in self.agents:
+                gap = self._finishing_gap(a)
+                r_sparse = sparse(cfg, gap)
+                rewards[a] = r_sparse + (0.0 if self._phi[a] is None else shaping(cfg, self._phi[a], 0.0))
+                self._finish[a] = {"gap": gap, "won": gap > 0, "reward_sparse": r_sparse}
+            return rewards
+        request = self._inbox[0]
+        a = request.agent
+        phi_next = potential(cfg, self.predicted_gap(a))
+        if self._phi[a] is not None:  # an agent's first lap start pays nothing
+            rewards[a] = shaping(cfg, self._phi[a], phi_next)
+        self._phi[a] = phi_next
+        self._obs[a] = self.codec.observe(request.obs)
+        return rewards
+
+    def _infos(self) -> dict[str, dict]:
+        acting = None if self._done else self._inbox[0].agent
+        infos = {}
+        for a in self.agents:
+            info: dict[str, Any] = {"acting": a == acting, "potential": self._phi[a]}
+            if a == acting:
+                info["observation"] = self._inbox[0].obs
+            if self._done:
+                info.update(self._finish[a])
+                info["potential"] = 0.0
+            infos[a] = info
+        return infos
+
+    def predicted_gap(self, agent: str) -> float:
+        """The predicted finishing gap T_rival - T_ego, from ζ's remaining-time estimates.
+
+        Each car's latest line crossing plus ζ's time to finish from its state there
+        (the paper's t_gap + t̂_rem,rival - t̂_rem,ego). Uses the true states: a potential
+        may be any function of the state.
+        """
+        race, cfg = self.race, self.reward_config
+        me = self._index[agent]
+        ego, rival = race.cars[me], race.cars[1 - me]
+        if race.board.out[rival.index]:
+            return cfg.gap_clip_s
+        return self._finish_estimate(rival) - self._finish_estimate(ego)
+
+    def _finish_estimate(self, car) -> float:
+        if car.status == "finished":
+            return car.finish_time
+        laps = self.race.laps
+        t_line = self.race.board.times[car.index].get(car.laps)
+        if t_line is None:  # not across the start yet: where the grid puts it (jitter unseen)
+            t_line = sum(c.start_gap_s for c in self.setup.scenario.cars[1:car.index + 1])
+        return t_line + self.setup.reference(car.soc, laps - car.laps).time_remaining
+
+    def _finishing_gap(self, agent: str) -> float:
+        me = self._index[agent]
+        ego, rival = self.race.cars[me], self.race.cars[1 - me]
+        t = [c.finish_time if c.status == "finished" else None for c in (ego, rival)]
+        return finishing_gap(self.reward_config, t[0], t[1])
+
+
+OpponentSampler = Callable[[np.random.Generator], tuple[str, Strategy]]
+"""Draws an opponent for an episode: (its name, a fresh strategy)."""
+
+
+class PoolRaceEnv(gym.Env):
+    """The single-agent view: the learner in one seat, an opponent from a pool in the other.
+
+    Args:
+        parallel: the two-car race environment.
+        opponents: draws (name, strategy) for each episode (racesim.rl.pool.OpponentPool).
+
+    Reset options: ``"seat"`` (0 or 1; default drawn), ``"opponent"`` (a (name, Strategy)
+    pair; default drawn), ``"race_seed"``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, parallel: RaceParallelEnv, opponents: OpponentSampler) -> None:
+        self.parallel = parallel
+        self.opponents = opponents
+        self.observation_space = parallel.observation_space(parallel.possible_agents[0])
+        self.action_space = parallel.action_space(parallel.possible_agents[0])
+        self._ego = parallel.possible_agents[0]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict]:
+        """Draw seat, opponent and race seed; run to the learner's first lap start."""
+        super().reset(seed=seed)
+        options = options or {}
+        rng = self.np_random
+        seat = int(options["seat"]) if "seat" in options else int(rng.integers(2))
+        name, strategy = options["opponent"] if "opponent" in options else self.opponents(rng)
+        agents = self.parallel.possible_agents
+        self._ego = agents[seat]
+        race_seed = options.get("race_seed", int(rng.integers(2**31 - 1)))
+        obs, infos = self.parallel.reset(options={"strategies": {agents[1 - seat]: strategy},
+                                                  "race_seed": race_seed})
+        self._meta = {"seat": seat, "opponent": name, "race_seed": race_seed}
+        return obs[self._ego], {**infos[self._ego], **self._meta}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """One lap start of the learner."""
+        obs, rew, term, trunc, infos = self.parallel.step({self._ego: action})
+        return (obs[self._ego], float(rew[self._ego]), bool(term[self._ego]), bool(trunc[self._ego]),
+                {**infos[self._ego], **self._meta})

@@ -1,0 +1,222 @@
+"""Training: SB3 PPO against the opponent pool, with evaluation, admission and a stopping rule.
+
+:func:`train` builds the race from the training file's scenario, the pool env
+(racesim.rl.env), and an SB3 ``PPO`` with :class:`~racesim.rl.networks.HeadsPolicy`
+and Adam with β1 = β2 = 0.99 and an explicit eps (Dohare et al., "Overcoming Policy
+Collapse in Deep Reinforcement Learning"). A :class:`PoolCallback` evaluates the learner
+against every member from both seats every ``eval_interval`` decisions, admits a frozen copy
+when it beats all of them in more than ``admit_rate`` of the races, re-weights the
+sampling, writes a checkpoint and the curves, and stops the run (``_on_step`` returns
+False) once ``patience`` decisions pass without an admission: the learner can no longer
+beat the whole pool. ``total_timesteps`` is the hard budget.
+
+Checkpoints hold no pickled objects: the policy's state dict as safetensors, the
+optimizer's state dict through ``torch.save`` (loaded with ``weights_only=True``), and
+the pool and counters as JSON (racesim.rl.checkpoint). A run resumes from its
+directory's checkpoint; it is then deterministic given where it stopped, but not
+identical to an uninterrupted run (the rollout buffer and environment state restart).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from racesim.race import RaceSetup, prepare
+from racesim.rl import checkpoint as ckpt
+from racesim.rl.config import TrainConfig
+from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+from racesim.rl.networks import HeadsPolicy, architecture, export_actor
+from racesim.rl.pool import Matchup, Member, OpponentPool, evaluate
+from racesim.scenario import load_scenario
+from strategies.ppo.policy import PolicyFile, PolicyStrategy, actor_from_arrays, save_policy
+from strategies.ppo.spaces import Codec
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a run produced.
+
+    Attributes:
+        timesteps: learner decisions trained on (over all resumptions).
+        pool: member names at the end.
+        stopped: why training ended ("patience", "budget").
+        files: the outputs written.
+    """
+
+    timesteps: int
+    pool: tuple[str, ...]
+    stopped: str
+    files: tuple[Path, ...]
+
+
+def make_model(cfg: TrainConfig, env: PoolRaceEnv) -> PPO:
+    """SB3 PPO with the shared-trunk, separate-heads policy and Dohare et al.'s Adam."""
+    p = cfg.ppo
+    kwargs = {"trunk": p.trunk, "head_hidden": p.head_hidden, "log_std_init": p.log_std_init,
+              "optimizer_class": torch.optim.Adam,
+              "optimizer_kwargs": {"betas": (p.adam_beta1, p.adam_beta2), "eps": p.adam_eps}}
+    model = PPO(HeadsPolicy, env, learning_rate=p.learning_rate, n_steps=p.n_steps,
+                batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=cfg.reward.gamma,
+                gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
+                policy_kwargs=kwargs, seed=cfg.run.seed, device="cpu", verbose=0)
+    if p.log_std_init_by_action:
+        with torch.no_grad():
+            model.policy.log_std.copy_(torch.tensor(p.log_std_init_by_action, dtype=model.policy.log_std.dtype))
+    return model
+
+
+def learner_strategy(model: PPO, codec: Codec, physics_hash: str) -> Callable[[], PolicyStrategy]:
+    """Fresh deterministic numpy strategies of the learner as it is now."""
+    actor = actor_from_arrays(export_actor(model.policy), architecture(model.policy), "<learner>")
+    policy = PolicyFile("<learner>", actor, codec, physics_hash, {})
+    return lambda: PolicyStrategy(policy)
+
+
+def save_learner(model: PPO, codec: Codec, physics_hash: str, path: Path, meta: dict) -> Path:
+    """Write the learner as a ``ppo:`` policy (safetensors + JSON sidecar)."""
+    weights, _ = save_policy(path, export_actor(model.policy), architecture(model.policy), codec,
+                             physics_hash, meta)
+    return weights
+
+
+class PoolCallback(BaseCallback):
+    """Evaluate, admit, re-weight, checkpoint; stop when the pool can no longer be beaten.
+
+    Args:
+        trainer: the run's state (pool, setup, paths, counters).
+    """
+
+    def __init__(self, trainer: _Trainer) -> None:
+        super().__init__()
+        self.trainer = trainer
+
+    def _on_step(self) -> bool:
+        t = self.trainer
+        if self.num_timesteps - t.state.last_eval < t.cfg.pool.eval_interval:
+            return True
+        return t.evaluate_and_checkpoint(self.model)
+
+
+class ProgressCallback(BaseCallback):
+    """Report timesteps to a progress function every ``every`` steps (a rich bar)."""
+
+    def __init__(self, on_progress: Callable[[int], None], every: int = 256) -> None:
+        super().__init__()
+        self.on_progress, self.every = on_progress, every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0:
+            self.on_progress(self.num_timesteps)
+        return True
+
+
+class _Trainer:
+    """One training directory: the pool, the checkpoint, the curves."""
+
+    def __init__(self, cfg: TrainConfig, out: Path, setup: RaceSetup, codec: Codec) -> None:
+        self.cfg, self.out, self.setup, self.codec = cfg, out, setup, codec
+        self.physics_hash = setup.frontier.physics_hash
+        names = cfg.pool.strategies or None
+        self.pool = OpponentPool.initial(cfg.pool.floor, names)
+        self.state = ckpt.RunState()
+        self.curves: list[dict] = []
+        seq = np.random.SeedSequence([cfg.run.seed, 0xE7A1])
+        self.eval_seeds = [int(s) for s in seq.generate_state(cfg.pool.eval_seeds)]
+        self.stopped = "budget"
+
+    def restore(self, model: PPO) -> bool:
+        """Load the directory's checkpoint into the model and this run; False if none."""
+        found = ckpt.load(self.out, model, self.physics_hash)
+        if found is None:
+            return False
+        self.state, members, rates, self.curves = found
+        for m in members:
+            if m.name not in self.pool.win_rates:
+                self.pool.add(m)
+        self.pool.win_rates.update(rates)
+        model.num_timesteps = self.state.timesteps
+        if self.state.timesteps - self.state.last_admit >= self.cfg.pool.patience:
+            self.stopped = "patience"  # it had stopped for good before the interruption
+        return True
+
+    def evaluate_and_checkpoint(self, model: PPO) -> bool:
+        """One evaluation round; returns whether to keep training."""
+        now = int(model.num_timesteps)
+        learner = learner_strategy(model, self.codec, self.physics_hash)
+        results: list[Matchup] = [evaluate(self.setup, learner, m, self.eval_seeds)
+                                  for m in self.pool.members]
+        for r in results:
+            self.pool.win_rates[r.opponent] = r.opponent_rate
+        admitted = all(r.learner_rate > self.cfg.pool.admit_rate for r in results)
+        ep_rew = _mean_episode_reward(model)
+        for r in results:
+            self.curves.append({"timesteps": now, "opponent": r.opponent, "races": r.races,
+                                "learner_win_rate": r.learner_rate, "opponent_win_rate": r.opponent_rate,
+                                "learner_wins_first_seat": r.learner_wins_by_seat[0],
+                                "learner_wins_second_seat": r.learner_wins_by_seat[1],
+                                "mean_gap_s": r.mean_gap_s, "pool_size": len(self.pool.members),
+                                "admitted": admitted, "ep_rew_mean": ep_rew})
+        if admitted:
+            k = self.state.next_member
+            name = f"pool-{k}"
+            path = save_learner(model, self.codec, self.physics_hash, self.out / "pool" / name,
+                                {"timesteps": now, "frozen_from": "learner"})
+            self.pool.add(Member(name, f"ppo:{path}?sample"))
+            self.state = ckpt.RunState(now, now, now, k + 1)
+        else:
+            self.state = ckpt.RunState(now, now, self.state.last_admit, self.state.next_member)
+        ckpt.save(self.out, model, self.state, self.pool, self.curves, self.physics_hash)
+        if now - self.state.last_admit >= self.cfg.pool.patience:
+            self.stopped = "patience"
+            return False
+        return True
+
+
+def _mean_episode_reward(model: PPO) -> float:
+    buf = model.ep_info_buffer
+    return float(np.mean([e["r"] for e in buf])) if buf else float("nan")
+
+
+def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] | None = None,
+          setup: RaceSetup | None = None) -> TrainResult:
+    """Train (or resume) in ``out``; writes policy, pool, checkpoint and curves there.
+
+    Args:
+        cfg: the validated training file.
+        out: the run's directory (resumed if it holds a checkpoint).
+        on_progress: called with the timesteps done, now and then.
+        setup: the race's physics (default: prepared from the training file's scenario).
+    """
+    torch.set_num_threads(1)
+    out = Path(out)
+    if setup is None:
+        setup = prepare(load_scenario(cfg.scenario_path))
+    a = cfg.actions
+    codec = Codec.for_race(setup.info, gap_change_s=a.gap_change_s,
+                           pit_threshold_delta=a.pit_threshold_delta, charge_delta=a.charge_delta)
+    trainer = _Trainer(cfg, out, setup, codec)
+    env = PoolRaceEnv(RaceParallelEnv(setup, cfg.reward, codec), trainer.pool.sample)
+    model = make_model(cfg, env)
+    trainer.restore(model)
+    callbacks: list[BaseCallback] = [PoolCallback(trainer)]
+    if on_progress is not None:
+        on_progress(int(model.num_timesteps))
+        callbacks.append(ProgressCallback(on_progress))
+    left = cfg.run.total_timesteps - int(model.num_timesteps)
+    if left > 0 and trainer.stopped != "patience":
+        model.learn(total_timesteps=left, callback=CallbackList(callbacks), reset_num_timesteps=False)
+    if trainer.state.last_eval != model.num_timesteps and trainer.stopped != "patience":
+        trainer.evaluate_and_checkpoint(model)  # the final policy's standing, always recorded
+    files = [save_learner(model, codec, trainer.physics_hash, out / "policy",
+                          {"timesteps": int(model.num_timesteps), "scenario": str(cfg.scenario_path),
+                           "stopped": trainer.stopped})]
+    files += ckpt.write_curves(out, trainer.curves)
+    return TrainResult(int(model.num_timesteps), tuple(m.name for m in trainer.pool.members),
+                       trainer.stopped, tuple(files))
