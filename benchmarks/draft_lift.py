@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from racesim.race import Race, prepare
     from racesim.scenario import load_scenario
-    from strategies.base import make_strategy
     from strategies.heuristics import DraftStrategy
+    from strategies.registry import make_strategy
 
     class LiftThenDraft(DraftStrategy):
         """`draft`, but leading on one of the first laps it drives ``energy`` (a lift)."""

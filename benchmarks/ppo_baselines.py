@@ -39,8 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     from racesim.rl.pool import Member, evaluate
     from racesim.rl.train import learner_strategy, make_model
     from racesim.scenario import load_scenario
-    from strategies.base import make_strategy
     from strategies.ppo.policy import PolicyStrategy, RandomActionStrategy, load_policy
+    from strategies.registry import make_strategy
 
     torch.set_num_threads(1)
     try:

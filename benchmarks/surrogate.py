@@ -31,7 +31,7 @@ from lapmodel.surrogate.model import load_surrogate  # noqa: E402
 from lapmodel.transition import FreeAirLapModel, SurrogateLapModel  # noqa: E402
 from racesim.race import Race, make_strategies, prepare  # noqa: E402
 from racesim.scenario import load_scenario  # noqa: E402
-from strategies.base import make_strategy  # noqa: E402
+from strategies.registry import make_strategy  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "zandvoort-45.toml"
 

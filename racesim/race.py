@@ -121,7 +121,7 @@ class Race:
             else:
                 noise = silent  # read only
             car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise)
-            if restart is not None:  # a race from a mid-race state (racesim/advise/state.py)
+            if restart is not None:  # a race from a mid-race state (racesim/state.py)
                 car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
             strategy.reset(CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
                            setup.info, np.random.Generator(np.random.PCG64(children[2 + 2 * i])))

@@ -16,7 +16,8 @@ from lapmodel.transition import LapModel
 from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
-from strategies.base import RaceInfo, Strategy, make_strategy
+from strategies.base import RaceInfo, Strategy
+from strategies.registry import make_strategy
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
 def make_strategies(scenario: Scenario) -> list[Strategy]:
     """Fresh strategies for the cars, by their registered names (or a state's plans)."""
     if scenario.state is not None:
-        from racesim.advise.fixed_plans import state_strategies
+        from racesim.fixed_plans import state_strategies
 
         return state_strategies(scenario)
     return [make_strategy(car.strategy) for car in scenario.cars]

@@ -14,15 +14,16 @@ The schema is documented in docs/scenarios.md. To add a section (e.g. the mid-ra
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from lapmodel.errors import InputError
-from racesim.advise.state import RaceState, parse_state
+from racesim.state import RaceState, parse_state
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,7 @@ class Scenario:
     constants: ConstantsSpec = field(default_factory=ConstantsSpec)
     tournament: TournamentSpec | None = None
     state: RaceState | None = None
-    """A mid-race moment to restart from (racesim/advise/state.py); None: the start."""
+    """A mid-race moment to restart from (racesim/state.py); None: the start."""
     source: str = "<dict>"
     """The file it came from, for messages."""
 
@@ -161,7 +162,7 @@ def _lap_model(v: Any) -> str | None:
 
 
 def _known_strategy(v: Any) -> str | None:
-    from strategies.base import available, is_known
+    from strategies.registry import available, is_known
 
     return None if is_known(v) else f"unknown strategy; known: {', '.join(available())} or ppo:<path>"
 
@@ -231,7 +232,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if c is not None and c.energy_min > c.energy_max:
         raise InputError(f"{source}: constants.energy_min: must be <= energy_max ({c.energy_max!r}), "
                          f"got {c.energy_min!r}")
-    if "state" in data:  # a race from a mid-race moment (racesim/advise/state.py)
+    if "state" in data:  # a race from a mid-race moment (racesim/state.py)
         parts["state"] = parse_state(data["state"], [car.name for car in cars], parts["race"].laps,
                                      (c or ConstantsSpec()).battery_reserve, source)
     return Scenario(cars=cars, source=source, **parts)
@@ -300,3 +301,53 @@ def _coerce(value: Any, annotation: str, where: str) -> Any:
 
 _KIND_WORDS = {"int": "an integer", "float": "a number", "str": "a string",
                "tuple[str, ...]": "a list of strings"}
+
+
+def load_state_scenario(arg: str, scenario_path: str | None, stdin: TextIO) -> Scenario:
+    """The scenario with a state that ``racesim advise STATE`` names.
+
+    Args:
+        arg: a scenario TOML with a ``[state]`` section, a ``.json`` state file, or ``-``
+            (JSON on ``stdin``).
+        scenario_path: the scenario of a JSON state (overrides its ``"scenario"``), or for
+            a TOML ``arg`` None.
+        stdin: where ``-`` reads from.
+
+    JSON: ``{"scenario": "scenarios/zandvoort-45.toml", "state": {"cars": [...]}}``; the
+    scenario path is relative to the working directory, and the state replaces any
+    ``[state]`` the scenario has.
+
+    Raises:
+        InputError: an unreadable file, bad JSON, a missing scenario or state, a bad field.
+    """
+    if arg != "-" and not arg.endswith(".json"):
+        if scenario_path is not None:
+            raise InputError(f"--scenario: only for a JSON state, but {arg} is a scenario file")
+        scenario = load_scenario(arg)
+        if scenario.state is None:
+            raise InputError(f"{arg}: state: missing section; advise needs a mid-race state ([[state.cars]])")
+        return scenario
+    source = "<stdin>" if arg == "-" else arg
+    try:
+        text = stdin.read() if arg == "-" else Path(arg).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{source}: cannot read state: {exc.strerror or exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{source}: not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: must be a JSON object with \"state\" (and \"scenario\"), got {data!r}")
+    for key in data:
+        if key not in ("scenario", "state"):
+            raise InputError(f"{source}: {key}: unknown key, expected scenario, state")
+    path = scenario_path if scenario_path is not None else data.get("scenario")
+    if not isinstance(path, str):
+        raise InputError(f"{source}: scenario: missing; name the scenario file in the JSON or with --scenario")
+    if "state" not in data:
+        raise InputError(f"{source}: state: missing")
+    scenario = load_scenario(path)
+    c = scenario.constants
+    state = parse_state(data["state"], [car.name for car in scenario.cars], scenario.race.laps,
+                        c.battery_reserve, source)
+    return dataclasses.replace(scenario, state=state)

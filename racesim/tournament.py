@@ -105,7 +105,7 @@ def _setup(scenario: Scenario):
 def play(job: RaceJob) -> list[RaceOutcome]:
     """Run a job's races (in whatever process the executor chose)."""
     from racesim.race import Race
-    from strategies.base import make_strategy
+    from strategies.registry import make_strategy
 
     setup = _setup(job.scenario)  # the physics; the seats bring their own strategies
     out = []

@@ -9,14 +9,10 @@ form ``"ppo:<path>"`` loads a trained policy from a file.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
-
-from lapmodel.errors import InputError
 
 if TYPE_CHECKING:  # only for annotations: racesim imports strategies, not the other way
     from lapmodel.charger import ChargeCurve
@@ -118,56 +114,3 @@ class Strategy(Protocol):
     def decide(self, obs: Observation) -> Decision:
         """The decision for the lap that starts now."""
         ...
-
-
-StrategyFactory = Callable[[], Strategy]
-_REGISTRY: dict[str, StrategyFactory] = {}
-ENTRY_POINT_GROUP = "racesim.strategies"
-
-
-def register(name: str) -> Callable[[StrategyFactory], StrategyFactory]:
-    """Class decorator: make a strategy available by ``name`` (e.g. in scenario files)."""
-
-    def deco(factory: StrategyFactory) -> StrategyFactory:
-        _REGISTRY[name] = factory
-        return factory
-
-    return deco
-
-
-def _load_builtins() -> None:
-    # Importing the modules runs their @register decorators.
-    import strategies.heuristics  # noqa: F401
-    import strategies.zeta  # noqa: F401
-
-
-def available() -> list[str]:
-    """Names of every strategy that can be made: built-ins, then entry points."""
-    _load_builtins()
-    names = set(_REGISTRY)
-    names.update(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
-    return sorted(names)
-
-
-def make_strategy(spec: str) -> Strategy:
-    """A fresh strategy from its name (``"zeta"``), entry point, or ``"ppo:<path>"``.
-
-    Raises:
-        InputError: the name is not registered, or the policy file cannot be loaded.
-    """
-    if spec.startswith("ppo:"):
-        from strategies.ppo.policy import load_policy_strategy
-
-        return load_policy_strategy(spec[len("ppo:"):])
-    _load_builtins()
-    if spec in _REGISTRY:
-        return _REGISTRY[spec]()
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name == spec:
-            return ep.load()()
-    raise InputError(f"unknown strategy {spec!r}; known: {', '.join(available())} or ppo:<path>")
-
-
-def is_known(spec: str) -> bool:
-    """Whether :func:`make_strategy` would find ``spec`` (without loading policy files)."""
-    return spec.startswith("ppo:") or spec in available()

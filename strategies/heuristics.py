@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lapmodel.errors import InputError
-from strategies.base import Decision, Observation, register
+from strategies.base import Decision, Observation
 
 if TYPE_CHECKING:
     from lapmodel.frontier import Frontier
@@ -83,7 +83,6 @@ def _check(name: str, field: str, value: float, ok: bool) -> None:
         raise InputError(f"strategy {name}: {field}: out of range, got {value!r}")
 
 
-@register("draft")
 class DraftStrategy(_RaceCraft):
     """Sit in the slipstream at a fixed gap, then attack in the last laps.
 
@@ -164,7 +163,6 @@ class DraftStrategy(_RaceCraft):
         return self._decision(obs, energy=obs.ref_energy)
 
 
-@register("push-early")
 class PushEarlyStrategy(_RaceCraft):
     """As leader, spend a large budget in the opening laps to deny the draft, then ζ.
 
@@ -196,7 +194,6 @@ class PushEarlyStrategy(_RaceCraft):
         return self._decision(obs, energy=obs.ref_energy)
 
 
-@register("early-pit")
 class EarlyPitStrategy(_RaceCraft):
     """Pit earlier than ζ, below the taper, to break the tow.
 
@@ -247,7 +244,6 @@ class EarlyPitStrategy(_RaceCraft):
         return self._decision(obs, energy=obs.ref_energy, pit_threshold_delta=self.threshold_delta)
 
 
-@register("constant")
 class ConstantStrategy(_RaceCraft):
     """Drive one fixed budget every lap; pit when the next lap would break the reserve.
 

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lapmodel.errors import InputError
-from strategies.base import Decision, Observation, register
+from strategies.base import Decision, Observation
 from strategies.zeta_dp import best_cut, pit_now, stay_out, threshold_soc
 
 if TYPE_CHECKING:
@@ -322,7 +322,6 @@ def _cache_key(race: RaceInfo, soc_step: float) -> tuple:
 
 
 # ---------------------------------------------------------------------- the strategy
-@register("zeta")
 class ZetaStrategy:
     """Follow ζ: its budget whether leading or following, its pit threshold and charge.
 

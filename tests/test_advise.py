@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from racesim.advise.fixed_plans import ForcedFirstLap, LapChoice
 from racesim.advise.rollouts import RolloutJob, advise, run_rollouts
 from racesim.cli import main
+from racesim.fixed_plans import ForcedFirstLap, LapChoice
 from racesim.race import Race, make_strategies, prepare
 from racesim.scenario import scenario_from_dict
 from racesim.tournament import tournament_seeds

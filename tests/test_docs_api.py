@@ -36,7 +36,7 @@ def test_api_doc_snippets_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     import matplotlib
 
     matplotlib.use("Agg")
-    import strategies.base as base
+    import strategies.registry as base
 
     blocks = python_blocks(DOC.read_text(encoding="utf-8"))
     assert len(blocks) >= 10, "docs/api.md lost its examples"

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from lapmodel.errors import InputError, SolveError
-from lapmodel.nash.game import Game, NashOptions, NashSolver, Player
+from lapmodel.nash.game import NashSolver
+from lapmodel.nash.types import Game, NashOptions, Player
 
 # the Scholtes homotopy down to 1e-6, for equilibria exact to ~1e-6
 FINE = NashOptions(taus=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6))
@@ -83,7 +84,8 @@ def test_pursuit_coupled_constraint(method: str) -> None:
 
 def test_nash_gap_detects_a_non_equilibrium() -> None:
     """A point that is not an equilibrium must show a large gap and fail verification."""
-    from lapmodel.nash.check import PlayerPoint, verify
+    from lapmodel.nash.check import verify
+    from lapmodel.nash.types import PlayerPoint
 
     game = cournot(10.0)
     solver = NashSolver(game)
@@ -129,7 +131,8 @@ def test_bad_inputs() -> None:
 
 def test_verification_rejects_a_point_that_breaks_its_constraints() -> None:
     """A sitting on B's spot would beat any feasible answer, but it breaks its constraint."""
-    from lapmodel.nash.check import PlayerPoint, verify
+    from lapmodel.nash.check import verify
+    from lapmodel.nash.types import PlayerPoint
 
     game = pursuit()
     solver = NashSolver(game)

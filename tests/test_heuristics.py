@@ -13,8 +13,9 @@ from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
 from lapmodel.transition import FreeAirLapModel
-from strategies.base import Observation, RaceInfo, Strategy, available, make_strategy
+from strategies.base import Observation, RaceInfo, Strategy
 from strategies.heuristics import DraftStrategy, EarlyPitStrategy
+from strategies.registry import available, make_strategy
 from strategies.zeta import ZetaTable
 
 BOUNDS = (0.03, 0.09)

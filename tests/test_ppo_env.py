@@ -18,8 +18,9 @@ from racesim.cli import main
 from racesim.race import prepare
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.scenario import load_scenario
-from strategies.base import Decision, Observation, make_strategy
+from strategies.base import Decision, Observation
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+from strategies.registry import make_strategy
 
 
 def _zeta_pool(rng):

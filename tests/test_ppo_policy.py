@@ -14,9 +14,9 @@ from lapmodel.errors import ArtifactError
 from racesim.race import Race
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.networks import HeadsPolicy, SeparateHeads, architecture, export_actor
-from strategies.base import make_strategy
 from strategies.ppo.policy import actor_from_arrays, load_policy, load_policy_strategy
 from strategies.ppo.spaces import Codec
+from strategies.registry import make_strategy
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from racesim_fixtures import scenario_dict, setup_for
 
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, sparse
-from strategies.base import make_strategy
+from strategies.registry import make_strategy
 
 CFG = RewardConfig(w_win=1.0, w_gap=0.01, w_pred=0.3, gamma=0.97, gap_clip_s=600.0)
 

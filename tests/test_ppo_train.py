@@ -11,7 +11,7 @@ import pytest
 import torch
 from racesim_fixtures import scenario_dict, setup_for
 
-import strategies.base
+import strategies.registry
 from lapmodel.errors import InputError
 from racesim.rl.config import load_train_config, train_config_from_dict
 from racesim.rl.pool import Member, OpponentPool, evaluate, sampling_probabilities
@@ -81,7 +81,7 @@ def test_bad_training_files_name_the_field(data, message):
 def test_log_std_can_be_set_per_action():
     from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
     from racesim.rl.train import make_model
-    from strategies.base import make_strategy
+    from strategies.registry import make_strategy
 
     setup = setup_for(scenario_dict(laps=6))
     cfg = train_config_from_dict({"train": {"scenario": "unused.toml"},
@@ -166,7 +166,7 @@ class _Retires:
 
 
 def test_beating_every_member_admits_a_frozen_learner_that_races_as_ppo(tmp_path, monkeypatch):
-    monkeypatch.setitem(strategies.base._REGISTRY, "test-retires", _Retires)  # this test only
+    monkeypatch.setitem(strategies.registry._REGISTRY, "test-retires", _Retires)  # this test only
     setup = setup_for(scenario_dict(laps=6))
     cfg = train_config_from_dict({
         "train": {"scenario": "unused.toml", "seed": 2, "total_timesteps": 600},

@@ -176,7 +176,7 @@ def test_zeta_against_zeta_keeps_the_starting_order_in_free_air():
 
 
 def _zeta():
-    from strategies.base import make_strategy
+    from strategies.registry import make_strategy
 
     return make_strategy("zeta")
 

@@ -12,10 +12,9 @@ from hypothesis import strategies as st
 from racesim_fixtures import synthetic_frontier
 
 from lapmodel.errors import InputError
-from racesim.advise.fixed_plans import ForcedFirstLap, LapChoice, PlanStrategy
-from racesim.advise.state import load_state_scenario
+from racesim.fixed_plans import ForcedFirstLap, LapChoice, PlanStrategy
 from racesim.race import Race, make_strategies, prepare
-from racesim.scenario import scenario_from_dict
+from racesim.scenario import load_state_scenario, scenario_from_dict
 from strategies.base import Observation
 
 

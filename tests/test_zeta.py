@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier, frontier_from_json
-from strategies.base import Decision, Observation, RaceInfo, make_strategy
+from strategies.base import Decision, Observation, RaceInfo
+from strategies.registry import make_strategy
 from strategies.zeta import ZetaTable
 
 LAPS = 45

@@ -7,73 +7,10 @@ from a perturbed start. The largest improvement found is the Nash gap.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import casadi as ca
 import numpy as np
 
-if TYPE_CHECKING:
-    from lapmodel.nash.game import Game, NashOptions
-
-
-@dataclass(frozen=True, eq=False)
-class PlayerPoint:
-    """One player's solution: variables, multipliers (CasADi signs) and objective."""
-
-    x: np.ndarray
-    lam_g: np.ndarray | None
-    lam_x: np.ndarray | None
-    f: float
-
-
-@dataclass(frozen=True, eq=False)
-class BestResponse:
-    """The outcome of one best-response solve."""
-
-    point: PlayerPoint
-    success: bool
-    status: str
-    iterations: int
-    partial: bool = False
-    """Failed, but ``point`` answers an easier homotopy step of the same problem."""
-
-
-@dataclass(frozen=True)
-class Restart:
-    """One verification re-solve of a player's own problem with the rival fixed."""
-
-    player: str
-    start: str
-    success: bool
-    status: str
-    improvement: float
-    """Objective at the equilibrium minus the re-solved one, times objective_scale."""
-
-
-@dataclass(frozen=True)
-class Verification:
-    """What the checks found at a candidate equilibrium.
-
-    Attributes:
-        kkt_residual: max over players of the inf-norm of stationarity, primal
-            infeasibility and complementarity, with the multipliers of a warm re-solve.
-        nash_gap: largest improvement any successful restart found (>= 0), in the
-            players' objective_scale units; NaN when a player had no successful restart.
-        restarts: every restart, successful or not.
-        verified: nash_gap <= nash_tol, every player had a successful restart and both
-            points satisfy their own constraints (infeasibility <= feas_tol).
-        time_s: wall time of the checks.
-        infeasibility: max over players of the largest violation of its own constraints
-            and bounds with the rival's point fixed.
-    """
-
-    kkt_residual: float
-    nash_gap: float
-    restarts: tuple[Restart, ...]
-    verified: bool
-    time_s: float
-    infeasibility: float = 0.0
+from lapmodel.nash.types import BestResponse, Game, NashOptions, PlayerPoint, Restart, Verification
 
 
 class BestResponder:

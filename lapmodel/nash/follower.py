@@ -18,8 +18,7 @@ import dataclasses
 import time
 
 from lapmodel.errors import InputError, SolveError
-from lapmodel.nash.check import PlayerPoint, Verification
-from lapmodel.nash.game import GameSolution, NashOptions, NashSolver
+from lapmodel.nash.game import NashSolver
 from lapmodel.nash.lap_game import (
     GameParams,
     LapGame,
@@ -31,6 +30,7 @@ from lapmodel.nash.lap_game import (
     load_game_params,
     prepare_game,
 )
+from lapmodel.nash.types import GameSolution, NashOptions, PlayerPoint, Verification
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
 

@@ -15,16 +15,12 @@ which one IPOPT lands on depends on the warm start, which is why results are ver
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from lapmodel.errors import SolveError
-from lapmodel.nash.check import PlayerPoint
-
-if TYPE_CHECKING:
-    from lapmodel.nash.game import Game, NashOptions
+from lapmodel.nash.types import Game, NashOptions, PlayerPoint
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,8 +32,8 @@ import numpy as np
 from lapmodel.aero import InteractionParams, downforce_factor, drag_factor, interaction_params
 from lapmodel.errors import InputError, SolveError
 from lapmodel.lapsolution import LapSolution
-from lapmodel.nash.check import PlayerPoint
-from lapmodel.nash.game import Game, GameSolution, NashOptions, NashSolver, Player
+from lapmodel.nash.game import NashSolver
+from lapmodel.nash.types import Game, GameSolution, NashOptions, Player, PlayerPoint
 from lapmodel.ocp import CarNLP, LapOCP, OCPConfig, build_car_nlp, solution_from_vector
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams

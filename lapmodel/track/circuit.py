@@ -19,7 +19,6 @@ True
 from __future__ import annotations
 
 import hashlib
-import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
@@ -395,9 +394,3 @@ def braking_zone_ends(s: np.ndarray, v: np.ndarray, min_drop_mps: float = 5.0,
         merged.append(min(first, last, key=lambda p: p[1]))
     out = np.array(sorted(p[0] for p in merged if 0.0 < p[0] < length))
     return out
-
-
-if __name__ == "__main__":
-    from lapmodel.track.plot import main  # matplotlib only when plotting
-
-    sys.exit(main())

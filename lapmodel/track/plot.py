@@ -1,5 +1,5 @@
 """A picture of a circuit: the map with corners, pit road and measurement points, and the
-curvature, banking and elevation profiles along the lap (``python -m lapmodel.track.circuit --plot``)."""
+curvature, banking and elevation profiles along the lap (``python -m lapmodel.track.plot --plot``)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from lapmodel.errors import InputError  # noqa: E402
 from lapmodel.files import write_via  # noqa: E402
-from lapmodel.track.circuit import Track, load_track  # noqa: E402
+from lapmodel.track.plot import Track, load_track  # noqa: E402
 
 
 def plot_track(track: Track, out: Path) -> None:
@@ -85,8 +85,8 @@ def _draw_profiles(axes: list[plt.Axes], track: Track) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m lapmodel.track.circuit --plot out.png``: draw a circuit (map and profiles)."""
-    parser = argparse.ArgumentParser(prog="python -m lapmodel.track.circuit", description=main.__doc__)
+    """``python -m lapmodel.track.plot --plot out.png``: draw a circuit (map and profiles)."""
+    parser = argparse.ArgumentParser(prog="python -m lapmodel.track.plot", description=main.__doc__)
     parser.add_argument("--track", default="zandvoort")
     parser.add_argument("--ds", type=float, default=5.0)
     parser.add_argument("--plot", type=Path, required=True, help="PNG file to write")
@@ -94,7 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         plot_track(load_track(args.track, args.ds), args.plot)
     except InputError as exc:
-        print(f"lapmodel.track.circuit: error: {exc}", file=sys.stderr)
+        print(f"lapmodel.track.plot: error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {args.plot}")
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lapmodel.errors import InputError
-from racesim.advise.fixed_plans import LapChoice
-from strategies.base import CarInfo, Observation, RaceInfo, make_strategy
+from racesim.fixed_plans import LapChoice
+from strategies.base import CarInfo, Observation, RaceInfo
+from strategies.registry import make_strategy
 
 if TYPE_CHECKING:
     from racesim.observe import ReferenceFn

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from lapmodel.files import jsonable
-from racesim.advise.fixed_plans import LapChoice
+from racesim.fixed_plans import LapChoice
 
 
 @dataclass(frozen=True)

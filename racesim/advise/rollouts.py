@@ -1,6 +1,6 @@
 """The pit wall: the odds of each decision open to one car now, by rollouts of the race.
 
-At the lap start of a mid-race state (racesim/advise/state.py) the car can spend a range of
+At the lap start of a mid-race state (racesim/state.py) the car can spend a range of
 budgets (leading) or aim at a range of gap changes (following), stop now or not, and if it
 stops charge more or less. :func:`advise` races the rest of the race many times for each of
 these candidates with the one simulator (racesim.race): the candidate is forced for this
@@ -37,8 +37,8 @@ from racesim.advise.candidates import (
     policy_choice,
     zeta_choice,
 )
-from racesim.advise.fixed_plans import FirstLook, ForcedFirstLap, LapChoice
 from racesim.advise.report import Advice, CandidateOdds, Odds, Paired
+from racesim.fixed_plans import FirstLook, ForcedFirstLap, LapChoice
 from racesim.parallel import Executor, InProcessExecutor, ProcessPoolExecutor
 from racesim.race import Race, RaceSetup, make_strategies, prepare
 from racesim.scenario import NoiseSpec, Scenario
@@ -115,7 +115,7 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
     """The odds of each decision open to ``car`` at the lap start of the scenario's state.
 
     Args:
-        state_scenario: a scenario with a ``state`` (racesim/advise/state.py).
+        state_scenario: a scenario with a ``state`` (racesim/state.py).
         car: the car to advise.
         candidates: the decisions to compare, as choices or ``--candidates`` texts
             (``"energy=0.06"``, ``"pit=0.35"``); None: a grid around ζ (racesim/advise/candidates.py).

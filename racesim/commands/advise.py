@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_advise(args: argparse.Namespace) -> int:
     """Load the state, run the rollouts, print the table (or the JSON)."""
     from racesim.advise.rollouts import advise
-    from racesim.advise.state import load_state_scenario
+    from racesim.scenario import load_state_scenario
 
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed: must be >= 0, got {args.seed}")

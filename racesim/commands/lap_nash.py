@@ -72,7 +72,7 @@ def run_nash(args: argparse.Namespace) -> int:
         logging.basicConfig(format="%(asctime)s %(message)s")
         logging.getLogger("lapmodel.nash.game").setLevel(logging.DEBUG)
     from lapmodel.nash.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
-    from racesim.commands.lap import resolve_track, resolve_vehicle  # noqa: PLC0415
+    from racesim.commands.lap_inputs import resolve_track, resolve_vehicle  # noqa: PLC0415
 
     track = resolve_track(args.track, args.ds)
     vehicle = resolve_vehicle(args.vehicle)

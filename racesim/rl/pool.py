@@ -17,7 +17,8 @@ import numpy as np
 
 from lapmodel.errors import InputError
 from racesim.race import Race, RaceSetup
-from strategies.base import Strategy, available, make_strategy
+from strategies.base import Strategy
+from strategies.registry import available, make_strategy
 
 
 def sampling_probabilities(win_rates: Sequence[float], floor: float) -> np.ndarray:

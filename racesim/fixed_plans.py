@@ -13,11 +13,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy, make_strategy
+from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
+from strategies.registry import make_strategy
 
 if TYPE_CHECKING:
-    from racesim.advise.state import FixedPlan
     from racesim.scenario import Scenario
+    from racesim.state import FixedPlan
 
 FORCE = 1e-3
 """Margin that makes the pit rule hold (or fail) for sure; SoCs differ by far more than

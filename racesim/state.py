@@ -29,18 +29,12 @@ source, the field and the value.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import Any
 
 from lapmodel.errors import InputError
-
-if TYPE_CHECKING:
-    from racesim.scenario import Scenario
 
 _CAR_KEYS = ("name", "laps", "soc", "pit_stops", "gap_s", "strategy", "plan")
 _PLAN_KEYS = ("budgets", "pit_laps", "charges")
@@ -215,7 +209,7 @@ def _car(raw: Mapping[str, Any], where: str, names: Sequence[str], race_laps: in
         raise InputError(f"{where}.gap_s: a car behind another must be > 0 s behind it, got {gap!r}")
     strategy = raw.get("strategy")
     if strategy is not None:
-        from strategies.base import available, is_known
+        from strategies.registry import available, is_known
 
         if not isinstance(strategy, str) or not is_known(strategy):
             raise InputError(f"{where}.strategy: unknown strategy {strategy!r}; known: "
@@ -287,53 +281,3 @@ def _numbers(v: Any, where: str, non_empty: bool = False) -> list[float]:
 
 
 # ---------------------------------------------------------------------- files and stdin
-def load_state_scenario(arg: str, scenario_path: str | None, stdin: TextIO) -> Scenario:
-    """The scenario with a state that ``racesim advise STATE`` names.
-
-    Args:
-        arg: a scenario TOML with a ``[state]`` section, a ``.json`` state file, or ``-``
-            (JSON on ``stdin``).
-        scenario_path: the scenario of a JSON state (overrides its ``"scenario"``), or for
-            a TOML ``arg`` None.
-        stdin: where ``-`` reads from.
-
-    JSON: ``{"scenario": "scenarios/zandvoort-45.toml", "state": {"cars": [...]}}``; the
-    scenario path is relative to the working directory, and the state replaces any
-    ``[state]`` the scenario has.
-
-    Raises:
-        InputError: an unreadable file, bad JSON, a missing scenario or state, a bad field.
-    """
-    from racesim.scenario import load_scenario
-
-    if arg != "-" and not arg.endswith(".json"):
-        if scenario_path is not None:
-            raise InputError(f"--scenario: only for a JSON state, but {arg} is a scenario file")
-        scenario = load_scenario(arg)
-        if scenario.state is None:
-            raise InputError(f"{arg}: state: missing section; advise needs a mid-race state ([[state.cars]])")
-        return scenario
-    source = "<stdin>" if arg == "-" else arg
-    try:
-        text = stdin.read() if arg == "-" else Path(arg).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"{source}: cannot read state: {exc.strerror or exc}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{source}: not valid JSON: {exc}") from None
-    if not isinstance(data, dict):
-        raise InputError(f"{source}: must be a JSON object with \"state\" (and \"scenario\"), got {data!r}")
-    for key in data:
-        if key not in ("scenario", "state"):
-            raise InputError(f"{source}: {key}: unknown key, expected scenario, state")
-    path = scenario_path if scenario_path is not None else data.get("scenario")
-    if not isinstance(path, str):
-        raise InputError(f"{source}: scenario: missing; name the scenario file in the JSON or with --scenario")
-    if "state" not in data:
-        raise InputError(f"{source}: state: missing")
-    scenario = load_scenario(path)
-    c = scenario.constants
-    state = parse_state(data["state"], [car.name for car in scenario.cars], scenario.race.laps,
-                        c.battery_reserve, source)
-    return dataclasses.replace(scenario, state=state)

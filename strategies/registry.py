@@ -1,0 +1,76 @@
+"""Strategies by name: the built-ins, the ``racesim.strategies`` entry points, ``ppo:<path>``.
+
+Scenario files and the command line name strategies; this module turns a name into a fresh
+strategy. The built-ins are listed here as ``module:class`` and imported only when made,
+so the strategy modules depend on :mod:`strategies.base` alone. Another package offers its
+strategies through the ``racesim.strategies`` entry-point group; a strategy written in the
+same process can be added with :func:`register`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from importlib.metadata import entry_points
+
+from lapmodel.errors import InputError
+from strategies.base import Strategy
+
+StrategyFactory = Callable[[], Strategy]
+ENTRY_POINT_GROUP = "racesim.strategies"
+
+BUILTINS: dict[str, str] = {
+    "zeta": "strategies.zeta:ZetaStrategy",
+    "draft": "strategies.heuristics:DraftStrategy",
+    "push-early": "strategies.heuristics:PushEarlyStrategy",
+    "early-pit": "strategies.heuristics:EarlyPitStrategy",
+    "constant": "strategies.heuristics:ConstantStrategy",
+}
+_REGISTRY: dict[str, StrategyFactory] = {}
+
+
+def register(name: str) -> Callable[[StrategyFactory], StrategyFactory]:
+    """Class decorator: make a strategy available by ``name`` in this process."""
+
+    def deco(factory: StrategyFactory) -> StrategyFactory:
+        _REGISTRY[name] = factory
+        return factory
+
+    return deco
+
+
+def _builtin(name: str) -> StrategyFactory:
+    module, _, attr = BUILTINS[name].partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def available() -> list[str]:
+    """Names of every strategy that can be made: built-ins, registered ones, entry points."""
+    names = set(BUILTINS) | set(_REGISTRY)
+    names.update(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
+    return sorted(names)
+
+
+def make_strategy(spec: str) -> Strategy:
+    """A fresh strategy from its name (``"zeta"``), entry point, or ``"ppo:<path>"``.
+
+    Raises:
+        InputError: the name is not known, or the policy file cannot be loaded.
+    """
+    if spec.startswith("ppo:"):
+        from strategies.ppo.policy import load_policy_strategy
+
+        return load_policy_strategy(spec[len("ppo:"):])
+    if spec in _REGISTRY:
+        return _REGISTRY[spec]()
+    if spec in BUILTINS:
+        return _builtin(spec)()
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == spec:
+            return ep.load()()
+    raise InputError(f"unknown strategy {spec!r}; known: {', '.join(available())} or ppo:<path>")
+
+
+def is_known(spec: str) -> bool:
+    """Whether :func:`make_strategy` would find ``spec`` (without loading policy files)."""
+    return spec.startswith("ppo:") or spec in available()
