@@ -10,16 +10,15 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.compute as pc
 
 from lapmodel.files import jsonable, write_parquet, write_text
-
-if TYPE_CHECKING:
-    from racesim.race import _Car
+from racesim.results import CarResult, LapRecord, classify
 
 LAP_SCHEMA = pa.schema([
     ("car", pa.string()),
@@ -72,20 +71,14 @@ class RaceLog:
     def __init__(self, names: Sequence[str], capacities_kwh: Sequence[float]) -> None:
         self.names = list(names)
         self.capacities_kwh = list(capacities_kwh)
-        self.lap_rows: list[tuple] = []
-        """One tuple per car-lap, in the order of LAP_SCHEMA (cheaper than a list per column)."""
+        self.lap_rows: list[LapRecord] = []
         self.events: dict[str, list] = {k: [] for k in _EVENT_KEYS}
-        self.cars: list[dict[str, Any]] = []
+        self.results: tuple[CarResult, ...] = ()
+        """The classification, once the race is over (:meth:`finish`)."""
 
-    def lap(self, car: _Car, now: float, lap_time: float, position: int, gap: float | None) -> None:
-        """One row of laps.parquet, from the car's state at the line."""
-        d = car.decision
-        self.lap_rows.append((
-            car.name, car.laps, car.lap_start, now, lap_time, position, gap, car.soc_start,
-            car.used, car.charged, car.soc, car.budget, car.pitted, car.queue_s, car.charge_s,
-            car.interacting, None if car.leader is None else self.names[car.leader],
-            car.clamped, car.clipped, d.energy, d.gap_target, d.pit_threshold_delta,
-            d.charge_delta))
+    def lap(self, record: LapRecord) -> None:
+        """One row of laps.parquet."""
+        self.lap_rows.append(record)
 
     @property
     def laps(self) -> dict[str, list]:
@@ -105,38 +98,20 @@ class RaceLog:
         e["other_car"].append(other)
         e["detail"].append(detail)
 
-    def finish(self, cars: Sequence[_Car]) -> None:
-        """Classify: finishers by finishing time, then the retired by laps done, then by when."""
-        def key(c: _Car) -> tuple:
-            if c.status == "finished":
-                return (0, c.finish_time, c.index)
-            return (1, -c.laps, c.index)
+    def finish(self, results: Sequence[CarResult]) -> None:
+        """Classify the cars' results (finishers by time, then the retired by laps done)."""
+        self.results = classify(results)
 
-        ranked = sorted(cars, key=key)
-        self.cars = []
-        for pos, c in enumerate(ranked, start=1):
-            cap = self.capacities_kwh[c.index]
-            self.cars.append({
-                "name": c.name,
-                "strategy": getattr(c.strategy, "name", type(c.strategy).__name__),
-                "position": pos,
-                "race_time_s": c.finish_time if c.status == "finished" else None,
-                "pit_stops": c.pit_stops,
-                "energy_charged": c.charged_total,
-                "energy_charged_kwh": c.charged_total * cap,
-                "final_soc": c.soc,
-                "final_energy_kwh": c.soc * cap,
-                "laps": c.laps,
-                "status": c.status,
-                "reason": c.reason,
-                "start_position": c.index + 1,
-            })
+    @property
+    def cars(self) -> list[dict[str, Any]]:
+        """The classification as plain dicts (summary.json's ``cars``)."""
+        return [asdict(r) for r in self.results]
 
     # ------------------------------------------------------------------ outputs
     def summary(self) -> dict[str, Any]:
         """The JSON summary of ``racesim run``: winner and the classified cars."""
-        winner = self.cars[0]["name"] if self.cars and self.cars[0]["status"] == "finished" else None
-        return {"winner": winner, "cars": self.cars}
+        first = self.results[0] if self.results else None
+        return {"winner": first.name if first is not None and first.finished else None, "cars": self.cars}
 
     def lap_table(self) -> pa.Table:
         """laps.parquet as a table (schema LAP_SCHEMA)."""

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import simpy
@@ -37,9 +38,10 @@ from racesim.charging import ChargerBank
 from racesim.log import RaceLog
 from racesim.observe import TimingBoard
 from racesim.race_setup import RaceSetup, make_strategies, prepare
+from racesim.results import CarResult, LapRecord
 from strategies.base import CarInfo, Decision, Strategy
 
-__all__ = ["ENERGY_TOL", "MIN_FOLLOW_GAP_S", "Race", "RaceSetup", "make_strategies", "prepare", "run_race"]
+__all__ = ["ENERGY_TOL", "CarStanding", "MIN_FOLLOW_GAP_S", "Race", "RaceSetup", "make_strategies", "prepare", "run_race"]
 # RaceSetup, prepare and make_strategies live in racesim.race_setup and are re-exported here.
 
 ENERGY_TOL = 1e-9
@@ -50,6 +52,19 @@ MIN_FOLLOW_GAP_S = 1e-3
 nor a pass into none; the pair stays at least this far apart (a transponder's 1 ms)."""
 
 
+
+
+class CarStanding(NamedTuple):
+    """A car's state at this moment of the race (:meth:`Race.standing`)."""
+
+    name: str
+    index: int
+    status: str          # "running", "finished" or "retired"
+    laps: int            # laps completed
+    soc: float           # true state of charge at its latest line crossing
+    finish_time: float   # NaN until it finishes
+    line_time: float | None  # when it crossed the line of lap ``laps``; None before its start
+    out: bool            # retired or finished: off the timing screen
 
 
 class _Car:
@@ -149,8 +164,26 @@ class Race:
     def run(self) -> RaceLog:
         """Run the race to the end; the log holds every lap and event."""
         self.env.run()
-        self.log.finish(self.cars)
+        self.log.finish([self._result(car) for car in self.cars])
         return self.log
+
+    def _result(self, car: _Car) -> CarResult:
+        cap = self.setup.capacities_kwh[car.index]
+        done = car.status == "finished"
+        return CarResult(car.name, getattr(car.strategy, "name", type(car.strategy).__name__), 0,
+                         car.finish_time if done else None, car.pit_stops, car.charged_total,
+                         car.charged_total * cap, car.soc, car.soc * cap, car.laps, car.status,
+                         car.reason, car.index + 1)
+
+    def standing(self, index: int) -> CarStanding:
+        """Car ``index`` as it stands now: status, laps, true SoC, latest line time.
+
+        For observers outside the strategies (the RL environment's reward shaping); the
+        strategies themselves only ever see the timing screen.
+        """
+        car = self.cars[index]
+        return CarStanding(car.name, index, car.status, car.laps, car.soc, car.finish_time,
+                           self.board.times[index].get(car.laps), self.board.out[index])
 
     # ------------------------------------------------------------------ a car's race
     def _drive(self, car: _Car):
@@ -210,7 +243,13 @@ class Race:
         if car.pitted:
             car.pit_stops += 1
         self.board.lap_done(car.index, lap_time, car.queue_s, car.charge_s, car.pitted)
-        self.log.lap(car, now, lap_time, position, gap)
+        d = car.decision
+        self.log.lap(LapRecord(
+            car.name, car.laps, car.lap_start, now, lap_time, position, gap, car.soc_start,
+            car.used, car.charged, car.soc, car.budget, car.pitted, car.queue_s, car.charge_s,
+            car.interacting, None if car.leader is None else self.cars[car.leader].name,
+            car.clamped, car.clipped, d.energy, d.gap_target, d.pit_threshold_delta,
+            d.charge_delta))
         self._log_overtakes(car, now)
         if car.laps >= self.laps:
             car.status, car.finish_time = "finished", now

@@ -27,6 +27,7 @@ import pyarrow as pa
 from lapmodel.errors import InputError
 from lapmodel.files import write_parquet, write_via
 from racesim.parallel import Executor
+from racesim.results import head_to_head
 from racesim.scenario import Scenario
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
@@ -111,12 +112,9 @@ def play(job: RaceJob) -> list[RaceOutcome]:
     out = []
     for seed in job.seeds:
         log = Race(setup, [make_strategy(s) for s in job.seats], seed).run()
-        by_start = {c["start_position"]: c for c in log.cars}
-        first = log.cars[0]
-        winner = first["start_position"] - 1 if first["status"] == "finished" else -1
-        t0, t1 = by_start[1]["race_time_s"], by_start[2]["race_time_s"]
-        gap = t1 - t0 if t0 is not None and t1 is not None else math.nan
-        out.append(RaceOutcome(job.seats, seed, winner, gap))
+        duel = head_to_head(log.results, 0, 1)
+        winner = (0 if duel.ahead else 1) if duel.decided else -1
+        out.append(RaceOutcome(job.seats, seed, winner, duel.gap_s))
     return out
 
 

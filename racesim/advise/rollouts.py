@@ -41,6 +41,7 @@ from racesim.advise.report import Advice, CandidateOdds, Odds, Paired
 from racesim.fixed_plans import FirstLook, ForcedFirstLap, LapChoice
 from racesim.parallel import Executor, InProcessExecutor, ProcessPoolExecutor
 from racesim.race import Race, RaceSetup, make_strategies, prepare
+from racesim.results import head_to_head
 from racesim.scenario import NoiseSpec, Scenario
 from racesim.tournament import Z95, tournament_seeds, wilson
 
@@ -86,9 +87,8 @@ class RolloutResult:
 def run_rollouts(job: RolloutJob) -> RolloutResult:
     """Race every candidate on every seed of the job (in whatever process runs it)."""
     sc = job.setup.scenario
-    ego = sc.cars[job.car].name
-    rivals = [c.name for i, c in enumerate(sc.cars) if i != job.car]
-    shape = (len(job.choices), len(job.seeds), len(rivals))
+    rival_seats = [i for i in range(len(sc.cars)) if i != job.car]
+    shape = (len(job.choices), len(job.seeds), len(rival_seats))
     ahead = np.zeros(shape, dtype=bool)
     margin = np.full(shape, np.nan)
     retired = np.zeros(shape[:2], dtype=bool)
@@ -97,14 +97,10 @@ def run_rollouts(job: RolloutJob) -> RolloutResult:
             strategies = make_strategies(sc)
             strategies[job.car] = ForcedFirstLap(strategies[job.car], choice)
             log = Race(job.setup, strategies, seed).run()
-            by_name = {row["name"]: row for row in log.cars}
-            me = by_name[ego]
-            retired[c, s] = me["status"] != "finished"
-            for r, name in enumerate(rivals):
-                other = by_name[name]
-                ahead[c, s, r] = me["position"] < other["position"]
-                if me["race_time_s"] is not None and other["race_time_s"] is not None:
-                    margin[c, s, r] = other["race_time_s"] - me["race_time_s"]
+            retired[c, s] = not next(r for r in log.results if r.start_position == job.car + 1).finished
+            for r, other in enumerate(rival_seats):
+                duel = head_to_head(log.results, job.car, other)
+                ahead[c, s, r], margin[c, s, r] = duel.ahead, duel.gap_s
     return RolloutResult(ahead, margin, retired)
 
 

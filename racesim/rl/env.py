@@ -30,7 +30,7 @@ import simpy
 from pettingzoo import ParallelEnv
 
 from lapmodel.errors import InputError
-from racesim.race import Race, RaceSetup
+from racesim.race import CarStanding, Race, RaceSetup
 from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, sparse
 from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
@@ -216,23 +216,22 @@ class RaceParallelEnv(ParallelEnv):
         """
         race, cfg = self.race, self.reward_config
         me = self._index[agent]
-        ego, rival = race.cars[me], race.cars[1 - me]
-        if race.board.out[rival.index]:
+        ego, rival = race.standing(me), race.standing(1 - me)
+        if rival.out:
             return cfg.gap_clip_s
         return self._finish_estimate(rival) - self._finish_estimate(ego)
 
-    def _finish_estimate(self, car) -> float:
+    def _finish_estimate(self, car: CarStanding) -> float:
         if car.status == "finished":
             return car.finish_time
-        laps = self.race.laps
-        t_line = self.race.board.times[car.index].get(car.laps)
+        t_line = car.line_time
         if t_line is None:  # not across the start yet: where the grid puts it (jitter unseen)
             t_line = sum(c.start_gap_s for c in self.setup.scenario.cars[1:car.index + 1])
-        return t_line + self.setup.reference(car.soc, laps - car.laps).time_remaining
+        return t_line + self.setup.reference(car.soc, self.race.laps - car.laps).time_remaining
 
     def _finishing_gap(self, agent: str) -> float:
         me = self._index[agent]
-        ego, rival = self.race.cars[me], self.race.cars[1 - me]
+        ego, rival = self.race.standing(me), self.race.standing(1 - me)
         t = [c.finish_time if c.status == "finished" else None for c in (ego, rival)]
         return finishing_gap(self.reward_config, t[0], t[1])
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from lapmodel.errors import InputError
 from racesim.race import Race, RaceSetup
+from racesim.results import head_to_head
 from strategies.base import Strategy
 from strategies.registry import available, make_strategy
 
@@ -130,14 +131,8 @@ def race_outcome(setup: RaceSetup, strategies: Sequence[Strategy], seed: int, se
                  ) -> tuple[int, float]:
     """One race with the learner in ``seat``: (1 won / -1 lost / 0 neither finished, gap)."""
     log = Race(setup, strategies, seed).run()
-    times = {c["start_position"] - 1: c["race_time_s"] for c in log.cars}
-    first = log.cars[0]
-    if first["status"] != "finished":
-        return 0, float("nan")
-    won = 1 if first["start_position"] - 1 == seat else -1
-    mine, theirs = times[seat], times[1 - seat]
-    gap = theirs - mine if mine is not None and theirs is not None else float("nan")
-    return won, gap
+    duel = head_to_head(log.results, seat, 1 - seat)
+    return duel.score, duel.gap_s if duel.decided else float("nan")
 
 
 def evaluate(setup: RaceSetup, learner: Callable[[], Strategy], member: Member,
