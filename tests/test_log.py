@@ -65,7 +65,9 @@ def test_an_interrupted_write_leaves_nothing_behind(tmp_path, monkeypatch):
         Path(where).write_bytes(b"half")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(racelog.pq, "write_table", broken)
+    import pyarrow.parquet as pq
+
+    monkeypatch.setattr(pq, "write_table", broken)  # the one writer every output goes through
     with pytest.raises(KeyboardInterrupt):
         _race().write(tmp_path)
     assert list(tmp_path.iterdir()) == []

@@ -151,7 +151,7 @@ def test_racing_a_policy_never_imports_torch(tmp_path, setup):
     import sys
 
     path = constant_policy(tmp_path / "p", (0.2, 0.0, 0.0), Codec.for_race(setup.info), "synthetic")
-    code = ("import sys\nfrom strategies.base import make_strategy, Observation\n"
+    code = ("import sys\nfrom strategies.base import Observation\nfrom strategies.registry import make_strategy\n"
             f"s = make_strategy('ppo:{path}')\n"
             "o = Observation(lap=0, laps_remaining=6, energy=1.0, rel_position=-1.0, gap_ahead=None,"
             " gap_behind=0.5, ref_pit_threshold=0.1, ref_charge=0.5, ref_energy=0.06,"

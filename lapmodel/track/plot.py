@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from lapmodel.errors import InputError  # noqa: E402
 from lapmodel.files import write_via  # noqa: E402
-from lapmodel.track.plot import Track, load_track  # noqa: E402
+from lapmodel.track.circuit import Track, load_track  # noqa: E402
 
 
 def plot_track(track: Track, out: Path) -> None:
