@@ -1,6 +1,6 @@
 """advise speed: wall time and rollouts per second of `racesim advise` on the issue's case.
 
-The case (issue 8): a two-car race with 20 laps left, up to 10 candidates and 200 rollouts
+The case: a two-car race with 20 laps left, up to 10 candidates and 200 rollouts
 each — scenarios/state-example.toml (the paper's race at lap 26, B 0.6 s behind A), the
 advice for B. The target is an answer in under 3 s on this 2-core machine.
 

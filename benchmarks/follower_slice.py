@@ -1,6 +1,6 @@
 """The follower's answer along a line of budgets: why the surrogate's error stays near 1 s.
 
-Issue 5 asks the surrogate for 0.05 s away from the overtake boundary. This script looks at
+The surrogate is asked for 0.05 s away from the overtake boundary. This script looks at
 the function it learns. At one gap and one leader budget it solves, for each follower budget
 of a line, (a) the dataset's own label (``lapmodel.surrogate.dataset.NashSolve`` with the shipped
 build's settings: one start, ``--method follower``, max_iter 300) and (b) the best of the

@@ -2,7 +2,7 @@
 
 Compares a warm-started re-solve at a new budget against the cold solve measured in the
 same run (the baseline), and prints each time also as a ratio to a fixed numpy workload
-timed in this run, so figures from different machines can be compared. Targets (issue 2):
+timed in this run, so figures from different machines can be compared. Targets:
 a ds = 5 m solve under 5 s on one core, a warm re-solve under 1 s.
 
 Run:  OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/lap_ocp.py
@@ -72,7 +72,7 @@ def main() -> None:
     print(f"machine baseline (20 dense 400x400 solves): {baseline * 1e3:.1f} ms")
     r10 = bench(10.0, baseline)
     r5 = bench(5.0, baseline)
-    print("\ntargets (issue 2):")
+    print("\ntargets:")
     print(f"  ds 5 cold solve < 5 s (cpu):     {r5['cold_cpu_s']:.2f} s -> {'met' if r5['cold_cpu_s'] < 5 else 'NOT met'}")
     print(f"  warm re-solve < 1 s (ds 5, cpu): {r5['warm_cpu_s']:.2f} s -> {'met' if r5['warm_cpu_s'] < 1 else 'NOT met'}")
     print(f"  ds 5 vs 10 lap time, flat out: {abs(r5['flat_lap_s'] - r10['flat_lap_s']):.3f} s, "

@@ -2,7 +2,7 @@
 
 Compares, on one core, `ibr` at ds = 5 m and 10 m and `kkt` at ds = 10 m and 20 m with the
 time of one cold single-car solve (Problem 1) on the same grid, measured in the same run.
-Targets (issue 3): ibr < 60 s at 10 m, < 120 s at 5 m; kkt < 600 s at 20 m.
+Targets: ibr < 60 s at 10 m, < 120 s at 5 m; kkt < 600 s at 20 m.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/nash.py                 # the paper's case
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/nash.py --energy-a 0.05 --energy-b 0.05

@@ -12,7 +12,7 @@ test rows.
         --sizes 80 160 320
 
 Prints one JSON line per size and a last line with the slope of log(far RMSE) against
-log(N), and the smallest N that reached issue 5's 0.05 s or, if none did, the N at which
+log(N), and the smallest N that reached the 0.05 s target or, if none did, the N at which
 that trend would.
 """
 

@@ -125,7 +125,7 @@ class FreeAirLapModel:
         return self._energies[j - 1] + w * self._step, False
 
 
-# --------------------------------------------------------------------------- issue 5
+# --------------------------------------------------------------------------- learnt and exact
 # The surrogate and the exact Nash lap model. Both add the interaction (a residual against
 # two free-air laps) to the race's own free-air frontier, so the three models agree far
 # apart and differ only in how they treat two cars close together.

@@ -1,4 +1,4 @@
-"""The pit wall: advise's odds on the shipped Zandvoort physics (issue 8's checks)."""
+"""The pit wall: advise's odds on the shipped Zandvoort physics."""
 
 from __future__ import annotations
 
@@ -111,7 +111,7 @@ def test_policy_given_is_rated_and_none_is_explained(close_setup):
     a = advise(close_setup.scenario, "B", rollouts=20, setup=close_setup, policy="push-early")
     assert a.policy is not None and "policy" in a.candidates[a.policy].tags
     b = advise(close_setup.scenario, "B", rollouts=5, setup=close_setup, candidates=[])
-    if b.policy is None:  # no shipped policy yet (issue 6), or one made with other physics
+    if b.policy is None:  # no shipped policy, or one made with other physics
         assert b.policy_reason.startswith(("no shipped policy", "the shipped policy cannot race here"))
         assert b.to_json()["policy"] is None and b.to_json()["policy_reason"] == b.policy_reason
     else:

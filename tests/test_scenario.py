@@ -107,6 +107,6 @@ def test_cli_gives_one_line_and_exit_status_2(tmp_path, capsys, text, field):
 def test_cli_missing_file_and_every_lap_model_parses(tmp_path, capsys):
     assert main(["run", str(tmp_path / "none.toml"), "--out", str(tmp_path)]) == 2
     assert "cannot read scenario" in capsys.readouterr().err
-    for kind in ("free", "surrogate", "nash"):  # issue 5: all three are available
+    for kind in ("free", "surrogate", "nash"):  # all three are available
         path = _write(tmp_path, re.sub(r'lap_model = "\w+"', f'lap_model = "{kind}"', GOOD))
         assert load_scenario(path).race.lap_model == kind

@@ -1,4 +1,4 @@
-"""ζ, the single-car minimum-time race strategy, against independent checks (issue 4)."""
+"""ζ, the single-car minimum-time race strategy, against independent checks."""
 
 from __future__ import annotations
 

@@ -240,7 +240,7 @@ def build_lap_game(track: Track, vehicle: VehicleParams, params: GameParams | No
             # repulsion_s of lap time at margin 0: each car's best line is then strictly
             # inside its feasible set, so a car no longer rests against the rival's fixed
             # line, and the coupled constraints stop admitting a continuum of equilibria
-            # in which each car blocks the other (best response drifts along it, issue 3).
+            # in which each car blocks the other (best response drifts along it).
             objective = objective + (params.repulsion_s / params.w_pos) * ca.sum1(
                 ca.exp(-margin / params.repulsion_width))
         margins.append(margin)

@@ -8,7 +8,7 @@ training entirely. Targets are the residuals against the dataset's own free-air 
 domain. Full-batch Adam with a cosine learning rate; the weights of the epoch with the
 lowest validation loss are kept.
 
-Monotonicity (issue 5): more energy never costs the follower time, so the predicted gap
+Monotonicity: more energy never costs the follower time, so the predicted gap
 change ``T_free(e_f) + r_f - T_free(e_l) - r_l`` must fall with the follower's budget. Given
 the free-air lap-time curve, training adds a hinge penalty on collocation pairs
 ``(e_f, e_f + h)`` drawn over the whole domain (not only where there are rows): a pair whose

@@ -31,7 +31,7 @@ from scipy.interpolate import CubicSpline, splev, splprep
 from lapmodel.errors import InputError
 from lapmodel.track.spec import TrackSpec, in_lap, read_centreline, read_track_spec
 
-# The loaded loop must be this close to the published lap length (issue 2: within 2 %).
+# The loaded loop must be this close to the published lap length (within 2 %).
 LENGTH_TOLERANCE = 0.02
 # Step of the dense sampling used to measure arc length along the spline (m).
 _ARC_STEP_M = 0.25

@@ -115,7 +115,7 @@ def ocp_flat_out_speed(track: Track) -> np.ndarray | None:
     """Speed profile of the OCP's flat-out lap, or None if no lap optimiser is available.
 
     ---- OCP BRANCH ----
-    Uses ``lapmodel.ocp.LapOCP(track, vehicle).solve(1.0)`` (issue 2's single-car lap optimum
+    Uses ``lapmodel.ocp.LapOCP(track, vehicle).solve(1.0)`` (the single-car lap optimum
     with an unconstrained budget). The shipped Zandvoort points came from this branch; if the
     car or the OCP changes much, re-derive them with ``--source ocp`` and replace them.
     """

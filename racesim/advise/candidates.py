@@ -32,7 +32,7 @@ PASS_MARGIN_S = 0.3
 """How far ahead a follower's "pass" candidate aims to cross the line, seconds."""
 _GUARD = 1e-6  # stay this far above the reserve (the race retires a car an ulp below it)
 PAPER_EVAL = Path(__file__).resolve().parents[2] / "scenarios" / "paper-eval.toml"
-"""Where the shipped policy is named (issue 6): its first ``ppo:<path>`` that exists."""
+"""Where the shipped policy is named: its first ``ppo:<path>`` that exists."""
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ def policy_choice(spec: str | None, setup: RaceSetup, ego: int, obs: Observation
 def shipped_policy() -> tuple[str | None, str]:
     """The shipped policy's spec, or None and why there is none."""
     if not PAPER_EVAL.exists():
-        return None, f"no shipped policy: {PAPER_EVAL.name} does not exist yet (issue 6); pass --policy ppo:<path>"
+        return None, f"no shipped policy: {PAPER_EVAL.name} does not exist; pass --policy ppo:<path>"
     import tomllib
 
     try:

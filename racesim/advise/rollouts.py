@@ -51,7 +51,7 @@ estimate of scenarios/tournament.toml. Without noise every rollout would be the 
 
 
 MAX_CANDIDATES = 10
-"""The default grid with ζ's and the policy's decisions is cut to this many (issue 8)."""
+"""The default grid with ζ's and the policy's decisions is cut to this many."""
 SAME_ENERGY = 1e-3
 """Budgets (and gap targets, in s) closer than this are one candidate: 0.1 % of the battery."""
 SAME_CHARGE = 5e-3

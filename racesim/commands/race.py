@@ -13,7 +13,7 @@ from lapmodel.errors import InputError
 
 POST_RUN_WRITERS: tuple[str, ...] = ("racesim.replay.plots:write_race_plot",)
 """``"module:function"`` hooks called after every ``racesim run`` as
-``function(log, scenario, out_dir) -> Path``, e.g. the race plot (issue 7) adds its own here."""
+``function(log, scenario, out_dir) -> Path``, e.g. the race plot adds its own here."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:

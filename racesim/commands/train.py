@@ -1,4 +1,4 @@
-"""`racesim train FILE --out DIR`: train a PPO policy against the opponent pool (issue 6)."""
+"""`racesim train FILE --out DIR`: train a PPO policy against the opponent pool."""
 
 from __future__ import annotations
 
