@@ -9,7 +9,6 @@ import pyarrow.parquet as pq
 import pytest
 from racesim_fixtures import Constant, Jittery, fixed_reference, scenario_dict, setup_for
 
-import racesim.log as racelog
 from racesim.cli import main
 from racesim.log import EVENT_SCHEMA, LAP_SCHEMA
 from racesim.race import Race
