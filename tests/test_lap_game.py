@@ -189,7 +189,7 @@ def test_paper_case_without_slipstream() -> None:
 @pytest.mark.slow
 @pytest.mark.xfail(reason="under the sourced wake this case has no pure equilibrium: whichever car "
                           "wins, the other beats even its fastest lap in the tow "
-                          "(benchmarks/nash_deviation.py, docs/nash.md), so ibr cycles and kkt "
+                          "(experiments/nash_deviation.py, docs/nash.md), so ibr cycles and kkt "
                           "finds no verified point", strict=False)
 @pytest.mark.parametrize("method", ["ibr", "kkt"])
 def test_paper_case_with_slipstream(method: str) -> None:

@@ -129,7 +129,7 @@ def solve_response(track: Track, vehicle: VehicleParams, gap: float, energy_a: f
     The gap convention is the game's (``gap`` = t_B - t_A at the line, either sign). Unlike
     :func:`solve_follower_response` the responder may start ahead: this is the question
     "what can the rival do against this car's fastest lap", asked by
-    ``benchmarks/nash_deviation.py``. The responder's problem is solved from the five starts
+    ``experiments/nash_deviation.py``. The responder's problem is solved from the five starts
     of :data:`BEST_OF_STARTS` (its own single-car lap to either side and straight, the fixed
     car's line to either side: a start already in its tow), and from ``extra_starts`` (e.g. the
     answer at a neighbouring budget with its multipliers: a warm start), and the best converged

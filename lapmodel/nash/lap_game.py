@@ -398,7 +398,7 @@ def solve_game(track: Track | str, vehicle: VehicleParams, gap: float, energy_a:
         # line changing hands with each answer, i.e. best responses cycle (docs/nash.md)
         raise SolveError(f"{exc} s of lap-time equivalent; a loss near {2 * params.w_pos:g} s is the "
                          "order at the line changing hands with each answer: test whether a pure equilibrium "
-                         "exists with benchmarks/nash_deviation.py (docs/nash.md)", exc.status,
+                         "exists with experiments/nash_deviation.py (docs/nash.md)", exc.status,
                          exc.iterations) from None
     return _package(lap, game, result, free, float(gap))
 

@@ -1,4 +1,4 @@
-"""The diagnostic scripts of benchmarks/ answer bad input with one line and exit status 2."""
+"""The research scripts of experiments/ answer bad input with one line and exit status 2."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run_script(name: str, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, str(ROOT / "benchmarks" / name), *args], cwd=ROOT, env=env,
+    module = "experiments." + name.removesuffix(".py")
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -66,3 +67,16 @@ def test_learning_curve_falls_on_a_smooth_function(tmp_path):
     assert (small["design_samples"], large["design_samples"]) == (16, 128) and large["n_test"] == 60
     assert large["heldout_rmse_gap_s"] < 0.7 * small["heldout_rmse_gap_s"]
     assert trend["slope_log_far_rmse_per_log_n"] < 0 and trend["far_rmse_0.05_s_reached_at"] == 16
+
+
+@pytest.mark.parametrize(("script", "args", "field"), [
+    ("nash_sweep.py", ("--gap", "-0.2", "--energy-a", "0.05", "--energy-b", "0.05", "--game", "nokey"), "--game"),
+    ("nash_sweep.py", ("--gap", "-0.2", "--energy-a", "0.05", "--energy-b", "0.05", "--aero", "k_drag=x"), "k_drag"),
+    ("nash_deviation.py", ("--gap", "-0.2", "--energy-a", "0.05", "--energy-b", "0.05", "--game", "bogus=1"), "bogus"),
+])
+def test_case_arguments_bad_input(script, args, field):
+    """The lap-case arguments the scripts share reject a bad constant before any solve."""
+    done = run_script(script, *args)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr

@@ -13,7 +13,7 @@ would change about as fast as the free-air line does. Where they jump between ne
 pulling away), no smooth model can be within 0.05 s near the jump, and each such jump spreads
 error over the samples around it.
 
-    python benchmarks/follower_slice.py --gap 0.5 --leader-energy 0.05 --points 12 --workers 2 \
+    python -m experiments.follower_slice --gap 0.5 --leader-energy 0.05 --points 12 --workers 2 \
         --plot docs/images/follower-slice.png
 
 Prints one JSON line per budget and a summary: the largest jump of the label between
@@ -33,9 +33,9 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from experiments.common import run
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 MAX_ITER = 300
 """The shipped build's IPOPT limit (its build record: ``nash_overrides = {max_iter: 300}``)."""
@@ -237,4 +237,4 @@ def _plot(args, budgets, label, best, cont, s, frontier) -> None:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run("follower_slice", main)

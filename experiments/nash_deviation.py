@@ -16,21 +16,21 @@ lap laterally offset (as ``lapmodel.nash.follower``), the same cold, and X's lin
 already in X's tow). These are local solves: a "no" (Y does not pass) is not a proof that Y
 cannot, a "yes" is a lap that IPOPT solved and that the script checks against eq. 3.
 
-    python benchmarks/nash_deviation.py --gap -0.2 --energy-a 0.053 --energy-b 0.048
-    python benchmarks/nash_deviation.py --gap -0.2 --energy-a 0.053 --energy-b 0.048 --aero k_drag=0.2
+    python -m experiments.nash_deviation --gap -0.2 --energy-a 0.053 --energy-b 0.048
+    python -m experiments.nash_deviation --gap -0.2 --energy-a 0.053 --energy-b 0.048 --aero k_drag=0.2
 """
 
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from nash_sweep import case_parser, case_physics  # noqa: E402  (the same case arguments as nash_sweep)
+from experiments.common import (  # the same case arguments as nash_sweep
+    case_parser,
+    case_physics,
+    run,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,4 +88,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run("nash_deviation", main)

@@ -7,7 +7,7 @@ through the same codec, against each opponent, and prints wins and the mean fini
 T_opponent - T_candidate. It answers "does training improve on random play, and on the
 network it started from?".
 
-    python benchmarks/ppo_baselines.py --policy strategies/ppo/data/free-air-zandvoort.safetensors \
+    python -m experiments.ppo_baselines --policy strategies/ppo/data/free-air-zandvoort.safetensors \
         --train scenarios/train.toml --opponents zeta constant draft --seeds 50
 """
 
@@ -18,8 +18,10 @@ import json
 import os
 import sys
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+from experiments.common import run
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,4 +72,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run("ppo_baselines", main)

@@ -8,7 +8,7 @@ monotonicity penalty) and validates it on the dataset's whole independent test d
 keys of ``racesim lapmodel validate``. The baseline is the free-air model's error on the same
 test rows.
 
-    python benchmarks/surrogate_learning_curve.py --dataset lapmodel/data/datasets/zandvoort_inmotion_follower.parquet \
+    python -m experiments.surrogate_learning_curve --dataset lapmodel/data/datasets/zandvoort_inmotion_follower.parquet \
         --sizes 80 160 320
 
 Prints one JSON line per size and a last line with the slope of log(far RMSE) against
@@ -25,9 +25,9 @@ import os
 import sys
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from experiments.common import run
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 TARGET_FAR_S = 0.05
 KEYS = ("n_train", "n_test", "heldout_rmse_gap_s", "heldout_rmse_gap_far_s", "overtake_accuracy",
@@ -102,4 +102,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run("surrogate_learning_curve", main)

@@ -1,6 +1,6 @@
 """Where in the dataset's domain can a pure Nash equilibrium of the lap exist?
 
-``benchmarks/nash_deviation.py`` asks one lap case whether each car, driving its fastest lap,
+``experiments/nash_deviation.py`` asks one lap case whether each car, driving its fastest lap,
 can be beaten by its rival's best response; if both can, the case has no pure equilibrium
 (docs/nash.md). This script asks the same of the first ``--samples`` rows of a lap dataset's
 independent test design (a uniform random draw over the sampling design: gap 0.15-2.5 s,
@@ -15,7 +15,7 @@ first? Both yes: "no pure equilibrium" (each car that loses at the line can turn
 against even the winner's fastest lap). These are local solves: a "no" is not proof that no
 such answer exists, so the share is a lower bound.
 
-    python benchmarks/nash_region.py --samples 40 --workers 2
+    python -m experiments.nash_region --samples 40 --workers 2
 
 One JSON line per sample, then the counts with a 95 % Wilson interval of the share, also
 among the samples within 1 s and among those where the cars interact (the follower passes,
@@ -31,9 +31,9 @@ import os
 import sys
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from experiments.common import run
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 MAX_ITER = 300
 """The shipped build's IPOPT limit."""
@@ -143,4 +143,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run("nash_region", main)

@@ -7,9 +7,9 @@ laps, while it leads, it drives ``--energy`` (the race's lowest budget by defaul
 follower that asks to hold its gap behind a car that slow is clamped at the lowest budget
 too, and in the tow it is faster, so it passes; the lifter then tows it and attacks late.
 
-    python benchmarks/draft_lift.py --races 200
-    python benchmarks/draft_lift.py --races 200 --energy 0.04
-    python benchmarks/draft_lift.py --races 200 --rival ppo:strategies/ppo/data/surrogate-zandvoort.safetensors
+    python -m experiments.draft_lift --races 200
+    python -m experiments.draft_lift --races 200 --energy 0.04
+    python -m experiments.draft_lift --races 200 --rival ppo:strategies/ppo/data/surrogate-zandvoort.safetensors
 
 Prints one JSON line per setting: wins of the lifting first starter out of ``--races``
 (seeds 0 .. races-1 of the scenario's noise), and the median finishing gap (rival minus lifter).
@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from experiments.common import run
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,4 +74,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run("draft_lift", main)
