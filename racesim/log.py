@@ -126,11 +126,15 @@ class RaceLog:
         # stable: simultaneous events keep the order they happened in
         return table.take(pc.sort_indices(table, [("time_s", "ascending")]))
 
-    def write(self, out_dir: str | Path) -> list[Path]:
-        """Write laps.parquet, events.parquet and summary.json into ``out_dir`` atomically."""
+    def write(self, out_dir: str | Path, run: dict[str, Any] | None = None) -> list[Path]:
+        """Write laps.parquet, events.parquet and summary.json into ``out_dir`` atomically.
+
+        ``run`` (what made the race: seed, version, physics, lap model) goes into summary.json
+        beside the classification.
+        """
         out = Path(out_dir)
         paths = [write_parquet(self.lap_table(), out / "laps.parquet", compression="zstd"),
                  write_parquet(self.event_table(), out / "events.parquet", compression="zstd")]
-        paths.append(write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n",
+        paths.append(write_text(json.dumps(jsonable({**self.summary(), **(run or {})}), indent=2) + "\n",
                                 out / "summary.json"))
         return paths

@@ -8,6 +8,7 @@ run many :class:`racesim.race.Race` from the same :class:`RaceSetup`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError
@@ -93,3 +94,24 @@ def make_strategies(scenario: Scenario) -> list[Strategy]:
 
         return state_strategies(scenario)
     return [make_strategy(car.strategy) for car in scenario.cars]
+
+
+def run_record(scenario: Scenario, setup: RaceSetup) -> dict[str, Any]:
+    """What a run directory says made its race: seed, racesim's version, physics, lap model.
+
+    ``physics_hash`` is the free-air frontier's (track, car, grid, lap problem); a learnt lap
+    model adds the hash of the physics its dataset was solved with.
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        racesim_version = version("racesim")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        racesim_version = "unknown"
+    record: dict[str, Any] = {"seed": scenario.race.seed, "racesim_version": racesim_version,
+                              "physics_hash": setup.frontier.physics_hash,
+                              "lap_model": scenario.race.lap_model}
+    surrogate = getattr(setup.lap_model, "surrogate", None)
+    if surrogate is not None:
+        record["lap_model_physics_hash"] = surrogate.meta.get("dataset_physics_hash")
+    return record

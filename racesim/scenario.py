@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -351,3 +352,28 @@ def load_state_scenario(arg: str, scenario_path: str | None, stdin: TextIO) -> S
     state = parse_state(data["state"], [car.name for car in scenario.cars], scenario.race.laps,
                         c.battery_reserve, source)
     return dataclasses.replace(scenario, state=state)
+
+
+def scenario_as_run(path: str | Path, seed: int) -> str:
+    """The scenario file's text with the seed the race ran with, so the run can be repeated.
+
+    Only the ``seed`` line of ``[race]`` changes (it is added if the file has none); comments
+    and layout stay as written.
+    """
+    lines = Path(path).read_text(encoding="utf-8").splitlines(keepends=True)
+    table, start = None, None
+    for i, line in enumerate(lines):
+        header = re.match(r"\s*\[([^\[\]]+)\]\s*(#.*)?$", line)
+        if header:
+            table = header.group(1).strip()
+            if table == "race":
+                start = i
+            continue
+        if table == "race" and re.match(r"\s*seed\s*=", line):
+            lines[i] = re.sub(r"(\s*seed\s*=\s*)[^#\n]*?(\s*(#.*)?)$", lambda m: f"{m.group(1)}{seed}{m.group(2)}",
+                              line.rstrip("\n")) + "\n"
+            return "".join(lines)
+    if start is None:
+        return "".join(lines) + f"\n[race]\nseed = {seed}\n"
+    lines.insert(start + 1, f"seed = {seed}\n")
+    return "".join(lines)

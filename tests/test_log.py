@@ -70,3 +70,30 @@ def test_an_interrupted_write_leaves_nothing_behind(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         _race().write(tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_directory_reproduces_its_race(tmp_path, capsys):
+    """OUT/scenario.toml is the scenario as run (its --seed applied); racing it again gives
+    the same laps, and summary.json says what made the race."""
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text((SCENARIOS / "zandvoort-45.toml").read_text(encoding="utf-8")
+                     + "\n[noise]\nlap_time_sigma_s = 0.15\n", encoding="utf-8")
+    assert main(["run", str(noisy), "--seed", "3", "--out", str(tmp_path / "a"), "--json"]) == 0
+    assert main(["run", str(tmp_path / "a" / "scenario.toml"), "--out", str(tmp_path / "b"), "--json"]) == 0
+    assert main(["run", str(noisy), "--out", str(tmp_path / "c"), "--json"]) == 0
+    capsys.readouterr()
+    laps = [(tmp_path / d / "laps.parquet").read_bytes() for d in "abc"]
+    assert laps[0] == laps[1] and laps[0] != laps[2]  # the file's own seed races differently
+    assert "seed = 3" in (tmp_path / "a" / "scenario.toml").read_text(encoding="utf-8")
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["seed"] == 3 and summary["lap_model"] == "surrogate"
+    assert len(summary["physics_hash"]) == 64 and summary["racesim_version"]
+
+
+def test_scenario_as_run_adds_a_missing_seed(tmp_path):
+    from racesim.scenario import scenario_as_run
+
+    f = tmp_path / "s.toml"
+    f.write_text("# a race\n[race]  # the race\nlaps = 3\n\n[noise]\nseed = 1\n", encoding="utf-8")
+    text = scenario_as_run(f, 9)
+    assert text.startswith("# a race\n[race]  # the race\nseed = 9\nlaps = 3\n") and text.endswith("seed = 1\n")

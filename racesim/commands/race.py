@@ -45,7 +45,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from lapmodel.files import ensure_dir, write_text
     from racesim.race import prepare, run_race
-    from racesim.scenario import load_scenario
+    from racesim.race_setup import run_record
+    from racesim.scenario import load_scenario, scenario_as_run
     from racesim.verdict import explain
 
     scenario = load_scenario(args.scenario)
@@ -61,8 +62,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         setup = prepare(scenario)
     with console.status("racing ..."):
         log = run_race(setup)
-    files = log.write(out)
-    files.append(write_text(Path(args.scenario).read_text(encoding="utf-8"), out / "scenario.toml"))
+    run = run_record(scenario, setup)
+    files = log.write(out, run)
+    files.append(write_text(scenario_as_run(args.scenario, scenario.race.seed), out / "scenario.toml"))
     for hook in POST_RUN_WRITERS:
         module, _, name = hook.partition(":")
         files.append(getattr(importlib.import_module(module), name)(log, scenario, out))
@@ -71,7 +73,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         with console.status("writing the replay ..."):
             files.append(save_race_recording(out, args.rrd))
-    summary = {**log.summary(), "scenario": str(args.scenario), "seed": scenario.race.seed,
+    summary = {**log.summary(), "scenario": str(args.scenario), **run,
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
     summary["why"] = explain(summary, log.lap_table().to_pylist(), setup.frontier.pit_loss_s)
     if args.json:
