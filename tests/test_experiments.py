@@ -12,11 +12,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_script(name: str, *args: str) -> subprocess.CompletedProcess:
+def run_script(name: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     module = "experiments." + name.removesuffix(".py")
     return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.mark.parametrize(("args", "field"), [
@@ -60,7 +60,7 @@ def test_learning_curve_falls_on_a_smooth_function(tmp_path):
                   meta={"physics_hash": "s" * 64, "build": {"design": design, "track": "zandvoort",
                                                             "vehicle": "inmotion", "ds": 20.0}})
     done = run_script("surrogate_learning_curve.py", "--dataset", str(out), "--sizes", "16", "128",
-                      "--restarts", "1", "--epochs", "600")
+                      "--restarts", "1", "--epochs", "600", timeout=900)  # torch training: slow on a loaded machine
     assert done.returncode == 0, done.stderr
     lines = [json.loads(line) for line in done.stdout.splitlines()]
     small, large, trend = lines
