@@ -14,6 +14,7 @@ which one IPOPT lands on depends on the warm start, which is why results are ver
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import casadi as ca
@@ -21,6 +22,8 @@ import numpy as np
 
 from lapmodel.errors import SolveError
 from lapmodel.nash.types import Game, NashOptions, PlayerPoint
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,6 +167,8 @@ class StackedKKT:
                                  str(stats["return_status"]), iterations)
             w0 = np.asarray(sol["x"]).ravel()
             lam_g0 = np.asarray(sol["lam_g"]).ravel()
+            log.debug("kkt homotopy step %d of %d (tau %g): %d IPOPT iterations, objective %.4g",
+                      step, len(self.options.taus), tau, int(stats["iter_count"]), float(sol["f"]))
         lams = [np.asarray(v).ravel() for v in self._unpack(w0)]
         na, nb = (pl.x.numel() for pl in self.game.players)
         xa, xb = w0[:na], w0[na:na + nb]

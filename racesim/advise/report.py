@@ -12,6 +12,10 @@ from typing import Any
 from lapmodel.files import jsonable
 from racesim.fixed_plans import LapChoice
 
+TIE_GAP_S = 0.05
+"""Two candidates with the same wins on every seed whose margins differ by less than this
+(seconds, a twentieth of a second over a race) are a tie."""
+
 
 @dataclass(frozen=True)
 class Odds:
@@ -80,11 +84,35 @@ class Paired:
     intervals_overlap: bool
     gap_diff_s: float
 
+    @property
+    def verdict(self) -> str:
+        """How ``a`` compares with ``b``, in the words of the pit wall.
+
+        ``"tie"``: the same wins on every seed and margins within TIE_GAP_S; ``"same odds"``:
+        the same wins on every seed, a margin that differs; ``"too close to call"``: the paired
+        interval of the difference holds 0; ``"better"`` or ``"worse"``; ``"none"`` without
+        a ``b``.
+
+        >>> Paired(0, 1, 0.0, (0.0, 0.0), 0.5, True, -0.001).verdict
+        'tie'
+        >>> Paired(0, 1, 0.0, (0.0, 0.0), 0.5, True, 2.0).verdict
+        'same odds'
+        >>> Paired(0, 1, 0.04, (-0.01, 0.09), 0.9, True, 2.0).verdict
+        'too close to call'
+        """
+        if self.b is None:
+            return "none"
+        if self.win_prob_diff == 0.0 and self.diff_ci95 == (0.0, 0.0):
+            return "tie" if abs(self.gap_diff_s) < TIE_GAP_S else "same odds"
+        if self.diff_ci95[0] <= 0.0 <= self.diff_ci95[1]:
+            return "too close to call"
+        return "better" if self.win_prob_diff > 0 else "worse"
+
     def to_json(self) -> dict[str, Any]:
         """The comparison as JSON."""
         return {"win_prob_diff": self.win_prob_diff, "diff_ci95": list(self.diff_ci95),
                 "p_better": self.p_better, "intervals_overlap": self.intervals_overlap,
-                "gap_diff_s": self.gap_diff_s}
+                "gap_diff_s": self.gap_diff_s, "verdict": self.verdict}
 
 
 @dataclass(frozen=True)
@@ -116,6 +144,8 @@ class Advice:
     """The first rollout seed (all are drawn from the scenario's seed or ``--seed``)."""
     noise: str
     wall_time_s: float
+    loss_reasons: tuple[str, ...] = ()
+    """Per candidate: why it loses every rollout (racesim/advise/losses.py), or ``""``."""
 
     def to_json(self) -> dict[str, Any]:
         """The ``--json`` object (NaN written as null)."""
@@ -130,7 +160,8 @@ class Advice:
             "following": self.following,
             "recommended": {**_brief(rec, self.recommended), "runner_up": c.b,
                             "vs_runner_up": c.to_json()},
-            "candidates": [_candidate(o) for o in self.candidates],
+            "candidates": [{**_candidate(o), "why_it_loses": self._loss_reason(i) or None}
+                           for i, o in enumerate(self.candidates)],
             "zeta": {**_brief(self.candidates[self.zeta], self.zeta),
                      "recommended_vs_zeta": self.recommended_vs_zeta.to_json()},
             "policy": policy,
@@ -138,6 +169,9 @@ class Advice:
             "rollouts": self.rollouts, "workers": self.workers, "seeds_from": self.seeds_from,
             "noise": self.noise, "wall_time_s": self.wall_time_s,
         })
+
+    def _loss_reason(self, i: int) -> str:
+        return self.loss_reasons[i] if i < len(self.loss_reasons) else ""
 
 
 def decision_json(choice: LapChoice) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,8 +84,11 @@ class RolloutResult:
     retired: np.ndarray
 
 
-def run_rollouts(job: RolloutJob) -> RolloutResult:
-    """Race every candidate on every seed of the job (in whatever process runs it)."""
+def run_rollouts(job: RolloutJob, on_race: Callable[[int, int], None] | None = None) -> RolloutResult:
+    """Race every candidate on every seed of the job (in whatever process runs it).
+
+    ``on_race(done, total)`` is called after each race (in this process only).
+    """
     sc = job.setup.scenario
     rival_seats = [i for i in range(len(sc.cars)) if i != job.car]
     shape = (len(job.choices), len(job.seeds), len(rival_seats))
@@ -101,13 +104,16 @@ def run_rollouts(job: RolloutJob) -> RolloutResult:
             for r, other in enumerate(rival_seats):
                 duel = head_to_head(log.results, job.car, other)
                 ahead[c, s, r], margin[c, s, r] = duel.ahead, duel.gap_s
+            if on_race is not None:
+                on_race(c * len(job.seeds) + s + 1, len(job.choices) * len(job.seeds))
     return RolloutResult(ahead, margin, retired)
 
 
 def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | str] | None = None,
            rollouts: int = 200, workers: int = 1, seed: int | None = None,
            policy: str | None = None, setup: RaceSetup | None = None,
-           executor: Executor | None = None) -> Advice:
+           executor: Executor | None = None,
+           on_race: Callable[[int, int], None] | None = None) -> Advice:
     """The odds of each decision open to ``car`` at the lap start of the scenario's state.
 
     Args:
@@ -126,6 +132,8 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
         executor: run the rollouts on its workers and in this process, and leave it open
             (a pit wall keeps its workers warm from lap to lap); None: a fresh pool of
             ``workers - 1`` processes, closed after.
+        on_race: ``on_race(done, total)`` after each rollout of this process's share (a
+            progress bar; the other workers' shares run alongside).
 
     Raises:
         InputError: no state, an unknown car, rollouts < 1, workers < 1, a bad candidate
@@ -139,10 +147,11 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
     if isinstance(rollouts, bool) or not isinstance(rollouts, int) or rollouts < 1:
         raise InputError(f"--rollouts: must be an integer >= 1, got {rollouts!r}")
     if executor is not None:
-        return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, executor, started)
+        return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, executor, started,
+                       on_race)
     with _pool(workers) as ex:
         ex.map(_warm_up, range(_pool_workers(ex)))  # they boot while we prepare
-        return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, ex, started)
+        return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, ex, started, on_race)
 
 
 def _pool(workers: int) -> Executor:
@@ -162,8 +171,9 @@ def _pool_workers(ex: Executor) -> int:
 
 def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | str] | None,
             rollouts: int, seed: int | None, policy: str | None, setup: RaceSetup | None,
-            executor: Executor, started: float) -> Advice:
-    scenario, noise_note = _with_noise(state_scenario)
+            executor: Executor, started: float,
+            on_race: Callable[[int, int], None] | None = None) -> Advice:
+    scenario, noise_note = with_rollout_noise(state_scenario)
     ego = _car_index(scenario, car)
     if setup is None:
         setup = prepare(scenario)
@@ -180,7 +190,7 @@ def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice |
         candidates = [next(parsed) if isinstance(c, str) else c for c in candidates]
     choices, tags = _assemble(obs, setup, zeta, view, candidates)
     seeds = tournament_seeds(scenario.race.seed if seed is None else int(seed), rollouts)
-    result = _run(setup, ego, choices, seeds, executor)
+    result = _run(setup, ego, choices, seeds, executor, on_race)
     rivals = [c.name for i, c in enumerate(scenario.cars) if i != ego]
     odds = tuple(_odds(ch, tg, result, c, rivals) for c, (ch, tg) in enumerate(zip(choices, tags, strict=True)))
     best, runner_up = _ranking(odds)
@@ -199,7 +209,8 @@ def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice |
 
 
 # ---------------------------------------------------------------------- the steps
-def _with_noise(scenario: Scenario) -> tuple[Scenario, str]:
+def with_rollout_noise(scenario: Scenario) -> tuple[Scenario, str]:
+    """The scenario the rollouts race (its noise, or DEFAULT_NOISE) and a note saying which."""
     if scenario.noise.lap_time_sigma_s > 0:
         return scenario, f"scenario's: lap_time_sigma_s = {scenario.noise.lap_time_sigma_s:g} s"
     noise = dataclasses.replace(scenario.noise, lap_time_sigma_s=DEFAULT_NOISE.lap_time_sigma_s)
@@ -258,13 +269,13 @@ def _same(a: LapChoice, b: LapChoice) -> bool:
 
 
 def _run(setup: RaceSetup, ego: int, choices: list[LapChoice], seeds: list[int],
-         ex: Executor) -> RolloutResult:
+         ex: Executor, on_race: Callable[[int, int], None] | None = None) -> RolloutResult:
     """Split the seeds into one share per process, this one included (the setup travels once
     per worker); the executor's jobs are submitted before this process starts on its own."""
     shares = _pool_workers(ex) + 1
     jobs = [RolloutJob(setup, ego, tuple(choices), tuple(seeds[w::shares])) for w in range(shares)]
     pending = ex.map(run_rollouts, jobs[:-1]) if shares > 1 else iter(())
-    mine = run_rollouts(jobs[-1])
+    mine = run_rollouts(jobs[-1], on_race)
     parts = [*pending, mine]
     order = np.argsort(np.concatenate([np.arange(len(seeds))[w::shares] for w in range(shares)]))
     return RolloutResult(np.concatenate([p.ahead for p in parts], axis=1)[:, order],

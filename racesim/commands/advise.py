@@ -9,18 +9,25 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from typing import TYPE_CHECKING
 
 from lapmodel.errors import InputError
 
 if TYPE_CHECKING:
-    from racesim.advise.report import Advice, Paired
+    from racesim.advise.report import Advice, CandidateOdds, Paired
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add `advise` to the racesim command line."""
-    p = sub.add_parser("advise", help="the pit wall: odds of each decision open to a car at this lap start")
+    p = sub.add_parser(
+        "advise", help="the pit wall: odds of each decision open to a car at this lap start",
+        description="From a mid-race state, race the rest of the race many times for each "
+                    "decision open to --car now (a budget or gap change, stop or not, how much "
+                    "to charge), on the same seeds, and call the one most likely to finish "
+                    "ahead of every rival; ζ's and the policy's decisions are always rated. "
+                    "docs/advise.md has the state format.")
     p.add_argument("state", help="scenario TOML with a [state] section, a state JSON file, or - for JSON on stdin")
     p.add_argument("--car", required=True, help="the car to advise")
     p.add_argument("--scenario", default=None, help="the scenario of a JSON state (overrides its \"scenario\")")
@@ -37,8 +44,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_advise(args: argparse.Namespace) -> int:
-    """Load the state, run the rollouts, print the table (or the JSON)."""
-    from racesim.advise.rollouts import advise
+    """Load the state, run the rollouts, print the call (or the JSON)."""
+    import dataclasses
+
+    from racesim.advise.losses import loss_reasons
+    from racesim.advise.rollouts import advise, with_rollout_noise
+    from racesim.commands.progress import progress
+    from racesim.race import prepare
     from racesim.scenario import load_state_scenario
 
     if args.seed is not None and args.seed < 0:
@@ -46,8 +58,19 @@ def cmd_advise(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise InputError(f"--workers: must be an integer >= 1, got {args.workers}")
     scenario = load_state_scenario(args.state, args.scenario, sys.stdin)
-    result = advise(scenario, args.car, candidates=args.candidates, rollouts=args.rollouts,
-                    workers=args.workers, seed=args.seed, policy=args.policy)
+    with progress("preparing the race", quiet=args.json) as bar:
+        setup = prepare(with_rollout_noise(scenario)[0]) if scenario.state is not None else None
+
+        def on_race(done: int, total: int) -> None:
+            if done == 1:
+                bar.stage("rollouts", total=total)
+            bar.advance()
+
+        result = advise(scenario, args.car, candidates=args.candidates, rollouts=args.rollouts,
+                        workers=args.workers, seed=args.seed, policy=args.policy, setup=setup,
+                        on_race=on_race)
+        if setup is not None:
+            result = dataclasses.replace(result, loss_reasons=loss_reasons(setup, result))
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:
@@ -57,52 +80,72 @@ def cmd_advise(args: argparse.Namespace) -> int:
 
 def _print(a: Advice) -> None:
     from rich.console import Console
-    from rich.table import Table
+
+    from racesim.commands.tables import Column, fit_table, percent_interval
 
     rivals = [v.rival for v in a.candidates[0].vs]
-    role = "following (gap targets)" if a.following else "leading or in free air (budgets)"
-    table = Table(title=f"{a.car}, lap {a.lap} ({a.laps_remaining} to go), SoC {100 * a.soc:.1f} %, {role}")
-    table.add_column("")
-    table.add_column("decision", justify="left")
-    for r in rivals:
-        table.add_column(f"P(ahead of {r}) \\[95 %]", justify="right")
-    if len(rivals) > 1:
-        table.add_column("P(ahead of all) \\[95 %]", justify="right")
-    table.add_column("expected gap s", justify="right")
-    table.add_column("retired", justify="right")
+    columns = [Column("", "left"), Column("decision", "left", text=True)]
+    if len(rivals) > 1:  # with one rival, ahead of it is P(win)
+        columns += [Column(f"ahead of\n{r} %", drop=3) for r in rivals]
+    columns += [Column("P(win) %"), Column("margin\ns", drop=2), Column("retired\n%", drop=1)]
+    rows = []
     for i, o in enumerate(a.candidates):
-        mark = "★" if i == a.recommended else ""
-        name = o.label + "".join(f" ({t})" for t in o.tags)
-        cells = [f"{v.win_prob:.3f} [{v.ci95[0]:.3f}, {v.ci95[1]:.3f}]" for v in o.vs]
+        row = ["★" if i == a.recommended else ("✗" if _reason(a, i) else ""),
+               o.label + "".join(f" ({t})" for t in o.tags)]
         if len(rivals) > 1:
-            cells.append(f"{o.win_prob:.3f} [{o.ci95[0]:.3f}, {o.ci95[1]:.3f}]")
-        table.add_row(mark, name, *cells, _num(o.expected_gap_s), f"{100 * o.retired:.0f} %")
+            row += [percent_interval(v.win_prob, v.ci95) for v in o.vs]
+        row += [percent_interval(o.win_prob, o.ci95), _num(o.expected_gap_s), f"{100 * o.retired:.0f}"]
+        rows.append(row)
+    role = "following the car ahead" if a.following else "leading or in free air"
     console = Console()
+    table, _ = fit_table(columns, rows, console, title=(
+        f"{a.car}, lap {a.lap} ({a.laps_remaining} to go), SoC {100 * a.soc:.1f} %, {role}"))
     console.print(table)
-    rec, c = a.candidates[a.recommended], a.confidence
-    line = f"★ recommended: {rec.label}: P(win) {rec.win_prob:.3f} [{rec.ci95[0]:.3f}, {rec.ci95[1]:.3f}]"
-    if c.b is not None:
-        line += f"; against the runner-up ({a.candidates[c.b].label}) {_paired(c)}"
-    console.print(line)
+    rec = a.candidates[a.recommended]
+    console.print(f"★ call: {rec.label}: P(win) {_odds(rec)}, margin {_num(rec.expected_gap_s)} s"
+                  f"{_against(a, a.confidence)}", highlight=False)
     z = a.candidates[a.zeta]
-    console.print(f"ζ would: {z.label}: P(win) {z.win_prob:.3f} [{z.ci95[0]:.3f}, {z.ci95[1]:.3f}]; "
-                  f"the recommendation against it {_paired(a.recommended_vs_zeta)}")
-    if a.policy is None or a.policy_vs_zeta is None:
-        console.print(f"policy: none ({a.policy_reason})")
+    same = " (the call)" if a.zeta == a.recommended else ""
+    console.print(f"ζ would {z.label}: P(win) {_odds(z)}{same}", highlight=False)
+    if a.policy is None:
+        console.print(f"policy: none ({a.policy_reason})", highlight=False)
     else:
         p = a.candidates[a.policy]
-        console.print(f"policy {a.policy_spec} would: {p.label}: P(win) {p.win_prob:.3f} "
-                      f"[{p.ci95[0]:.3f}, {p.ci95[1]:.3f}]; against ζ {_paired(a.policy_vs_zeta)}")
-    console.print(f"{a.rollouts} rollouts per candidate on {a.workers} process(es), noise {a.noise}, "
-                  f"{a.wall_time_s:.2f} s")
+        same = " (the call)" if a.policy == a.recommended else ""
+        console.print(f"policy would {p.label}: P(win) {_odds(p)}{same}", highlight=False)
+    losers: dict[str, list[int]] = {}
+    for i in range(len(a.candidates)):
+        if _reason(a, i):  # the candidates that lose the same way share a line
+            losers.setdefault(re.sub(r"\d+", "#", _reason(a, i)), []).append(i)
+    for same in losers.values():
+        first = a.candidates[same[0]].label
+        who = first if len(same) == 1 else f"{first} and {len(same) - 1} more like it"
+        console.print(f"✗ {who}: {'loses' if len(same) == 1 else 'lose'} every rollout: "
+                      f"{_reason(a, same[0])}", highlight=False)
+    console.print(f"{a.rollouts} rollouts per candidate, {a.wall_time_s:.1f} s; "
+                  "paired comparisons, noise and seeds: --json", highlight=False)
 
 
-def _paired(c: Paired) -> str:
-    if c.a == c.b:
-        return "(the same decision)"
-    return (f"{c.win_prob_diff:+.3f} on the same seeds [{c.diff_ci95[0]:+.3f}, {c.diff_ci95[1]:+.3f}], "
-            f"P(better) {c.p_better:.2f}, intervals {'overlap' if c.intervals_overlap else 'do not overlap'}, "
-            f"gap {c.gap_diff_s:+.2f} s")
+def _against(a: Advice, c: Paired) -> str:
+    """How the call compares with the runner-up, in a few words."""
+    if c.b is None or c.a == c.b:
+        return ""
+    name = a.candidates[c.b].label
+    if c.verdict == "tie":
+        return f"; a tie with {name} (the same result on every seed)"
+    if c.verdict == "same odds":
+        return f"; the same wins as {name} on every seed, {c.gap_diff_s:+.2f} s of margin"
+    if c.verdict == "too close to call":
+        return f"; too close to call against {name} (P(better) {c.p_better:.2f})"
+    return f"; {100 * c.win_prob_diff:+.0f} % P(win) over {name} on the same seeds"
+
+
+def _reason(a: Advice, i: int) -> str:
+    return a.loss_reasons[i] if i < len(a.loss_reasons) else ""
+
+
+def _odds(o: CandidateOdds) -> str:
+    return f"{100 * o.win_prob:.0f} % ({100 * o.ci95[0]:.0f}-{100 * o.ci95[1]:.0f})"
 
 
 def _num(x: float) -> str:

@@ -67,11 +67,14 @@ def _register_frontier(sub: argparse._SubParsersAction) -> None:
 def run_solve(args: argparse.Namespace) -> int:
     """`racesim lap solve`: one cold solve, printed as JSON or a summary."""
     from lapmodel.ocp import LapOCP  # casadi is slow to import; only solving needs it
+    from racesim.commands.progress import progress  # noqa: PLC0415
 
     budget = parse_fraction(args.energy, "--energy")
-    track = resolve_track(args.track, args.ds)
-    vehicle = resolve_vehicle(args.vehicle)
-    sol = LapOCP(track, vehicle).solve(budget)
+    with progress("loading the track", quiet=args.json) as bar:
+        track = resolve_track(args.track, args.ds)
+        vehicle = resolve_vehicle(args.vehicle)
+        bar.stage(f"solving the minimum-time lap at {100 * budget:.1f} % of the battery")
+        sol = LapOCP(track, vehicle).solve(budget)
     summary = solution_summary(sol, track, vehicle)
     if args.out:
         summary["outputs"] = [str(p) for p in write_outputs(sol, track, Path(args.out))]

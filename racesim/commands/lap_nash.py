@@ -16,6 +16,9 @@ from pathlib import Path
 from lapmodel.errors import InputError
 from racesim.commands.replay import rrd_path
 
+NASH_LOGGERS = ("lapmodel.nash.game", "lapmodel.nash.kkt")
+"""Where the game's solvers log their rounds (shown above the progress spinner)."""
+
 
 def add_nash_parser(lap_subparsers: argparse._SubParsersAction) -> None:
     """Add ``nash`` to the subcommands of ``racesim lap``."""
@@ -73,11 +76,15 @@ def run_nash(args: argparse.Namespace) -> int:
         logging.getLogger("lapmodel.nash.game").setLevel(logging.DEBUG)
     from lapmodel.nash.lap_game import solve_game  # noqa: PLC0415 (casadi import is slow)
     from racesim.commands.lap_inputs import resolve_track, resolve_vehicle  # noqa: PLC0415
+    from racesim.commands.progress import progress  # noqa: PLC0415
 
-    track = resolve_track(args.track, args.ds)
-    vehicle = resolve_vehicle(args.vehicle)
-    sol = solve_game(track, vehicle, gap, energy_a, energy_b, method=args.method,
-                     slipstream=not args.no_slipstream)
+    # Each round of the solver is printed as it ends (--verbose prints them with timestamps).
+    rounds = () if args.verbose else NASH_LOGGERS
+    with progress(f"two-car lap game ({args.method}): solving", quiet=args.json, loggers=rounds):
+        track = resolve_track(args.track, args.ds)
+        vehicle = resolve_vehicle(args.vehicle)
+        sol = solve_game(track, vehicle, gap, energy_a, energy_b, method=args.method,
+                         slipstream=not args.no_slipstream)
     summary = sol.summary()
     summary.update({"track": track.name, "vehicle": vehicle.name, "ds": track.ds})
     if args.out:

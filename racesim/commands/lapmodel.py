@@ -21,10 +21,15 @@ SHIPPED_DATASET = "zandvoort_inmotion_follower.parquet"
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``lapmodel`` group to the racesim command line."""
-    p = sub.add_parser("lapmodel", help="the lap-to-lap transition: Nash dataset, surrogate")
+    p = sub.add_parser("lapmodel", help="the lap-to-lap transition: Nash dataset, surrogate",
+                       description="Build the dataset of two-car lap games, fit the surrogate "
+                                   "that the race uses between laps, and check it on held-out games.")
     lsub = p.add_subparsers(dest="lapmodel_command", metavar="SUBCOMMAND", required=True)
 
-    b = lsub.add_parser("build-dataset", help="solve sampled two-car laps as Nash games (resumable)")
+    b = lsub.add_parser("build-dataset", help="solve sampled two-car laps as Nash games (resumable)",
+                        description="Sample boundary conditions (gap, both budgets), solve each "
+                                    "two-car lap, and write the rows, failures included, into one "
+                                    "Parquet file; an interrupted build resumes from its parts.")
     b.add_argument("--samples", type=int, required=True, help="training-design samples")
     b.add_argument("--test-samples", type=int, default=None,
                    help="samples of the independent test design (default: a third of --samples)")
@@ -39,8 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ibr: each sample is the two-car Nash game (iterated best response, verified); "
                         "follower: the follower's best response to the leader's single-car lap "
                         "(lapmodel/nash/follower.py; no equilibrium, used where the game does not settle)")
-    b.add_argument("--track", default="zandvoort")
-    b.add_argument("--vehicle", default="inmotion")
+    b.add_argument("--track", default="zandvoort", help="track name or path to its TOML")
+    b.add_argument("--vehicle", default="inmotion", help="car name or path to its TOML")
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
     b.add_argument("--proximal", type=float, default=None,
                    help="proximal weight of the best responses (default: game.toml's)")
@@ -53,21 +58,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--out", required=True, help="dataset Parquet file")
     b.set_defaults(func=cmd_build)
 
-    t = lsub.add_parser("train-surrogate", help="fit the surrogate MLP to a dataset")
+    t = lsub.add_parser("train-surrogate", help="fit the surrogate MLP to a dataset",
+                        description="Fit the follower-response MLP to a dataset's solved rows and "
+                                    "write its weights with a sidecar of its scaler and provenance.")
     t.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     t.add_argument("--out", required=True, help="weights stem: writes STEM.safetensors and STEM.json")
-    t.add_argument("--epochs", type=int, default=4000)
+    t.add_argument("--epochs", type=int, default=4000, help="full passes over the training rows")
     t.add_argument("--hidden", default="32,32", help="hidden layer widths, comma-separated")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the shuffles")
     t.add_argument("--json", action="store_true", help="print the training report as JSON")
     t.set_defaults(func=cmd_train)
 
-    d = lsub.add_parser("show-dataset", help="counts by status and split, solve times, a status map")
+    d = lsub.add_parser("show-dataset", help="counts by status and split, solve times, a status map",
+                        description="Summarise a dataset: rows by status and split, solve times, "
+                                    "and optionally a map of where solves succeeded and failed.")
     d.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     d.add_argument("--plot", default=None, help="PNG of where solves succeeded and failed")
     d.set_defaults(func=cmd_show)
 
-    v = lsub.add_parser("validate", help="held-out figures of a surrogate against its dataset")
+    v = lsub.add_parser("validate", help="held-out figures of a surrogate against its dataset",
+                        description="Compare a surrogate's predictions with the exact games of its "
+                                    "dataset's test split: errors of the gap and of the energies.")
     v.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     v.add_argument("--weights", default=None, help="weights stem or file (default: the shipped surrogate)")
     v.add_argument("--json", action="store_true", help="print one JSON object")

@@ -18,7 +18,12 @@ POST_RUN_WRITERS: tuple[str, ...] = ("racesim.replay.plots:write_race_plot",)
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add `run` and `tournament` to the racesim command line."""
-    p = sub.add_parser("run", help="run one race of a scenario file")
+    p = sub.add_parser(
+        "run", help="run one race of a scenario file",
+        description="Race the scenario's cars with their strategies in the race simulator, "
+                    "write every lap and event as Parquet, a summary and a race plot into "
+                    "--out, and print the classification and where each margin was made. "
+                    "The same scenario and seed give the same files, byte for byte.")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--out", required=True, help="output directory (laps.parquet, events.parquet, summary.json)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -27,7 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also write a Rerun replay of the race (as `racesim replay DIR --save FILE`)")
     p.set_defaults(func=cmd_run)
 
-    t = sub.add_parser("tournament", help="every pair of strategies, both seats, many seeds")
+    t = sub.add_parser(
+        "tournament", help="every pair of strategies, both seats, many seeds",
+        description="Race every pair of the file's [tournament] strategies in both starting "
+                    "seats over many seeds, and print the win-rate matrix with Wilson 95 % "
+                    "intervals; the races, the matrix and a heatmap go into --out.")
     t.add_argument("file", help="tournament scenario TOML file (with a [tournament] section)")
     t.add_argument("--races", type=int, default=None, help="races per pair (default: the file's)")
     t.add_argument("--workers", type=int, default=1, help="local worker processes")
@@ -105,7 +114,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     ensure_dir(args.out)
     races = args.races if args.races is not None else scenario.tournament.races
     total = sum(len(j.seeds) for j in plan(scenario, races))
-    console = Console(stderr=True)
+    console = Console(stderr=True, quiet=args.json)
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, Progress(
             "[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
             TimeRemainingColumn(), console=console, transient=args.json) as progress:
@@ -125,33 +134,34 @@ def cmd_tournament(args: argparse.Namespace) -> int:
 
 
 def _print_run(summary: dict[str, Any], capacity_kwh: float) -> None:
-    from rich import box
     from rich.console import Console
-    from rich.table import Table
 
-    table = Table(title=f"{summary['scenario']} — winner: {summary['winner'] or 'none'}",
-                  box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, collapse_padding=True)
-    for col in ("pos", "car", "strategy", "race time", "stops", "charged", "final SoC", "laps"):
-        table.add_column(col, justify="left" if col in ("car", "strategy") else "right", no_wrap=True)
-    notes = []
+    from racesim.commands.tables import Column, clock, fit_table
+
+    columns = (Column("pos"), Column("car", "left"), Column("strategy", "left", text=True),
+               Column("race time"), Column("stops", drop=2), Column("charged\nkWh", drop=4),
+               Column("final\nSoC", drop=3), Column("laps", drop=1))
+    rows, notes = [], []
     for c in summary["cars"]:
         t = c["race_time_s"]
         if c["status"] != "finished":
             notes.append(f"{c['name']} retired: {c['reason']}")
-        table.add_row(str(c["position"]), c["name"], c["strategy"],
-                      "retired" if t is None else _clock(t), str(c["pit_stops"]),
-                      f"{100 * c['energy_charged']:.0f} % {c['energy_charged_kwh']:.1f} kWh",
-                      f"{100 * c['final_soc']:.0f} % {c['final_energy_kwh']:.1f} kWh",
-                      str(c["laps"]))
+        rows.append((str(c["position"]), c["name"], c["strategy"], "retired" if t is None else clock(t),
+                     str(c["pit_stops"]), f"{c['energy_charged_kwh']:.1f}",
+                     f"{100 * c['final_soc']:.0f} %", str(c["laps"])))
     console = Console()
+    table, left_out = fit_table(columns, rows, console,
+                                title=f"{summary['scenario']}: winner {summary['winner'] or 'none'}")
     console.print(table)
+    if left_out:
+        console.print(f"(left out to fit {console.width} columns: {', '.join(left_out)}; see summary.json)")
     for note in notes:
         console.print(note)
     for line in summary.get("why", []):
         console.print(line)
     files = [Path(f) for f in summary["files"]]
     console.print(f"logs: {', '.join(str(f) for f in files if f.suffix == '.parquet')} "
-                  "(read them with pyarrow.parquet.read_table; schema in docs/scenarios.md)")
+                  "(schema in docs/scenarios.md)")
     for f in files:
         if f.suffix == ".png":
             console.print(f"plot: {f}")
@@ -160,33 +170,25 @@ def _print_run(summary: dict[str, Any], capacity_kwh: float) -> None:
                           f"with `racesim replay {f.parent} --serve`)")
 
 
-def _clock(seconds: float) -> str:
-    """h:mm:ss.s"""
-    h, rest = divmod(seconds, 3600.0)
-    m, sec = divmod(rest, 60.0)
-    return f"{int(h)}:{int(m):02d}:{sec:04.1f}"
-
-
 def _print_matrix(result: dict[str, Any]) -> None:
-    from rich import box
     from rich.console import Console
-    from rich.table import Table
+
+    from racesim.commands.tables import Column, fit_table, percent_interval
 
     names = result["strategies"]
-    table = Table(title=f"win rate, row beats column ({result['races_per_pair']} races per pair, Wilson 95 %)",
-                  box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, collapse_padding=True)
-    table.add_column("")
-    for n in names:
-        table.add_column(n, justify="center")
-    table.add_column("2nd starter wins vs itself", justify="right")
+    columns = [Column("", "left", text=True)]
+    columns += [Column(n, "center") for n in names]
+    columns.append(Column("2nd\nseat\nwins\nself"))
+    rows = []
     for i, a in enumerate(names):
         cells = []
         for j in range(len(names)):
-            r, (lo, hi) = result["win_rate"][i][j], result["ci95"][i][j]
-            cells.append("—" if i == j else f"{r:.2f} [{lo:.2f}, {hi:.2f}]")
+            r, ci = result["win_rate"][i][j], result["ci95"][i][j]
+            cells.append("—" if i == j else percent_interval(r, ci, sep="\n"))
         s = result["second_starter_win_rate"][a]
-        table.add_row(a, *cells, "—" if math.isnan(s) else f"{s:.2f}")
+        rows.append((a, *cells, "—" if math.isnan(s) else f"{100 * s:.0f}"))
     console = Console()
+    table, _ = fit_table(columns, rows, console, title=(
+        f"win %, row beats column (Wilson 95 % interval below), {result['races_per_pair']} races per pair"))
     console.print(table)
     console.print(f"outputs: {', '.join(result['files'])}")
-

@@ -62,6 +62,7 @@ def run_replay(args: argparse.Namespace) -> int:
         raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
     save_to = rrd_path(args.save) if args.save else None
     from lapmodel.track.circuit import load_track  # noqa: PLC0415
+    from racesim.commands.progress import progress  # noqa: PLC0415
     from racesim.replay.race_replay import DEFAULT_TRACK, save_race_recording  # noqa: PLC0415 (rerun)
     from racesim.replay.run_output import read_run  # noqa: PLC0415 (pyarrow)
 
@@ -70,18 +71,23 @@ def run_replay(args: argparse.Namespace) -> int:
             _require_free_port(option, port)
     run = read_run(args.run_dir)
     track_name = args.track or run.track_name or DEFAULT_TRACK
-    track = load_track(track_name)
-    kwargs = {"rate_hz": args.rate, "track": track,
-              "profile": _lap_profile(args.lap, run, track_name, track)}
+    with progress(f"loading {track_name}", quiet=False) as bar:
+        track = load_track(track_name)
+        if args.lap == "solve":
+            bar.stage("solving the flying lap the cars follow")
+        kwargs = {"rate_hz": args.rate, "track": track,
+                  "profile": _lap_profile(args.lap, run, track_name, track)}
     if save_to is not None:
-        out = save_race_recording(args.run_dir, save_to, **kwargs)
+        with progress(f"writing {save_to}", quiet=False):
+            out = save_race_recording(args.run_dir, save_to, **kwargs)
         print(f"racesim: wrote {out} (open it with `rerun {out}`)")
         return 0
     if args.serve:
         return _serve(args, kwargs)
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         return _spawn_viewer(args, kwargs)
-    out = save_race_recording(args.run_dir, Path(args.run_dir) / DEFAULT_RRD, **kwargs)
+    with progress(f"writing {Path(args.run_dir) / DEFAULT_RRD}", quiet=False):
+        out = save_race_recording(args.run_dir, Path(args.run_dir) / DEFAULT_RRD, **kwargs)
     print(f"racesim: no display found; wrote {out} (open it with `rerun {out}`, "
           f"or `racesim replay {args.run_dir} --serve` for a browser)")
     return 0

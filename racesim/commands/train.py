@@ -11,7 +11,11 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add `train` to the racesim command line."""
-    p = sub.add_parser("train", help="train a PPO race strategy against an opponent pool")
+    p = sub.add_parser(
+        "train", help="train a PPO race strategy against an opponent pool",
+        description="Train a PPO policy in the race simulator against a growing pool of "
+                    "opponents (fictitious self-play), resuming from --out when it holds a "
+                    "checkpoint; writes the policy, the pool and its learning curves.")
     p.add_argument("file", help="training TOML file (e.g. scenarios/train.toml)")
     p.add_argument("--out", required=True,
                    help="run directory: policy, pool/, checkpoint/ (resumed if present), curves")
@@ -41,7 +45,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from racesim.rl.train import train
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, quiet=args.json)
     start = time.monotonic()
     with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=args.json) as progress:
