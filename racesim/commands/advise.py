@@ -19,6 +19,10 @@ if TYPE_CHECKING:
     from racesim.advise.report import Advice, CandidateOdds, Paired
 
 
+TAG_NAMES = {"zeta": "ζ"}
+"""How a candidate's tags are shown: ζ by its letter, as in the lines under the table."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add `advise` to the racesim command line."""
     p = sub.add_parser(
@@ -91,7 +95,7 @@ def _print(a: Advice) -> None:
     rows = []
     for i, o in enumerate(a.candidates):
         row = ["★" if i == a.recommended else ("✗" if _reason(a, i) else ""),
-               o.label + "".join(f" ({t})" for t in o.tags)]
+               o.label + "".join(f" ({TAG_NAMES.get(t, t)})" for t in o.tags)]
         if len(rivals) > 1:
             row += [percent_interval(v.win_prob, v.ci95) for v in o.vs]
         row += [percent_interval(o.win_prob, o.ci95), _num(o.expected_gap_s), f"{100 * o.retired:.0f}"]
