@@ -91,6 +91,79 @@ def jsonable(x: Any) -> Any:
     return x
 
 
+def _probe_writable(d: Path, flag: str) -> None:
+    """Create and remove a file in ``d``: the one test that also holds for root and
+    read-only mounts (``os.access`` answers yes to root everywhere)."""
+    try:
+        with tempfile.TemporaryFile(dir=d):
+            pass
+    except OSError as exc:
+        raise InputError(f"{flag}: {d}: cannot write output there: {exc.strerror or exc}") from None
+
+
+def _named(value: str | Path, flag: str) -> Path:
+    if not str(value).strip():
+        raise InputError(f"{flag}: empty path; name where to write")
+    return Path(value)
+
+
+def check_out_dir(d: str | Path, flag: str = "--out") -> Path:
+    """An output directory, created and proven writable before any work starts.
+
+    Raises:
+        InputError: empty, a file is in the way, or the place cannot be written.
+    """
+    p = _named(d, flag)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{flag}: {p} is a file; expected a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{flag}: {p}: cannot write output there: {exc.strerror or exc}") from None
+    _probe_writable(p, flag)
+    return p
+
+
+def check_out_file(f: str | Path, flag: str = "--out", suffix: str | None = None) -> Path:
+    """An output file's path, checked before any work: its directory is created and proven
+    writable, and nothing but a file of that name may be in the way (it is replaced).
+
+    Args:
+        f: the path given.
+        flag: the option that gave it, named in errors.
+        suffix: the file name must end so (e.g. ``".rrd"``).
+
+    Raises:
+        InputError: empty, a directory in the way, the wrong suffix, or an unwritable place.
+    """
+    p = _named(f, flag)
+    if suffix is not None and p.suffix != suffix:
+        raise InputError(f"{flag}: expected a {suffix} file name, got {str(f)!r}")
+    if p.is_dir():
+        raise InputError(f"{flag}: {p} is a directory; expected a file name")
+    if p.exists() and not p.is_file():
+        raise InputError(f"{flag}: {p} is not a regular file")
+    check_out_dir(p.parent, flag)
+    return p
+
+
+def remove_stale(out_dir: Path, patterns: tuple[str, ...], written: list[Path]) -> list[Path]:
+    """Remove the files of an earlier run in ``out_dir`` (``patterns``, globs) that this run
+    did not write again, so the directory holds one run's outputs only.
+
+    Returns:
+        The files removed.
+    """
+    keep = {Path(w).resolve() for w in written}
+    removed = []
+    for pattern in patterns:
+        for f in Path(out_dir).glob(pattern):
+            if f.is_file() and f.resolve() not in keep:
+                f.unlink()
+                removed.append(f)
+    return removed
+
+
 def ensure_dir(d: str | Path) -> Path:
     """Create an output directory up front, so a bad ``--out`` fails before any work.
 

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from lapmodel.digest import check as check_digest
+from lapmodel.digest import stamp
 from lapmodel.errors import ArtifactError, InputError
 from lapmodel.files import write_text
 from lapmodel.ocp_config import OCPConfig
@@ -109,7 +111,8 @@ DEFAULT_BUDGETS: tuple[float, ...] = (0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.09, 
 """Budgets of the shipped frontier: the paper's 3-9 % range and up to flat out; budgets at
 or above the flat-out energy are dropped (the flat-out point closes the table)."""
 
-_SCHEMA = "racesim.frontier/1"
+_SCHEMA = "racesim.frontier/2"
+"""Version 2 adds the content digest (:mod:`lapmodel.digest`)."""
 
 
 def compute_frontier(track: Track, vehicle: VehicleParams, ds: float | None = None,
@@ -173,32 +176,55 @@ def compute_frontier(track: Track, vehicle: VehicleParams, ds: float | None = No
 
 
 def frontier_to_json(frontier: Frontier) -> str:
-    """The frontier as a JSON document (schema ``racesim.frontier/1``)."""
+    """The frontier as a JSON document (schema ``racesim.frontier/2``), with its content digest."""
     doc = {
         "schema": _SCHEMA, "physics_hash": frontier.physics_hash,
         "energies": [float(e) for e in frontier.energies], "lap_times_s": [float(t) for t in frontier.lap_times],
         "flat_out_energy": frontier.flat_out_energy, "flat_out_lap_time_s": frontier.flat_out_lap_time,
         "pit_loss_s": frontier.pit_loss_s, "meta": frontier.meta,
     }
-    return json.dumps(doc, indent=1, sort_keys=True) + "\n"
+    return json.dumps(stamp(doc), indent=1, sort_keys=True) + "\n"
 
 
 def frontier_from_json(text: str, where: str) -> Frontier:
-    """Parse :func:`frontier_to_json`'s output; ``where`` names the file in errors."""
+    """Parse :func:`frontier_to_json`'s output; ``where`` names the file in errors.
+
+    Raises:
+        ArtifactError: not a frontier, another schema, a digest that does not match the
+            content, or numbers no solved lap gives (a lap time not positive, a lap that gets
+            slower with more energy, a negative pit loss).
+    """
     try:
         doc = json.loads(text)
-        if doc.get("schema") != _SCHEMA:
-            raise ArtifactError(f"{where}: schema: expected {_SCHEMA!r}, got {doc.get('schema')!r}")
-        return Frontier(energies=np.asarray(doc["energies"], dtype=float),
+        if not isinstance(doc, dict) or doc.get("schema") != _SCHEMA:
+            got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+            raise ArtifactError(f"{where}: schema: expected {_SCHEMA!r}, got {got!r}")
+        check_digest(doc, where)
+        return _checked(where, Frontier(energies=np.asarray(doc["energies"], dtype=float),
                         lap_times=np.asarray(doc["lap_times_s"], dtype=float),
                         flat_out_energy=float(doc["flat_out_energy"]),
                         flat_out_lap_time=float(doc["flat_out_lap_time_s"]),
                         pit_loss_s=float(doc["pit_loss_s"]), physics_hash=str(doc["physics_hash"]),
-                        meta=dict(doc.get("meta", {})))
+                        meta=dict(doc.get("meta", {}))))
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ArtifactError):
             raise
         raise ArtifactError(f"{where}: not a frontier file ({exc})") from None
+
+
+def _checked(where: str, f: Frontier) -> Frontier:
+    """``f`` if its numbers are ones a solved frontier has, else ArtifactError naming the field."""
+    t = f.lap_times
+    if not (np.all(np.isfinite(t)) and np.all(t > 0) and np.all(np.diff(t) <= 1e-9)):
+        raise ArtifactError(f"{where}: lap_times_s: must be positive and non-increasing with energy")
+    if not (0.0 < f.flat_out_energy <= 1.0 and 0.0 < f.flat_out_lap_time <= float(t[0])):
+        raise ArtifactError(f"{where}: flat_out_energy / flat_out_lap_time_s: not a flat-out lap "
+                            f"({f.flat_out_energy!r}, {f.flat_out_lap_time!r})")
+    if not (np.isfinite(f.pit_loss_s) and f.pit_loss_s >= 0.0):
+        raise ArtifactError(f"{where}: pit_loss_s: must be >= 0 s, got {f.pit_loss_s!r}")
+    if not (np.all(np.isfinite(f.energies)) and f.energies[0] > 0.0 and f.energies[-1] <= 1.0):
+        raise ArtifactError(f"{where}: energies: must lie in (0, 1]")
+    return f
 
 
 def save_frontier(frontier: Frontier, path: str | Path) -> Path:
@@ -243,15 +269,19 @@ def load_frontier(track: str | Track = "zandvoort", vehicle: str | VehicleParams
     want = physics_hash(tr, vp, tr.ds, extra={"ocp": config})
     name = shipped_frontier_name(tr.name.lower(), vp.name, ds)
     shipped = resources.files("lapmodel") / "data" / "frontiers" / name
-    cached = Path(cache or cache_dir()) / f"frontier_{tr.name.lower()}_{vp.name}_ds{float(ds):g}_{want[:16]}.json"
+    version = _SCHEMA.rpartition("/")[2]
+    cached = Path(cache or cache_dir()) / f"frontier_{tr.name.lower()}_{vp.name}_ds{float(ds):g}_{want[:16]}_v{version}.json"
     for ref, where in ((shipped, f"lapmodel/data/frontiers/{name}"), (cached, str(cached))):
         if ref.is_file():
             try:
-                found = frontier_from_json(ref.read_text(encoding="utf-8"), where)
-            except ArtifactError:
-                continue  # an unreadable cache is rebuilt, never used
+                text = ref.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ArtifactError(f"{where}: cannot read the frontier ({exc}); delete it to rebuild") from None
+            found = frontier_from_json(text, where)  # a damaged or edited file is refused, never used
             if found.physics_hash == want:
                 return found
+            if ref is cached:  # its name carries the hash: the file was edited
+                raise ArtifactError(f"{where}: physics_hash: does not match its name; delete it to rebuild")
     frontier = compute_frontier(tr, vp, None, config=config)
     try:
         save_frontier(frontier, cached)

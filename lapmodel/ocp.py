@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from lapmodel.errors import InputError, SolveError
+from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.lapsolution import LapSolution
 from lapmodel.ocp_config import OCPConfig
 from lapmodel.track.circuit import Track
@@ -295,6 +296,7 @@ class LapOCP:
     def _run(self, solver: ca.Function, x0: np.ndarray, p: np.ndarray) -> tuple[dict, str, int]:
         nlp = self.nlp
         res = solver(x0=x0, p=p, lbx=nlp.lbw, ubx=nlp.ubw, lbg=nlp.lbg, ubg=nlp.ubg)
+        raise_if_interrupted()  # CasADi turned a Ctrl-C into a failed solve
         stats = solver.stats()
         return res, str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
 

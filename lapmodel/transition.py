@@ -260,19 +260,23 @@ class NashLapModel:
     def _row(self, gap: float, e_l: float, e_f: float) -> dict:
         import json
 
+        from lapmodel.digest import DIGEST_KEY, stamp
+        from lapmodel.digest import check as check_digest
         from lapmodel.surrogate.dataset import Task
 
         path = self.cache_dir / f"lap_{gap:.{self.decimals[0]}f}_{e_l:.{self.decimals[1]}f}_{e_f:.{self.decimals[2]}f}.json"
         if path.is_file():
             try:
                 row = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+                row = None  # unreadable: solved again and replaced
+            if isinstance(row, dict) and DIGEST_KEY in row:
+                check_digest(row, str(path))  # an entry edited by hand is refused, never raced
                 self.hits += 1
-                return row
-            except (OSError, json.JSONDecodeError):
-                pass  # a damaged cache entry is solved again
+                return {k: v for k, v in row.items() if k != DIGEST_KEY}
         row = self.solve(Task(-1, 0, "race", gap, e_l, e_f))
         self.solves += 1
-        write_text(json.dumps(row), path)
+        write_text(json.dumps(stamp(row)), path)
         return row
 
     def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:

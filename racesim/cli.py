@@ -10,10 +10,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Sequence
 
 from lapmodel.errors import InputError, RacesimError, SolveError
+from lapmodel.interrupts import interrupt_signal, stop_on_signals
 
 # Order is the order of `racesim --help`.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -95,6 +97,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     args = parser.parse_args(argv)
+    with stop_on_signals():
+        try:
+            return _call(args)
+        except KeyboardInterrupt:
+            signum = interrupt_signal() or signal.SIGINT
+            print(f"racesim: interrupted by {signal.Signals(signum).name}; nothing half-written was left "
+                  "behind, and a resumable command continues where it stopped", file=sys.stderr)
+            return 128 + int(signum)  # 130 for Ctrl-C, 143 for SIGTERM
+
+
+def _call(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -107,9 +120,6 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     except RacesimError as exc:
         print(f"racesim: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("racesim: interrupted; nothing half-written was left behind", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":

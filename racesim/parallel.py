@@ -16,6 +16,7 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
+import signal
 import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
@@ -43,6 +44,13 @@ class Executor(ABC):
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if exc[0] is not None and issubclass(exc[0], KeyboardInterrupt):  # type: ignore[arg-type]
+            self.abort()
+        else:
+            self.close()
+
+    def abort(self) -> None:
+        """Stop at once after an interrupt: running jobs are abandoned (default: :meth:`close`)."""
         self.close()
 
 
@@ -58,12 +66,15 @@ class ProcessPoolExecutor(Executor):
     """Runs jobs in ``workers`` local processes (``spawn``: no state leaks from the parent).
 
     ``fn`` and the items must be picklable (module-level functions, frozen dataclasses).
+    Workers ignore Ctrl-C (the terminal sends it to the whole process group): the parent
+    decides, and after an interrupt it ends them (:meth:`abort`) instead of waiting.
     """
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+            max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=_ignore_interrupts)
 
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         """Submit every item now; yield the results in submission order."""
@@ -72,6 +83,16 @@ class ProcessPoolExecutor(Executor):
     def close(self) -> None:
         """Shut the pool down, cancelling jobs not yet started."""
         self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self) -> None:
+        """Cancel pending jobs and terminate the workers (a solve may run for minutes)."""
+        # concurrent.futures has no public way to stop a running job: end its process
+        processes = list((getattr(self._pool, "_processes", None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in processes:
+            proc.terminate()
+        for proc in processes:
+            proc.join(timeout=5)
 
 
 class RayExecutor(Executor):
@@ -123,6 +144,10 @@ class RayExecutor(Executor):
 
 def _call(fn: Callable[[T], R], item: T) -> R:
     return fn(item)
+
+
+def _ignore_interrupts() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def make_executor(workers: int, *, ray: bool = False, ray_address: str | None = None) -> Executor:

@@ -34,10 +34,11 @@ import numpy as np
 import simpy
 
 from lapmodel.charger import ChargeCurve
+from lapmodel.interrupts import user_interrupted
 from racesim.charging import ChargerBank
 from racesim.log import RaceLog
 from racesim.observe import TimingBoard
-from racesim.race_setup import RaceSetup, make_strategies, prepare
+from racesim.race_setup import RaceSetup, make_strategies, prepare, reset_strategy
 from racesim.results import CarResult, LapRecord
 from strategies.base import CarInfo, Decision, Strategy
 
@@ -138,7 +139,7 @@ class Race:
             car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise)
             if restart is not None:  # a race from a mid-race state (racesim/state.py)
                 car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
-            strategy.reset(CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
+            reset_strategy(strategy, CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
                            setup.info, np.random.Generator(np.random.PCG64(children[2 + 2 * i])))
             self.cars.append(car)
         # Rolling start (physical-parameters.md section 6): cars cross at race speed, each
@@ -285,7 +286,9 @@ class Race:
             d = car.strategy.decide(obs)
             if isinstance(d, simpy.Event):  # the one stepping hook: an env answers it
                 d = yield d
-        except Exception as exc:  # a strategy's bug retires its car, never the race
+        except BaseException as exc:  # a strategy's bug (sys.exit included) retires its car, never the race
+            if isinstance(exc, GeneratorExit) or (isinstance(exc, KeyboardInterrupt) and user_interrupted()):
+                raise  # the race is being closed, or the user's Ctrl-C: that stops the command
             return self._retire(car, f"strategy raised {type(exc).__name__}: {exc}")
         problem = _invalid(d)
         if problem:

@@ -10,14 +10,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from lapmodel.charger import ChargeCurve
-from lapmodel.errors import InputError
+from lapmodel.errors import InputError, RacesimError
 from lapmodel.frontier import Frontier
+from lapmodel.interrupts import user_interrupted
 from lapmodel.transition import LapModel
 from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
-from strategies.base import RaceInfo, Strategy
+from strategies.base import CarInfo, RaceInfo, Strategy
 from strategies.registry import make_strategy
 
 
@@ -94,6 +97,25 @@ def make_strategies(scenario: Scenario) -> list[Strategy]:
 
         return state_strategies(scenario)
     return [make_strategy(car.strategy) for car in scenario.cars]
+
+
+def reset_strategy(strategy: Strategy, car: CarInfo, info: RaceInfo, rng: np.random.Generator) -> None:
+    """``strategy.reset(...)``; a strategy that cannot start (any exception but the user's
+    Ctrl-C, ``SystemExit`` included) is the scenario's input error, named by its car.
+
+    Raises:
+        RacesimError: the strategy's own (e.g. a policy trained on other physics).
+        InputError: any other exception from ``reset``.
+    """
+    try:
+        strategy.reset(car, info, rng)
+    except RacesimError:
+        raise
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt) and user_interrupted():
+            raise
+        name = getattr(strategy, "name", type(strategy).__name__)
+        raise InputError(f"car {car.name!r}: strategy {name!r} cannot start: {type(exc).__name__}: {exc}") from None
 
 
 def run_record(scenario: Scenario, setup: RaceSetup) -> dict[str, Any]:

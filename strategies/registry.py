@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 
 from lapmodel.errors import InputError
 from strategies.base import Strategy
@@ -67,8 +67,30 @@ def make_strategy(spec: str) -> Strategy:
         return _builtin(spec)()
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name == spec:
-            return ep.load()()
+            return _from_entry_point(ep)
     raise InputError(f"unknown strategy {spec!r}; known: {', '.join(available())} or ppo:<path>")
+
+
+def _from_entry_point(ep: EntryPoint) -> Strategy:
+    """Import and build an entry point's strategy; a broken plug-in is the user's input error.
+
+    Raises:
+        InputError: the entry point cannot be imported, or its factory raised.
+    """
+    try:
+        factory = ep.load()
+    except BaseException as exc:  # a plug-in's import may fail in any way, SystemExit included
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise InputError(f"strategy {ep.name!r}: entry point {ep.value!r} cannot be imported "
+                         f"({type(exc).__name__}: {exc})") from None
+    try:
+        return factory()
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise InputError(f"strategy {ep.name!r}: entry point {ep.value!r} cannot be built "
+                         f"({type(exc).__name__}: {exc})") from None
 
 
 def is_known(spec: str) -> bool:

@@ -123,13 +123,14 @@ def test_cache_is_reused_only_with_the_same_physics(oval, oval_frontier, tmp_pat
     assert rebuilt.flat_out_lap_time > first.flat_out_lap_time
 
 
-def test_a_cache_file_with_another_hash_is_not_used(oval, oval_frontier, tmp_path, monkeypatch):
+def test_a_cache_file_with_another_hash_is_refused(oval, oval_frontier, tmp_path, monkeypatch):
     vp = load_vehicle()
     want = physics_hash(oval, vp, oval.ds, extra={"ocp": OCPConfig()})
-    forged = dataclasses.replace(oval_frontier, physics_hash="0" * 64, pit_loss_s=-99.0)
-    save_frontier(forged, tmp_path / f"frontier_oval_inmotion_ds20_{want[:16]}.json")
+    forged = dataclasses.replace(oval_frontier, physics_hash="0" * 64)
+    save_frontier(forged, tmp_path / f"frontier_oval_inmotion_ds20_{want[:16]}_v2.json")
     monkeypatch.setattr(frontier_mod, "compute_frontier", lambda *a, **k: oval_frontier)
-    assert load_frontier(oval, vp, 20.0, cache=tmp_path).pit_loss_s == oval_frontier.pit_loss_s
+    with pytest.raises(ArtifactError, match="physics_hash: does not match its name"):
+        load_frontier(oval, vp, 20.0, cache=tmp_path)
 
 
 def test_bad_budgets_and_ds(oval):

@@ -10,6 +10,7 @@ import torch
 from ppo_fixtures import constant_policy
 from racesim_fixtures import scenario_dict, setup_for
 
+from lapmodel.digest import stamp
 from lapmodel.errors import ArtifactError
 from racesim.race import Race
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
@@ -98,6 +99,9 @@ def test_damaged_weights_and_missing_arrays_are_refused(tmp_path, setup):
     doc["architecture"]["trunk"] = [9]
     (tmp_path / "r.json").write_text(json.dumps(doc))
     (tmp_path / "r.safetensors").write_bytes(good.read_bytes())
+    with pytest.raises(ArtifactError, match="content_sha256: the content does not match"):
+        load_policy(tmp_path / "r")
+    (tmp_path / "r.json").write_text(json.dumps(stamp(doc)))
     with pytest.raises(ArtifactError, match=r"trunk.0.weight: expected finite array of shape \(9, 9\)"):
         load_policy(tmp_path / "r")
     with pytest.raises(ArtifactError, match="unknown option"):

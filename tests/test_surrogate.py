@@ -15,6 +15,7 @@ import pyarrow as pa
 import pytest
 from lap_standin import StandinSolve, standin_frontier, standin_lap_time
 
+from lapmodel.digest import arrays_digest, stamp
 from lapmodel.errors import ArtifactError
 from lapmodel.surrogate.check import monotone_violations, validation_report
 from lapmodel.surrogate.dataset import Design, Task, make_tasks
@@ -184,6 +185,9 @@ def test_bad_artifacts_are_artifact_errors(trained, tmp_path):
     with pytest.raises(ArtifactError, match="schema"):
         load_surrogate(tmp_path / "w")
     (tmp_path / "w.json").write_text(json.dumps({**doc, "x_lo": [0.1, 0.2]}))
+    with pytest.raises(ArtifactError, match="content_sha256: the content does not match"):
+        load_surrogate(tmp_path / "w")
+    (tmp_path / "w.json").write_text(json.dumps(stamp({**doc, "x_lo": [0.1, 0.2]})))
     with pytest.raises(ArtifactError, match="x_lo"):
         load_surrogate(tmp_path / "w")
     (tmp_path / "w.json").write_text(json.dumps(doc))
@@ -201,6 +205,11 @@ def test_weights_for_another_input_size_are_refused(trained, tmp_path):
     tensors.update({f"layer{i}.bias": b for i, (_, b) in enumerate(s.weights)})
     tensors["layer0.weight"] = np.zeros((s.weights[0][0].shape[0], 5))
     save_file(tensors, str(tmp_path / "w.safetensors"))
+    with pytest.raises(ArtifactError, match="weights_sha256"):
+        load_surrogate(tmp_path / "w")
+    doc = json.loads((tmp_path / "w.json").read_text())
+    doc["weights_sha256"] = arrays_digest(tensors)
+    (tmp_path / "w.json").write_text(json.dumps(stamp(doc)))
     with pytest.raises(ArtifactError, match="inputs"):
         load_surrogate(tmp_path / "w")
 
@@ -261,9 +270,13 @@ def cli_dataset(tmp_path_factory):
     design = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(Design()).items()}
     out = root / "d.parquet"
     tasks = make_tasks(Design(), standin_lap_time, 64, 30, 3, 1)
+    from lapmodel.surrogate.dataset import dataset_physics_hash
+
+    # train-surrogate recomputes the hash from the build: the rows claim the real physics
     build_dataset(out, tasks, StandinSolve(fail_every=29), map,
-                  meta={"physics_hash": "q" * 64, "build": {"design": design, "track": "zandvoort",
-                                                            "vehicle": "inmotion", "ds": 20.0}})
+                  meta={"physics_hash": dataset_physics_hash("zandvoort", "inmotion", 20.0, "ibr"),
+                        "build": {"design": design, "track": "zandvoort", "vehicle": "inmotion", "ds": 20.0,
+                                  "method": "ibr"}})
     return out
 
 
@@ -309,7 +322,9 @@ def test_cli_bad_input_is_one_line_exit_2(cli_dataset, tmp_path, capsys, args, f
         tensors = load_file(str(stem.with_suffix(".safetensors")))
         tensors["layer0.weight"] = np.zeros((tensors["layer0.weight"].shape[0], 5))  # 5 inputs, not 3
         save_file(tensors, str(tmp_path / "wide.safetensors"))
-        (tmp_path / "wide.json").write_text(stem.with_suffix(".json").read_text())
+        wide = json.loads(stem.with_suffix(".json").read_text())
+        wide["weights_sha256"] = arrays_digest(load_file(str(tmp_path / "wide.safetensors")))
+        (tmp_path / "wide.json").write_text(json.dumps(stamp(wide)))
     code = main(["lapmodel", *[a.format(**subs) for a in args]])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err and field in err

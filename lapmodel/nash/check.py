@@ -10,6 +10,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.types import BestResponse, Game, NashOptions, PlayerPoint, Restart, Verification
 
 
@@ -65,6 +66,7 @@ class BestResponder:
             args.update({"lam_g0": start.lam_g, "lam_x0": start.lam_x})
         solver = self._solver(warm and start.lam_g is not None)
         sol = solver(**args)
+        raise_if_interrupted()  # CasADi turned a Ctrl-C into a failed solve
         stats = solver.stats()
         x = np.asarray(sol["x"]).ravel()
         point = PlayerPoint(x, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel(),

@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from lapmodel.errors import InputError, SolveError
+from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.check import BestResponder, verify
 from lapmodel.nash.types import BestResponse, Game, GameSolution, NashOptions, PlayerPoint
 
@@ -216,6 +217,7 @@ class NashSolver:
         sol = self._projector(x0=np.clip(start, lbx, ubx), p=np.concatenate([self.game.p_value, start]),
                               lbx=lbx, ubx=ubx, lbg=np.concatenate([a.lbg, b.lbg]),
                               ubg=np.concatenate([a.ubg, b.ubg]))
+        raise_if_interrupted()  # CasADi turned a Ctrl-C into a failed solve
         if not self._projector.stats()["success"]:
             log.debug("projection onto the joint feasible set failed: %s",
                       self._projector.stats()["return_status"])

@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from lapmodel.errors import SolveError
+from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.types import Game, NashOptions, PlayerPoint
 
 log = logging.getLogger(__name__)
@@ -160,6 +161,7 @@ class StackedKKT:
             ubg[ubg.size - n_comp:] = tau
             sol = self.solver(x0=w0, lam_g0=lam_g0, p=self.game.p_value, lbx=self.lbw,
                               ubx=self.ubw, lbg=self.lbg, ubg=ubg)
+            raise_if_interrupted()  # CasADi turned a Ctrl-C into a failed solve
             stats = self.solver.stats()
             iterations += int(stats["iter_count"])
             if not stats["success"]:

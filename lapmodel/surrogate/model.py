@@ -22,10 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from lapmodel.digest import DIGEST_KEY, arrays_digest, stamp
+from lapmodel.digest import check as check_digest
 from lapmodel.errors import ArtifactError
 from lapmodel.files import write_bytes, write_text
 
-SCHEMA_NAME = "racesim.surrogate/1"
+SCHEMA_NAME = "racesim.surrogate/2"
+"""Version 2 adds the digests of the weights and of the sidecar (:mod:`lapmodel.digest`)."""
 INPUTS = ("gap_s", "leader_energy", "follower_energy")
 OUTPUTS = ("lap_time_leader_res_s", "lap_time_follower_res_s", "energy_used_leader_res",
            "energy_used_follower_res")
@@ -121,10 +124,11 @@ def surrogate_to_files(s: Surrogate, stem: str | Path) -> tuple[Path, Path]:
                "architecture": {"layers": [int(s.weights[0][0].shape[1])] + [int(w.shape[0]) for w, _ in s.weights],
                                 "activation": "tanh"},
                "x_lo": s.x_lo.tolist(), "x_hi": s.x_hi.tolist(), "y_mean": s.y_mean.tolist(),
-               "y_std": s.y_std.tolist(), "dt_free_s": list(s.dt_free_s), **s.meta}
+               "y_std": s.y_std.tolist(), "dt_free_s": list(s.dt_free_s), **s.meta,
+               "weights_sha256": arrays_digest(tensors)}
     weights_path, json_path = base.with_suffix(".safetensors"), base.with_suffix(".json")
     write_bytes(save(tensors), weights_path)
-    write_text(json.dumps(sidecar, indent=1, sort_keys=True) + "\n", json_path)
+    write_text(json.dumps(stamp(sidecar), indent=1, sort_keys=True) + "\n", json_path)
     return weights_path, json_path
 
 
@@ -134,8 +138,10 @@ def load_surrogate(stem: str | Path | None = None) -> Surrogate:
     """Read weights and sidecar (the shipped pair unless ``stem`` is given).
 
     Raises:
-        ArtifactError: a file is missing or unreadable, of another schema, or the weights
-            do not fit the sidecar (another input size, missing layers).
+        ArtifactError: a file is missing or unreadable, of another schema, a digest does not
+            match (the sidecar's or the weights' content changed after training), the
+            weights do not fit the sidecar (another input size, missing layers), or a
+            scaler is not finite and ordered.
     """
     if stem is None:
         root = resources.files("lapmodel") / "data" / "surrogate"
@@ -152,18 +158,22 @@ def load_surrogate(stem: str | Path | None = None) -> Surrogate:
         meta = json.loads(json_path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ArtifactError(f"{json_path}: cannot read the surrogate sidecar ({exc.strerror or exc})") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ArtifactError(f"{json_path}: not JSON ({exc})") from None
     if not isinstance(meta, dict) or meta.get("schema") != SCHEMA_NAME:
         got = meta.get("schema") if isinstance(meta, dict) else meta
         raise ArtifactError(f"{json_path}: schema: expected {SCHEMA_NAME!r}, got {got!r}")
+    check_digest(meta, str(json_path))
     try:
         from safetensors import SafetensorError
         from safetensors.numpy import load_file
 
         tensors = load_file(str(weights_path))
-    except (OSError, SafetensorError) as exc:
+    except (OSError, SafetensorError, ValueError) as exc:
         raise ArtifactError(f"{weights_path}: cannot read the surrogate weights ({exc})") from None
+    if meta.get("weights_sha256") != arrays_digest(tensors):
+        raise ArtifactError(f"{weights_path}: weights_sha256: the weights are not the ones {json_path.name} "
+                            "was written with; restore the pair or retrain")
     try:
         n_layers = len(meta["architecture"]["layers"]) - 1
         weights = tuple((tensors[f"layer{i}.weight"].astype(float), tensors[f"layer{i}.bias"].astype(float))
@@ -176,6 +186,13 @@ def load_surrogate(stem: str | Path | None = None) -> Surrogate:
         if arr.shape != ((len(INPUTS),) if name.startswith("x") else (len(OUTPUTS),)):
             raise ArtifactError(f"{json_path}: {name}: expected {len(INPUTS) if name.startswith('x') else len(OUTPUTS)} "
                                 f"entries, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ArtifactError(f"{json_path}: {name}: must be finite, got {arr.tolist()}")
+    if not (np.all(fields["x_lo"] < fields["x_hi"]) and np.all(fields["y_std"] > 0) and dt[0] < dt[1]):
+        raise ArtifactError(f"{json_path}: x_lo/x_hi, y_std, dt_free_s: need lo < hi and y_std > 0")
+    if not all(np.all(np.isfinite(w)) and np.all(np.isfinite(b)) for w, b in weights):
+        raise ArtifactError(f"{weights_path}: weights: must be finite")
     rest = {k: v for k, v in meta.items() if k not in ("x_lo", "x_hi", "y_mean", "y_std", "dt_free_s",
-                                                       "schema", "inputs", "outputs", "architecture")}
+                                                       "schema", "inputs", "outputs", "architecture",
+                                                       "weights_sha256", DIGEST_KEY)}
     return Surrogate(weights, fields["x_lo"], fields["x_hi"], fields["y_mean"], fields["y_std"], dt, rest)

@@ -11,6 +11,7 @@ the Parquet schema metadata; a resume with other physics or settings is refused.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from lapmodel.digest import DIGEST_KEY, rows_digest
+from lapmodel.digest import check_value as check_digest_value
 from lapmodel.errors import ArtifactError
 from lapmodel.files import write_parquet
 from lapmodel.surrogate.dataset import COLUMNS, SCHEMA, SCHEMA_NAME, SolveFn, Task
@@ -43,8 +46,30 @@ def _atomic_write(table: pa.Table, target: Path) -> None:
 
 
 def _with_meta(table: pa.Table, meta: dict[str, Any]) -> pa.Table:
-    return table.replace_schema_metadata({b"racesim": json.dumps({"schema": SCHEMA_NAME, **meta},
-                                                                 sort_keys=True).encode()})
+    """The table with its ``racesim`` metadata: the schema name, ``meta`` and the rows' digest."""
+    doc = {k: v for k, v in meta.items() if k != DIGEST_KEY}
+    doc.update({"schema": SCHEMA_NAME, DIGEST_KEY: table_digest(table)})
+    return table.replace_schema_metadata({b"racesim": json.dumps(doc, sort_keys=True).encode()})
+
+
+def table_digest(table: pa.Table) -> str:
+    """sha256 of the rows' values (every column of :data:`COLUMNS`, in row order)."""
+    return rows_digest(table.select([n for n, _ in COLUMNS]).to_pydict())
+
+
+def _read_checked(path: Path) -> tuple[pa.Table, dict[str, Any]]:
+    """The table and metadata of a dataset or chunk file, its digest verified.
+
+    Raises:
+        ArtifactError: unreadable, another schema, or rows that do not match the digest.
+    """
+    meta = read_meta(path)
+    try:
+        table = pq.read_table(path).select([n for n, _ in COLUMNS]).cast(SCHEMA)
+    except (OSError, pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
+        raise ArtifactError(f"{path}: cannot read the dataset's columns ({exc})") from None
+    check_digest_value(meta.get(DIGEST_KEY), table_digest(table), str(path))
+    return table, meta
 
 
 def read_meta(path: Path) -> dict[str, Any]:
@@ -83,14 +108,10 @@ def read_rows(path: str | Path, physics_hash: str | None = None) -> tuple[pa.Tab
     p = Path(path)
     if not p.is_file():
         raise ArtifactError(f"{p}: dataset not found")
-    meta = read_meta(p)
+    table, meta = _read_checked(p)
     if physics_hash is not None and meta.get("physics_hash") != physics_hash:
         raise ArtifactError(f"{p}: physics_hash: made with other physics ({str(meta.get('physics_hash'))[:12]}), "
                             f"expected {physics_hash[:12]}; rebuild it with `racesim lapmodel build-dataset`")
-    try:
-        table = pq.read_table(p).select([n for n, _ in COLUMNS]).cast(SCHEMA)
-    except (OSError, pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
-        raise ArtifactError(f"{p}: cannot read the dataset's columns ({exc})") from None
     return table, meta
 
 
@@ -104,17 +125,39 @@ def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False) -> tuple[
     tables: list[pa.Table] = []
     files = ([out] if out.is_file() else []) + sorted(_parts_dir(out).glob("chunk_*.parquet"))
     for f in files:
-        found = read_meta(f)
+        try:
+            table, found = _read_checked(f)
+        except (ArtifactError, OSError, pa.ArrowException) as exc:
+            if f == out:
+                raise ArtifactError(f"{f}: cannot read the dataset ({exc}); move it away to rebuild") from None
+            _set_aside(f, exc)  # a chunk is a few solves: redo them rather than stop the build
+            continue
         for key in ("physics_hash", "build"):
             if found.get(key) != meta.get(key):
                 raise ArtifactError(f"{f}: {key}: differs from this build's ({found.get(key)!r} vs "
                                     f"{meta.get(key)!r}); use another --out or the same settings")
-        tables.append(pq.read_table(f).select([n for n, _ in COLUMNS]).cast(SCHEMA))
+        tables.append(table)
     keys = {(int(i), int(r)) for t in tables
             for i, r, s in zip(t["sample_id"].to_pylist(), t["repeat"].to_pylist(), t["status"].to_pylist(),
                                strict=True)
             if not retry_failed or s == "solved"}
     return tables, keys
+
+
+def _set_aside(chunk: Path, why: Exception) -> Path:
+    """Rename an unreadable chunk to ``<name>.corrupt`` (kept for a look) and say so on stderr."""
+    target = chunk.with_name(chunk.name + ".corrupt")
+    chunk.replace(target)
+    print(f"racesim: warning: {chunk}: unreadable chunk ({why}); set aside as {target.name}, "
+          "its solves are done again", file=sys.stderr)
+    return target
+
+
+def _next_chunk(parts: Path) -> int:
+    """One past the highest chunk number in ``parts`` (a chunk set aside leaves a hole)."""
+    numbers = [int(f.stem.split("_")[1]) for f in parts.glob("chunk_*.parquet")
+               if f.stem.split("_")[1].isdigit()] if parts.is_dir() else []
+    return max(numbers, default=-1) + 1
 
 
 def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any], retry_failed: bool = False) -> list[Task]:
@@ -152,7 +195,7 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
     if max_solves is not None:
         todo = todo[:max(0, max_solves)]
     parts = _parts_dir(target)
-    next_chunk = len(list(parts.glob("chunk_*.parquet"))) if parts.is_dir() else 0
+    next_chunk = _next_chunk(parts)
     solved = 0
     for start in range(0, len(todo), chunk_size):
         chunk = todo[start:start + chunk_size]
@@ -171,7 +214,8 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
     if parts.is_dir():  # every chunk is in the merged file now (a kill before here only repeats the merge)
         for f in [*parts.glob("chunk_*.parquet"), *parts.glob(".*.tmp")]:  # .tmp: a killed write
             f.unlink()
-        parts.rmdir()
+        if not any(parts.iterdir()):  # chunks set aside as .corrupt stay for a look
+            parts.rmdir()
     failed = sum(1 for s in merged["status"].to_pylist() if s != "solved")
     return BuildReport(solved, len(done), failed, merged.num_rows, target)
 
@@ -185,3 +229,48 @@ def _merge(tables: list[pa.Table], meta: dict[str, Any]) -> pa.Table:
         rows[(row["sample_id"], row["repeat"])] = row
     ordered = [rows[k] for k in sorted(rows)]
     return _with_meta(pa.Table.from_pylist(ordered, schema=SCHEMA), meta)
+
+
+def check_rows_match_build(table: pa.Table, meta: dict[str, Any], where: str) -> None:
+    """Refuse a dataset whose rows are not what its metadata says they are.
+
+    The physics hash is recomputed from the build's track, car, ds and method (a hash that
+    names other physics or another ds is refused); the rows' inputs must lie in the build's
+    design domain; and solved rows carry a Nash gap exactly when the method is a game.
+
+    Raises:
+        ArtifactError: naming ``where`` and the field that does not match.
+    """
+    import numpy as np
+
+    from lapmodel.surrogate.dataset import dataset_physics_hash
+
+    build = meta.get("build") if isinstance(meta.get("build"), dict) else {}
+    method = build.get("method", "ibr")
+    if method not in ("ibr", "kkt", "follower"):
+        raise ArtifactError(f"{where}: build.method: expected 'ibr' or 'follower', got {method!r}")
+    try:
+        want = dataset_physics_hash(str(build.get("track")), str(build.get("vehicle")), float(build["ds"]), method)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ArtifactError(f"{where}: build: cannot tell the physics it was made with ({exc})") from None
+    if meta.get("physics_hash") != want:
+        raise ArtifactError(f"{where}: physics_hash: not the physics of its build (track, vehicle, ds "
+                            f"{build.get('ds')!r}, method {method!r}): {str(meta.get('physics_hash'))[:12]} vs "
+                            f"{want[:12]}")
+    design = build.get("design") if isinstance(build.get("design"), dict) else {}
+    for column, key in (("gap_s", "gap_s"), ("leader_energy", "leader_energy"), ("follower_energy", "follower_energy")):
+        values = np.asarray(table[column].to_pylist(), dtype=float)
+        try:
+            lo, hi = (float(v) for v in design[key])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ArtifactError(f"{where}: build.design.{key}: missing or not a range ({exc})") from None
+        tol = 1e-9 * max(1.0, abs(hi))
+        if values.size and not (np.all(np.isfinite(values)) and values.min() >= lo - tol and values.max() <= hi + tol):
+            raise ArtifactError(f"{where}: {column}: rows outside the build's design [{lo:g}, {hi:g}] "
+                                f"(found {np.nanmin(values):g} .. {np.nanmax(values):g})")
+    solved = np.asarray([s == "solved" for s in table["status"].to_pylist()], dtype=bool)
+    nash_gap = np.asarray(table["nash_gap_s"].to_pylist(), dtype=float)[solved]
+    if method == "follower" and np.any(np.isfinite(nash_gap)):
+        raise ArtifactError(f"{where}: build.method: 'follower', but solved rows carry a Nash gap (game rows)")
+    if method != "follower" and not np.all(np.isfinite(nash_gap)):
+        raise ArtifactError(f"{where}: build.method: {method!r}, but solved rows carry no Nash gap (follower rows)")

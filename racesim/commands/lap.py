@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lapmodel.files import write_via
+from lapmodel.files import check_out_dir, write_via
 from racesim.commands.lap_inputs import (
     add_common_arguments,
     parse_fraction,
@@ -70,14 +70,15 @@ def run_solve(args: argparse.Namespace) -> int:
     from racesim.commands.progress import progress  # noqa: PLC0415
 
     budget = parse_fraction(args.energy, "--energy")
+    out_dir = check_out_dir(args.out) if args.out is not None else None
     with progress("loading the track", quiet=args.json) as bar:
         track = resolve_track(args.track, args.ds)
         vehicle = resolve_vehicle(args.vehicle)
         bar.stage(f"solving the minimum-time lap at {100 * budget:.1f} % of the battery")
         sol = LapOCP(track, vehicle).solve(budget)
     summary = solution_summary(sol, track, vehicle)
-    if args.out:
-        summary["outputs"] = [str(p) for p in write_outputs(sol, track, Path(args.out))]
+    if out_dir is not None:
+        summary["outputs"] = [str(p) for p in write_outputs(sol, track, out_dir)]
     if args.json:
         print(json.dumps(summary))
     else:

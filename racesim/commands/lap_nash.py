@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from pathlib import Path
 
 from lapmodel.errors import InputError
+from lapmodel.files import check_out_dir
 from racesim.commands.replay import rrd_path
 
 NASH_LOGGERS = ("lapmodel.nash.game", "lapmodel.nash.kkt")
@@ -69,6 +69,7 @@ def run_nash(args: argparse.Namespace) -> int:
     if args.method not in ("ibr", "kkt"):
         raise InputError(f"--method: must be 'ibr' or 'kkt', got {args.method!r}")
     rrd = rrd_path(args.rrd, "--rrd") if args.rrd is not None else None  # checked before the long solve
+    out_dir = check_out_dir(args.out) if args.out is not None else None
     if getattr(args, "verbose", False):
         import logging  # noqa: PLC0415
 
@@ -87,10 +88,10 @@ def run_nash(args: argparse.Namespace) -> int:
                          slipstream=not args.no_slipstream)
     summary = sol.summary()
     summary.update({"track": track.name, "vehicle": vehicle.name, "ds": track.ds})
-    if args.out:
+    if out_dir is not None:
         from racesim.commands.nash_output import write_nash_outputs  # noqa: PLC0415
 
-        summary["outputs"] = [str(p) for p in write_nash_outputs(sol, track, vehicle, Path(args.out))]
+        summary["outputs"] = [str(p) for p in write_nash_outputs(sol, track, vehicle, out_dir)]
     if rrd is not None and sol.status == "solved":  # an unverified point is no result to replay
         from racesim.replay.race_replay import lap_game_cars, record_lap_game  # noqa: PLC0415
 

@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 from lapmodel.errors import InputError
+from lapmodel.files import check_out_dir, check_out_file
 
 SHIPPED_DATASET = "zandvoort_inmotion_follower.parquet"
 """The shipped dataset in ``lapmodel/data/datasets/``."""
@@ -30,9 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         description="Sample boundary conditions (gap, both budgets), solve each "
                                     "two-car lap, and write the rows, failures included, into one "
                                     "Parquet file; an interrupted build resumes from its parts.")
-    b.add_argument("--samples", type=int, required=True, help="training-design samples")
-    b.add_argument("--test-samples", type=int, default=None,
-                   help="samples of the independent test design (default: a third of --samples)")
+    b.add_argument("--samples", type=_integer, required=True, help=f"training-design samples (1..{MAX_SAMPLES})")
+    b.add_argument("--test-samples", type=_integer, default=None,
+                   help=f"samples of the independent test design (default: a third of --samples; "
+                        f"at most {MAX_SAMPLES})")
     b.add_argument("--repeats", type=int, default=None,
                    help="training samples solved again from other warm starts (default: 1 in 20)")
     b.add_argument("--workers", type=int, default=1, help="parallel solves")
@@ -48,9 +50,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--vehicle", default="inmotion", help="car name or path to its TOML")
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
     b.add_argument("--proximal", type=float, default=None,
-                   help="proximal weight of the best responses (default: game.toml's)")
+                   help=f"proximal weight of the best responses, a number in [0, {MAX_PROXIMAL:g}] "
+                        "(default: game.toml's)")
     b.add_argument("--max-iter", type=int, default=None,
-                   help="IPOPT iteration limit of each solve (default: game.toml's max_iter); a "
+                   help=f"IPOPT iteration limit of each solve, 1..{MAX_ITER} (default: game.toml's max_iter); a "
                         "start that will fail otherwise burns the whole limit before saying so")
     b.add_argument("--retry-failed", action="store_true", help="solve again the samples whose solve failed")
     b.add_argument("--max-solves", type=int, default=None,
@@ -86,9 +89,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     v.set_defaults(func=cmd_validate)
 
 
-def _count(value: int, flag: str, minimum: int = 0) -> int:
-    if value < minimum:
-        raise InputError(f"{flag}: must be an integer >= {minimum}, got {value}")
+MAX_SAMPLES = 100_000
+"""Most samples of one design (``--samples``, ``--test-samples``): a solve takes seconds to
+minutes, so 100 000 is already weeks of solving; a larger count is a typo."""
+MAX_PROXIMAL = 1e6
+"""Largest ``--proximal`` weight: far above it every best response stays at its start."""
+MAX_ITER = 100_000
+"""Largest ``--max-iter``: IPOPT's own default is 3000."""
+
+
+def _integer(text: str) -> int | str:
+    """An integer as typed, also in exponent form ("1e5"); anything else is kept as text so
+    that :func:`_count` names the option in its one-line error."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return int(value) if value.is_integer() else text
+
+
+def _count(value: int | str, flag: str, minimum: int = 0, maximum: int | None = None) -> int:
+    if isinstance(value, str):
+        raise InputError(f"{flag}: must be an integer, got {value!r}")
+    if value < minimum or (maximum is not None and value > maximum):
+        bound = f">= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
+        raise InputError(f"{flag}: must be an integer {bound}, got {value}")
     return value
 
 
@@ -109,13 +138,15 @@ def cmd_build(args: argparse.Namespace) -> int:
     from lapmodel.surrogate.store import build_dataset, pending, read_rows
     from racesim.parallel import make_executor
 
+    out = check_out_file(args.out)
+    check_out_dir(out.with_name(out.name + ".parts"), "--out")  # where the chunks go
     tasks, solve, meta = _build_plan(args)
-    todo = pending(args.out, tasks, meta, args.retry_failed)
+    todo = pending(out, tasks, meta, args.retry_failed)
     if args.max_solves is not None:
         todo = todo[:_count(args.max_solves, "--max-solves")]
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
             _progress(len(todo)) as on_row:
-        report = build_dataset(args.out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
+        report = build_dataset(out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
                                on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
     table, _ = read_rows(report.path)
     statuses = dict(sorted(Counter(table["status"].to_pylist()).items()))
@@ -131,11 +162,14 @@ def _build_plan(args: argparse.Namespace):
     from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
-    n = _count(args.samples, "--samples", 1)
-    n_test = _count(args.test_samples if args.test_samples is not None else max(1, n // 3), "--test-samples")
-    n_rep = _count(args.repeats if args.repeats is not None else max(1, n // 20), "--repeats")
-    _count(args.seed, "--seed")
-    _count(args.chunk_size, "--chunk-size", 1)
+    n = _count(args.samples, "--samples", 1, MAX_SAMPLES)
+    n_test = _count(args.test_samples if args.test_samples is not None else max(1, n // 3), "--test-samples",
+                    0, MAX_SAMPLES)
+    n_rep = _count(args.repeats if args.repeats is not None else max(1, n // 20), "--repeats", 0, n)
+    _count(args.seed, "--seed", 0, 2**63 - 1)
+    _count(args.chunk_size, "--chunk-size", 1, MAX_SAMPLES)
+    if args.proximal is not None and not 0.0 <= args.proximal <= MAX_PROXIMAL:  # NaN fails too
+        raise InputError(f"--proximal: must be a number in [0, {MAX_PROXIMAL:g}], got {args.proximal}")
     if not (math.isfinite(args.ds) and args.ds > 0):
         raise InputError(f"--ds: must be a positive number of metres, got {args.ds}")
     track = load_track(args.track, args.ds)
@@ -146,7 +180,7 @@ def _build_plan(args: argparse.Namespace):
     tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
     overrides = () if args.proximal is None else (("proximal", float(args.proximal)),)
     if args.max_iter is not None:
-        _count(args.max_iter, "--max-iter", 1)
+        _count(args.max_iter, "--max-iter", 1, MAX_ITER)
         overrides += (("max_iter", int(args.max_iter)),)
     if args.method not in ("ibr", "follower"):
         raise InputError(f"--method: must be 'ibr' or 'follower', got {args.method!r}")
@@ -194,7 +228,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     """Train on a dataset and write the weights and sidecar."""
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate.model import surrogate_to_files
-    from lapmodel.surrogate.store import read_rows
+    from lapmodel.surrogate.store import check_rows_match_build, read_rows
     from lapmodel.surrogate.train import TrainConfig, train_surrogate
 
     try:
@@ -204,8 +238,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     if not hidden or min(hidden) < 1:
         raise InputError(f"--hidden: widths must be >= 1, got {args.hidden!r}")
     _count(args.epochs, "--epochs", 1)
+    stem = _named_stem(args.out)
+    for suffix in (".safetensors", ".json"):
+        check_out_file(stem.with_name(stem.name + suffix), "--out")
     path = dataset_path(args.dataset)
     table, meta = read_rows(path)
+    check_rows_match_build(table, meta, str(path))
     build = meta.get("build", {})
     domain = {k: tuple(v) for k, v in build.get("design", {}).items() if isinstance(v, list)}
     if set(domain) < {"gap_s", "leader_energy", "follower_energy", "dt_free_s"}:
@@ -217,10 +255,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     # the race's free-air frontier: the monotonicity penalty is on the gap change it predicts
     frontier = load_frontier(build.get("track") or "zandvoort", build.get("vehicle") or "inmotion")
     surrogate, report = train_surrogate(table, domain, config, provenance, lap_time=frontier.lap_times_at)
-    files = surrogate_to_files(surrogate, args.out)
+    files = surrogate_to_files(surrogate, stem)
     report = {**report, "files": [str(f) for f in files]}
     print(json.dumps(report, indent=None if args.json else 1))
     return 0
+
+
+def _named_stem(value: str) -> Path:
+    """``--out STEM`` of the weights (a given .json or .safetensors suffix is dropped)."""
+    if not value.strip():
+        raise InputError("--out: empty path; name where to write")
+    p = Path(value)
+    return p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
 
 
 def cmd_show(args: argparse.Namespace) -> int:
@@ -231,6 +277,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     from lapmodel.surrogate.store import read_rows
 
+    plot = check_out_file(args.plot, "--plot") if args.plot is not None else None
     path = dataset_path(args.dataset)
     table, meta = read_rows(path)
     cols = table.to_pydict()
@@ -244,10 +291,10 @@ def cmd_show(args: argparse.Namespace) -> int:
            "solve_time_s": {"solved_median": float(np.median(times[solved])) if solved.any() else None,
                             "failed_median": float(np.median(times[~solved])) if (~solved).any() else None,
                             "total": float(times.sum())}}
-    if args.plot:
+    if plot is not None:
         from lapmodel.surrogate.plots import write_dataset_map
 
-        out["plot"] = str(write_dataset_map(table, Path(args.plot)))
+        out["plot"] = str(write_dataset_map(table, plot))
     print(json.dumps(out, indent=1))
     return 0
 
@@ -258,6 +305,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from lapmodel.surrogate.model import load_surrogate
     from lapmodel.surrogate.store import read_rows
 
+    plots = check_out_dir(args.plots, "--plots") if args.plots is not None else None
     surrogate = load_surrogate(args.weights)
     path = dataset_path(args.dataset)
     table, meta = read_rows(path)
@@ -266,10 +314,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
                          f"({str(surrogate.meta.get('dataset_physics_hash'))[:12]} vs {str(meta.get('physics_hash'))[:12]})")
     report = validation_report(surrogate, table)
     report["monotone_violations"] = _monotone(surrogate)
-    if args.plots:
+    if plots is not None:
         from lapmodel.surrogate.plots import write_validation_plots
 
-        report["plots"] = [str(p) for p in write_validation_plots(surrogate, table, Path(args.plots))]
+        report["plots"] = [str(p) for p in write_validation_plots(surrogate, table, plots)]
     if args.json:
         print(json.dumps(report, indent=1))
     else:

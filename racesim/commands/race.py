@@ -11,6 +11,12 @@ from typing import Any
 
 from lapmodel.errors import InputError
 
+RUN_OUTPUTS: tuple[str, ...] = ("laps.parquet", "events.parquet", "summary.json", "scenario.toml",
+                                 "race.png", "*.rrd")
+"""What a run may leave in its ``--out`` directory; a new run into it removes those it does not
+write again (a recording of the old race would otherwise pass for one of the new)."""
+TOURNAMENT_OUTPUTS: tuple[str, ...] = ("tournament.parquet", "races.parquet", "heatmap.png")
+
 POST_RUN_WRITERS: tuple[str, ...] = ("racesim.replay.plots:write_race_plot",)
 """``"module:function"`` hooks called after every ``racesim run`` as
 ``function(log, scenario, out_dir) -> Path``, e.g. the race plot adds its own here."""
@@ -25,7 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "--out, and print the classification and where each margin was made. "
                     "The same scenario and seed give the same files, byte for byte.")
     p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--out", required=True, help="output directory (laps.parquet, events.parquet, summary.json)")
+    p.add_argument("--out", required=True,
+                   help="output directory (laps.parquet, events.parquet, summary.json, race.png); a new run "
+                        "into it removes the old run's outputs it does not write again (e.g. a .rrd)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--rrd", default=None, metavar="FILE.rrd",
@@ -52,7 +60,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run the race, write its logs, print the summary."""
     from rich.console import Console
 
-    from lapmodel.files import ensure_dir, write_text
+    from lapmodel.files import check_out_dir, remove_stale, write_text
+    from racesim.commands.replay import rrd_path
     from racesim.race import prepare, run_race
     from racesim.race_setup import run_record
     from racesim.scenario import load_scenario, scenario_as_run
@@ -63,7 +72,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise InputError(f"--seed: must be >= 0, got {args.seed}")
         scenario = scenario.with_seed(args.seed)
-    out = ensure_dir(args.out)
+    out = check_out_dir(args.out)
+    if args.rrd is not None:
+        rrd_path(args.rrd, "--rrd")
     # The race itself takes milliseconds; loading (or, the first time, computing) the
     # frontier and ζ's table can take seconds, so show what is going on unless --json.
     console = Console(stderr=True, quiet=args.json)
@@ -82,6 +93,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         with console.status("writing the replay ..."):
             files.append(save_race_recording(out, args.rrd))
+    remove_stale(out, RUN_OUTPUTS, files)
     summary = {**log.summary(), "scenario": str(args.scenario), **run,
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
     summary["why"] = explain(summary, log.lap_table().to_pylist(), setup.frontier.pit_loss_s)
@@ -99,7 +111,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from lapmodel.files import ensure_dir
+    from lapmodel.files import check_out_dir, remove_stale
     from racesim.parallel import make_executor
     from racesim.scenario import load_scenario
     from racesim.tournament import plan, run_tournament, write_outputs
@@ -111,7 +123,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
         scenario = scenario.with_seed(args.seed)
     if scenario.tournament is None:
         raise InputError(f"{args.file}: tournament: missing section ([tournament] strategies = [...])")
-    ensure_dir(args.out)
+    out = check_out_dir(args.out)
     races = args.races if args.races is not None else scenario.tournament.races
     total = sum(len(j.seeds) for j in plan(scenario, races))
     console = Console(stderr=True, quiet=args.json)
@@ -120,7 +132,8 @@ def cmd_tournament(args: argparse.Namespace) -> int:
             TimeRemainingColumn(), console=console, transient=args.json) as progress:
         task = progress.add_task("races", total=total)
         result = run_tournament(scenario, races, ex, on_progress=lambda k: progress.advance(task, k))
-    files = write_outputs(result, args.out)
+    files = write_outputs(result, out)
+    remove_stale(out, TOURNAMENT_OUTPUTS, files)
     result.pop("outcomes")
     result.update({"races_per_pair": races, "workers": args.workers, "seed": scenario.race.seed,
                    "files": [str(f) for f in files]})

@@ -27,6 +27,9 @@ DEFAULT_RRD = "race.rrd"
 DEFAULT_VEHICLE = "inmotion"
 _LOCALHOST = "127.0.0.1"
 _SERVER_START_S = 30.0
+MAX_RATE_HZ = 50.0
+"""Most car positions per second of race time: at 50 Hz a two-hour race of ten cars is
+3.6 million points, already more than a viewer shows smoothly."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -49,7 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "budget (default, about 10 s), estimate from the track's curvature (no "
                         "solver), or the profiles.parquet of `racesim lap solve --out DIR`")
     p.add_argument("--rate", type=float, default=5.0, metavar="HZ",
-                   help="car positions per second of race time (default 5)")
+                   help=f"car positions per second of race time, above 0 and at most {MAX_RATE_HZ:g} "
+                        "(default 5)")
     p.add_argument("--web-port", type=int, default=9090, help="web viewer port for --serve")
     p.add_argument("--grpc-port", type=int, default=9876, help="data port for --serve")
     p.set_defaults(func=run_replay)
@@ -58,9 +62,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run_replay(args: argparse.Namespace) -> int:
     """Save, serve or show the replay of ``args.run_dir``; returns the exit status."""
     # Options first: a typo should not cost a lap solve.
-    if args.rate <= 0:
-        raise InputError(f"--rate: must be > 0 (positions per second), got {args.rate}")
-    save_to = rrd_path(args.save) if args.save else None
+    if not 0.0 < args.rate <= MAX_RATE_HZ:  # NaN fails too
+        raise InputError(f"--rate: must be > 0 and <= {MAX_RATE_HZ:g} (positions per second), "
+                         f"got {args.rate}")
+    save_to = rrd_path(args.save) if args.save is not None else None
     from lapmodel.track.circuit import load_track  # noqa: PLC0415
     from racesim.commands.progress import progress  # noqa: PLC0415
     from racesim.replay.race_replay import DEFAULT_TRACK, save_race_recording  # noqa: PLC0415 (rerun)
@@ -87,7 +92,7 @@ def run_replay(args: argparse.Namespace) -> int:
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         return _spawn_viewer(args, kwargs)
     with progress(f"writing {Path(args.run_dir) / DEFAULT_RRD}", quiet=False):
-        out = save_race_recording(args.run_dir, Path(args.run_dir) / DEFAULT_RRD, **kwargs)
+        out = save_race_recording(args.run_dir, rrd_path(str(Path(args.run_dir) / DEFAULT_RRD), "DIR"), **kwargs)
     print(f"racesim: no display found; wrote {out} (open it with `rerun {out}`, "
           f"or `racesim replay {args.run_dir} --serve` for a browser)")
     return 0
@@ -196,10 +201,10 @@ def _lap_profile(choice: str, run: RunOutput, track_name: str, track: Track) -> 
 
 
 def rrd_path(value: str, option: str = "--save") -> Path:
-    """A .rrd file name in an existing directory, or InputError naming ``option``."""
+    """A .rrd file name in an existing, writable directory, or InputError naming ``option``."""
+    from lapmodel.files import check_out_file  # noqa: PLC0415
+
     path = Path(value)
-    if path.suffix != ".rrd":
-        raise InputError(f"{option}: expected a .rrd file name, got {value!r}")
-    if not path.parent.is_dir():
+    if str(value).strip() and path.suffix == ".rrd" and not path.parent.is_dir():
         raise InputError(f"{option}: directory {str(path.parent)!r} does not exist")
-    return path
+    return check_out_file(value, option, ".rrd")

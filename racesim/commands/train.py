@@ -6,7 +6,6 @@ import argparse
 import json
 import os
 import time
-from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,8 +32,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from lapmodel.errors import InputError
+    from lapmodel.files import check_out_dir
     from racesim.rl.config import load_train_config
 
+    out = check_out_dir(args.out)
     cfg = load_train_config(args.file)
     if args.timesteps is not None:
         if args.timesteps < 1:
@@ -50,7 +51,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=args.json) as progress:
         task = progress.add_task("learner decisions", total=cfg.run.total_timesteps)
-        result = train(cfg, Path(args.out), on_progress=lambda n: progress.update(task, completed=n))
+        result = train(cfg, out, on_progress=lambda n: progress.update(task, completed=n))
     summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),
                "wall_time_s": round(time.monotonic() - start, 1), "files": [str(f) for f in result.files]}
     if args.json:

@@ -55,8 +55,9 @@ def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: lis
     step.mkdir(parents=True)
     # state_dict shares the trunk under three names; safetensors wants distinct storage
     tensors = {k: v.detach().clone().contiguous() for k, v in model.policy.state_dict().items()}
-    save_file(tensors, str(step / "policy.safetensors"))
-    torch.save(model.policy.optimizer.state_dict(), step / "optimizer.pt")
+    write_via(step / "policy.safetensors", lambda tmp: save_file(tensors, tmp))
+    optimizer = model.policy.optimizer.state_dict()
+    write_via(step / "optimizer.pt", lambda tmp: torch.save(optimizer, tmp))
     doc = {"schema": SCHEMA, "physics_hash": physics_hash, **asdict(state),
            "pool": [{"name": m.name, "spec": m.spec} for m in pool.members],
            "win_rates": pool.win_rates, "curves": curves}

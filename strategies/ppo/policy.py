@@ -20,12 +20,15 @@ from typing import Any
 
 import numpy as np
 
+from lapmodel.digest import arrays_digest, stamp
+from lapmodel.digest import check as check_digest
 from lapmodel.errors import ArtifactError
 from lapmodel.files import jsonable, write_text, write_via
 from strategies.base import CarInfo, Decision, Observation, RaceInfo
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
 
-SCHEMA = "racesim-ppo-policy/1"
+SCHEMA = "racesim-ppo-policy/2"
+"""Version 2 adds the digests of the arrays and of the sidecar (:mod:`lapmodel.digest`)."""
 
 
 @dataclass(frozen=True)
@@ -171,10 +174,14 @@ def load_policy(path: str | Path) -> PolicyFile:
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise ArtifactError(f"{sidecar}: schema: expected {SCHEMA!r}, got {got!r}")
+    check_digest(doc, str(sidecar))
     try:
         arrays = load_file(str(weights))
     except (SafetensorError, OSError, ValueError) as exc:
         raise ArtifactError(f"{weights}: not a safetensors file: {exc}") from None
+    if doc.get("weights_sha256") != arrays_digest(arrays):
+        raise ArtifactError(f"{weights}: weights_sha256: the arrays are not the ones {sidecar.name} was "
+                            "written with; restore the pair or train again")
     actor = actor_from_arrays(arrays, doc.get("architecture"), str(weights))
     codec = Codec.from_dict(doc.get("codec") or {}, str(sidecar))
     physics = doc.get("physics_hash")
@@ -219,10 +226,11 @@ def save_policy(path: str | Path, arrays: dict[str, np.ndarray], architecture: d
     from safetensors.numpy import save_file
 
     weights, sidecar = _pair(path)
-    write_via(weights, lambda tmp: save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, tmp))
+    arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
+    write_via(weights, lambda tmp: save_file(arrays, tmp))
     doc = {"schema": SCHEMA, "architecture": architecture, "codec": codec.to_dict(),
-           "physics_hash": physics_hash, "meta": jsonable(meta or {})}
-    write_text(json.dumps(doc, indent=2) + "\n", sidecar)
+           "physics_hash": physics_hash, "meta": jsonable(meta or {}), "weights_sha256": arrays_digest(arrays)}
+    write_text(json.dumps(stamp(doc), indent=2) + "\n", sidecar)
     return weights, sidecar
 
 

@@ -103,13 +103,17 @@ class Codec:
             ArtifactError: a field is missing or has the wrong type.
         """
         try:
-            return cls(laps=int(d["laps"]), energy_bounds=(float(d["energy_bounds"][0]),
+            codec = cls(laps=int(d["laps"]), energy_bounds=(float(d["energy_bounds"][0]),
                                                            float(d["energy_bounds"][1])),
                        **{k: float(d[k]) for k in ("reserve", "horizon_s", "flat_out_energy",
                                                     "gap_change_s", "pit_threshold_delta",
                                                     "charge_delta", "gap_log_s", "stops_scale")})
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
+        except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
             raise ArtifactError(f"{source}: codec: unusable scaling ({type(exc).__name__}: {exc})") from None
+        bad = [k for k, v in asdict(codec).items() if not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+        if bad:
+            raise ArtifactError(f"{source}: codec: {', '.join(bad)}: must be finite")
+        return codec
 
     def matches(self, race: RaceInfo) -> str | None:
         """Why this codec does not fit ``race`` (laps, bounds, reserve), or None."""

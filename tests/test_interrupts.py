@@ -1,0 +1,99 @@
+"""Ctrl-C and SIGTERM reach the command through IPOPT (CasADi would turn them into a failed
+solve), a build stops without storing the cut solve, and a damaged chunk is set aside."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from lap_standin import StandinSolve
+from test_dataset import META, _tasks
+
+from lapmodel.interrupts import interrupt_signal, stop_on_signals, user_interrupted
+from lapmodel.surrogate.store import build_dataset, read_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_a_solve_is_not_a_failed_solve_but_an_interrupt(signum):
+    from lapmodel.ocp import LapOCP
+    from lapmodel.track.circuit import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    ocp = LapOCP(load_track("zandvoort", 20.0), load_vehicle("inmotion"))
+    timer = threading.Timer(0.05, os.kill, (os.getpid(), signum))
+    with stop_on_signals():
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            ocp.solve(0.06)
+            time.sleep(5)  # a solve faster than the timer: the handler interrupts the sleep
+        assert user_interrupted() and interrupt_signal() == signum
+    timer.join()
+    assert not user_interrupted()  # the record lives only as long as the block
+
+
+def test_a_keyboard_interrupt_raised_by_code_is_not_the_users():
+    with stop_on_signals():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            assert not user_interrupted()
+
+
+def test_a_damaged_chunk_is_set_aside_and_the_build_goes_on(tmp_path, capsys):
+    out = tmp_path / "d.parquet"
+    tasks = _tasks()
+    solve = StandinSolve()
+
+    def dying_map(fn, chunk):
+        for t in chunk:
+            if t == tasks[10]:
+                raise KeyboardInterrupt
+            yield fn(t)
+
+    with pytest.raises(KeyboardInterrupt):
+        build_dataset(out, tasks, solve, dying_map, meta=META, chunk_size=4)
+    parts = sorted((tmp_path / "d.parquet.parts").glob("chunk_*.parquet"))
+    assert len(parts) == 2
+    parts[0].write_bytes(b"PAR1 not really parquet")
+    report = build_dataset(out, tasks, solve, map, meta=META, chunk_size=4)
+    err = capsys.readouterr().err
+    assert str(parts[0]) in err and "set aside" in err
+    assert (tmp_path / "d.parquet.parts" / (parts[0].name + ".corrupt")).is_file()
+    assert report.already_done == 4 and report.solved_now == len(tasks) - 4
+    table, _ = read_rows(out)
+    keys = sorted(zip(table["sample_id"].to_pylist(), table["repeat"].to_pylist(), strict=True))
+    assert keys == sorted((t.sample_id, t.repeat) for t in tasks)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_build_dataset_stops_within_seconds_of_a_signal(tmp_path, signum):
+    out = tmp_path / "d.parquet"
+    cmd = [sys.executable, "-m", "racesim.cli", "lapmodel", "build-dataset", "--samples", "3",
+           "--test-samples", "0", "--repeats", "0", "--chunk-size", "1", "--ds", "20", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(20.0)  # into the game's build or its first solve (minutes of work)
+    proc.send_signal(signum)
+    t0 = time.monotonic()
+    solved, err = proc.communicate(timeout=120)
+    stopped_after = time.monotonic() - t0
+    assert proc.returncode == 128 + signum, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert stopped_after < 20, stopped_after  # a solve alone takes longer
+    assert not out.exists() and not list(tmp_path.glob("**/*.tmp"))
+    chunks = sorted((tmp_path / "d.parquet.parts").glob("chunk_*.parquet"))
+    rows = sum(pq.read_metadata(c).num_rows for c in chunks)
+    assert rows == sum(line.startswith("[") for line in solved.splitlines())  # the cut solve is not stored
+    again = subprocess.run(cmd + ["--max-solves", "0"], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert read_rows(out)[0].num_rows == rows
