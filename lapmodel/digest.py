@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,15 @@ def arrays_digest(arrays: Mapping[str, np.ndarray]) -> str:
         h.update(str(a.dtype.str).encode("ascii"))
         h.update(repr(tuple(a.shape)).encode("ascii"))
         h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def file_digest(path: str | Path) -> str:
+    """sha256 of a file's bytes (for formats whose arrays are not read back here, e.g. torch's)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
     return h.hexdigest()
 
 

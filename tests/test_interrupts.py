@@ -97,3 +97,18 @@ def test_build_dataset_stops_within_seconds_of_a_signal(tmp_path, signum):
     again = subprocess.run(cmd + ["--max-solves", "0"], env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     assert read_rows(out)[0].num_rows == rows
+
+
+def _sleep(seconds: float) -> float:
+    time.sleep(seconds)
+    return seconds
+
+
+def test_an_interrupt_ends_the_pools_workers_instead_of_waiting_for_them():
+    from racesim.parallel import make_executor
+
+    with pytest.raises(KeyboardInterrupt), make_executor(2) as ex:
+        ex.map(_sleep, [600.0, 600.0])
+        workers = list(ex._pool._processes.values())
+        raise KeyboardInterrupt
+    assert workers and not any(p.is_alive() for p in workers)

@@ -231,6 +231,26 @@ def test_resuming_with_other_physics_is_refused(tiny_run):
         train(_tiny(4000), out, setup=other)
 
 
+def test_a_checkpoint_with_a_changed_file_is_refused(tiny_run, tmp_path):
+    import shutil
+
+    from lapmodel.errors import ArtifactError
+
+    setup, out, _ = tiny_run
+    copy = tmp_path / "run"
+    shutil.copytree(out / "checkpoint", copy / "checkpoint")
+    step = copy / "checkpoint" / json.loads((copy / "checkpoint" / "latest.json").read_text())["step"]
+    optimizer = step / "optimizer.pt"
+    optimizer.write_bytes(optimizer.read_bytes() + b"\0")
+    with pytest.raises(ArtifactError, match="optimizer.pt: files_sha256"):
+        train(_tiny(4000), copy, setup=setup)
+    state = json.loads((step / "state.json").read_text())
+    state["timesteps"] = 1
+    (step / "state.json").write_text(json.dumps(state))
+    with pytest.raises(ArtifactError, match="state.json: content_sha256"):
+        train(_tiny(4000), copy, setup=setup)
+
+
 def test_racesim_train_runs_writes_its_outputs_and_resumes(tmp_path, capsys):
     from racesim.cli import main
 

@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 
+from lapmodel.digest import check as check_digest
+from lapmodel.digest import file_digest, stamp
 from lapmodel.errors import ArtifactError
 from lapmodel.files import jsonable, write_parquet, write_text, write_via
 from racesim.rl.pool import Member
@@ -29,7 +31,9 @@ if TYPE_CHECKING:
 
     from racesim.rl.pool import OpponentPool
 
-SCHEMA = "racesim-ppo-checkpoint/1"
+SCHEMA = "racesim-ppo-checkpoint/2"
+"""Version 2 adds the digests of state.json and of the step's files (:mod:`lapmodel.digest`)."""
+_STEP_FILES = ("policy.safetensors", "optimizer.pt")
 
 
 @dataclass(frozen=True)
@@ -60,8 +64,9 @@ def save(out: Path, model: PPO, state: RunState, pool: OpponentPool, curves: lis
     write_via(step / "optimizer.pt", lambda tmp: torch.save(optimizer, tmp))
     doc = {"schema": SCHEMA, "physics_hash": physics_hash, **asdict(state),
            "pool": [{"name": m.name, "spec": m.spec} for m in pool.members],
-           "win_rates": pool.win_rates, "curves": curves}
-    write_text(json.dumps(jsonable(doc)) + "\n", step / "state.json")
+           "win_rates": pool.win_rates, "curves": curves,
+           "files_sha256": {name: file_digest(step / name) for name in _STEP_FILES}}
+    write_text(json.dumps(stamp(jsonable(doc))) + "\n", step / "state.json")
     write_text(json.dumps({"step": step.name}) + "\n", root / "latest.json")
     for old in root.glob("step-*"):
         if old != step:
@@ -88,6 +93,11 @@ def load(out: Path, model: PPO, physics_hash: str
         doc = json.loads((step / "state.json").read_text(encoding="utf-8"))
         if doc.get("schema") != SCHEMA:
             raise ArtifactError(f"{step / 'state.json'}: schema: expected {SCHEMA!r}, got {doc.get('schema')!r}")
+        check_digest(doc, str(step / "state.json"))
+        for name in _STEP_FILES:
+            if (doc.get("files_sha256") or {}).get(name) != file_digest(step / name):
+                raise ArtifactError(f"{step / name}: files_sha256: not the file this checkpoint was written "
+                                    "with; restore it or train into a new --out directory")
         if doc.get("physics_hash") != physics_hash:
             raise ArtifactError(f"{step / 'state.json'}: physics_hash: this run was trained on other physics "
                                 f"({str(doc.get('physics_hash'))[:16]}…, the race now has {physics_hash[:16]}…); "
