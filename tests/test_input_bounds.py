@@ -28,5 +28,4 @@ def test_an_unbounded_number_is_one_line_and_exit_2(argv, tmp_path, capsys, monk
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("racesim: error: --") and err.count("\n") == 1, err
-    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("OUT")) == ["DIR"]
-    assert not (tmp_path / "OUT").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["DIR"]  # nothing made for a refused run

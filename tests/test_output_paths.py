@@ -22,6 +22,7 @@ def _bad_outputs(tmp_path: Path) -> dict[str, str]:
     (tmp_path / "a-dir.rrd").mkdir()
     (tmp_path / "a-dir").mkdir()
     (tmp_path / "weights.json").mkdir()
+    (tmp_path / "d.parquet.parts").write_text("x")
     return {"empty": "", "file": str(tmp_path / "a-file"), "under-a-file": str(tmp_path / "a-file" / "x"),
             "dir": str(tmp_path / "a-dir"), "dir-rrd": str(tmp_path / "a-dir.rrd")}
 
@@ -45,6 +46,7 @@ def _commands(bad: dict[str, str], tmp_path: Path) -> list[list[str]]:
         ["lapmodel", "build-dataset", "--samples", "2", "--out", bad["dir"]],
         ["lapmodel", "build-dataset", "--samples", "2", "--out", bad["empty"]],
         ["lapmodel", "build-dataset", "--samples", "2", "--out", bad["under-a-file"]],
+        ["lapmodel", "build-dataset", "--samples", "2", "--out", str(tmp_path / "d.parquet")],
         ["lapmodel", "train-surrogate", "--out", bad["empty"]],
         ["lapmodel", "train-surrogate", "--out", str(tmp_path / "weights")],
         ["lapmodel", "train-surrogate", "--out", bad["under-a-file"]],
@@ -62,7 +64,8 @@ def test_every_command_refuses_a_bad_output_path_in_one_line(tmp_path, capsys):
         err = capsys.readouterr().err
         assert rc == 2, (argv, err)
         assert err.count("\n") == 1 and err.startswith("racesim: error: "), (argv, err)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-dir", "a-dir.rrd", "a-file", "ok", "weights.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-dir", "a-dir.rrd", "a-file", "d.parquet.parts", "ok",
+                                                          "weights.json"]
     assert not list((tmp_path / "a-dir").iterdir())
 
 

@@ -139,7 +139,9 @@ def cmd_build(args: argparse.Namespace) -> int:
     from racesim.parallel import make_executor
 
     out = check_out_file(args.out)
-    check_out_dir(out.with_name(out.name + ".parts"), "--out")  # where the chunks go
+    parts = out.with_name(out.name + ".parts")  # where the chunks go, beside out
+    if parts.exists() and not parts.is_dir():
+        raise InputError(f"--out: {parts} is a file; a build keeps its chunks in a directory of that name")
     tasks, solve, meta = _build_plan(args)
     todo = pending(out, tasks, meta, args.retry_failed)
     if args.max_solves is not None:
