@@ -1,29 +1,39 @@
-"""Race throughput: races per second and microseconds per car-lap of the paper's race.
+"""Race throughput: microseconds per car-lap of three races, each beside bare SimPy.
 
-The two-car, 45-lap race of scenarios/zandvoort-45.toml with ζ strategies on the free-air
-lap model, run through the same code as `racesim run` (racesim.race.Race, including the
-in-memory log and, in the second figure, its pyarrow tables; no file writes, no plots).
+The three configurations, all the paper's 45 laps at Zandvoort (scenarios/zandvoort-45.toml,
+its seed and rolling start), each run through the same code as `racesim run`
+(racesim.race.Race with fresh strategies from the scenario every race, and the in-memory
+log; no file writes, no plots):
 
-Baseline, measured in the same run: a bare SimPy loop with the same number of processes
-and timeouts per race (one per car-lap, plus the pit-stop waits), doing nothing else. The
-ratio says what the race logic costs on top of SimPy's own event handling. Times are the
-process's CPU time (one core), best of several batches.
+1. ζ on free air, 2 cars: both cars ``strategy = "zeta"``, ``lap_model = "free"``.
+2. as shipped, 2 cars: the file as it is, the shipped PPO policy in both cars on the
+   surrogate lap model.
+3. 20 cars on the shipped lap model: twenty ζ cars on the surrogate, 0.5 s apart on the
+   rolling start, ten chargers (one per team of two, as the file's one per team).
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/race_throughput.py [--races 200]
+Baseline, measured in the same run for each configuration: a bare SimPy loop with the
+same number of processes and timeouts per race (one per car-lap, plus the pit-stop
+waits), doing nothing else. The ratio says what the race logic costs on top of SimPy's
+own event handling. Times are the process's CPU time (one core), best of several batches.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/race_throughput.py [--races 50]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import simpy
 
 from racesim.race import Race, make_strategies, prepare
-from racesim.scenario import load_scenario
+from racesim.scenario import CarSpec, Scenario, load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "zandvoort-45.toml"
+TARGETS_US = {"zeta-free": 10.0, "shipped": 40.0, "twenty": 50.0}
 
 
 def _bare(n_cars: int, timeouts_per_car: int) -> None:
@@ -38,7 +48,7 @@ def _bare(n_cars: int, timeouts_per_car: int) -> None:
     env.run()
 
 
-def _best_of(fn, repeats: int, races: int) -> float:
+def _best_of(fn: Callable[[int], object], repeats: int, races: int) -> float:
     """Best CPU time of this process per race over ``repeats`` batches of ``races``.
 
     CPU time, not wall time: on a machine shared with other jobs the wall clock also counts
@@ -53,36 +63,57 @@ def _best_of(fn, repeats: int, races: int) -> float:
     return best
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--races", type=int, default=100, help="races per timed batch")
-    ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
-    args = ap.parse_args()
+def configurations(shipped: Scenario) -> dict[str, tuple[str, Scenario]]:
+    """The three races, by key: (what it is, in words; the scenario)."""
+    zeta_cars = tuple(dataclasses.replace(c, strategy="zeta") for c in shipped.cars)
+    free = dataclasses.replace(shipped, cars=zeta_cars,
+                               race=dataclasses.replace(shipped.race, lap_model="free"))
+    twenty_cars = tuple(CarSpec(name=f"C{i + 1:02d}", strategy="zeta", start_gap_s=0.0 if i == 0 else 0.5)
+                        for i in range(20))
+    twenty = dataclasses.replace(shipped, cars=twenty_cars,
+                                 chargers=dataclasses.replace(shipped.chargers, count=10),
+                                 race=dataclasses.replace(shipped.race, lap_model="surrogate"))
+    return {
+        "zeta-free": ("zeta on free air, 2 cars", free),
+        "shipped": (f"as shipped, 2 cars: {shipped.cars[0].strategy.split('/')[-1]} in both, "
+                    f"lap model {shipped.race.lap_model}", shipped),
+        "twenty": ("20 cars on the shipped lap model: zeta in all, surrogate, 10 chargers", twenty),
+    }
 
-    scenario = load_scenario(SCENARIO)
+
+def measure(scenario: Scenario, races: int, repeats: int) -> tuple[int, float, float]:
+    """(car-laps per race, race CPU s, bare SimPy CPU s with the same timeouts)."""
     setup = prepare(scenario)
     log = Race(setup, make_strategies(scenario)).run()  # warm-up, and the event count
     car_laps = len(log.laps["car"])
     pit_waits = sum(1 for k in log.events["kind"] if k == "charger_start")
     n = len(scenario.cars)
     per_car = (car_laps + 2 * pit_waits) // n + 1  # lap timeouts, charge and pit-lane waits, start
+    t_race = _best_of(lambda i: Race(setup, make_strategies(scenario), seed=i).run(), repeats, races)
+    t_bare = _best_of(lambda i: _bare(n, per_car), repeats, races)
+    return car_laps, t_race, t_bare
 
-    t_race = _best_of(lambda i: Race(setup, make_strategies(scenario), seed=i).run(), args.repeats, args.races)
 
-    def with_tables(i):
-        out = Race(setup, make_strategies(scenario), seed=i).run()
-        out.lap_table()
-        out.event_table()
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--races", type=int, default=50, help="races per timed batch (20-car races: a fifth)")
+    ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
+    ap.add_argument("--only", choices=sorted(TARGETS_US), nargs="+", default=None,
+                    help="measure only these configurations")
+    args = ap.parse_args()
 
-    t_tables = _best_of(with_tables, args.repeats, args.races)
-    t_bare = _best_of(lambda i: _bare(n, per_car), args.repeats, args.races)
-    us = 1e6 / car_laps
-    print(f"race: {SCENARIO.name}, {n} cars x {scenario.race.laps} laps = {car_laps} car-laps, "
-          f"{pit_waits} pit stops, zeta on the free-air model")
-    print(f"racesim race (in-memory log):   {1 / t_race:8.1f} races/s  {t_race * us:6.2f} us/car-lap")
-    print(f"  + pyarrow tables of the log:  {1 / t_tables:8.1f} races/s  {t_tables * us:6.2f} us/car-lap")
-    print(f"bare SimPy, same timeouts:      {1 / t_bare:8.1f} races/s  {t_bare * us:6.2f} us/car-lap")
-    print(f"ratio race / bare SimPy: {t_race / t_bare:.2f}   (target: <= 20 us/car-lap)")
+    shipped = load_scenario(SCENARIO)
+    print(f"race: {SCENARIO.name}, {shipped.race.laps} laps; CPU time, best of {args.repeats} batches")
+    print(f"{'configuration':<72} {'us/car-lap':>10} {'bare SimPy':>10} {'ratio':>6} {'target':>7}")
+    for key, (what, scenario) in configurations(shipped).items():
+        if args.only and key not in args.only:
+            continue
+        races = max(1, args.races // 5) if len(scenario.cars) > 2 else args.races
+        car_laps, t_race, t_bare = measure(scenario, races, args.repeats)
+        us, us_bare = 1e6 * t_race / car_laps, 1e6 * t_bare / car_laps
+        target = TARGETS_US[key]
+        verdict = "met" if us <= target else "NOT met"
+        print(f"{what:<72} {us:10.2f} {us_bare:10.2f} {t_race / t_bare:6.1f} {'<= ' + format(target, 'g'):>7} {verdict}")
 
 
 if __name__ == "__main__":

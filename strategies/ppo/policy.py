@@ -45,6 +45,12 @@ class NumpyActor:
     heads: tuple[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]], ...]
     log_std: np.ndarray
 
+    def __post_init__(self) -> None:
+        # The transposed views mean() takes at every call, taken once: the same operands
+        # (same memory, same strides), so the same BLAS calls and the same bits.
+        object.__setattr__(self, "_trunk_t", tuple((w.T, b) for w, b in self.trunk))
+        object.__setattr__(self, "_heads_t", tuple((w0.T, b0, w1.T, b1) for (w0, b0), (w1, b1) in self.heads))
+
     def mean(self, x: np.ndarray) -> np.ndarray:
         """Mean action of one observation vector (or a batch, rows)."""
         h = np.asarray(x, dtype=np.float64)
@@ -52,6 +58,19 @@ class NumpyActor:
             h = np.tanh(h @ w.T + b)
         return np.concatenate([np.tanh(h @ w0.T + b0) @ w1.T + b1 for (w0, b0), (w1, b1) in self.heads],
                               axis=-1)
+
+    def mean_one(self, x: np.ndarray) -> tuple[float, ...]:
+        """Mean action of one observation vector as floats: :meth:`mean`'s values, bit for bit.
+
+        The race's path (one decision per car-lap): the same array operations as
+        :meth:`mean` without the concatenation and the array of the result.
+        """
+        tanh = np.tanh
+        h = np.asarray(x, dtype=np.float64)
+        for wt, b in self._trunk_t:  # type: ignore[attr-defined]
+            h = tanh(h @ wt + b)
+        return tuple(float((tanh(h @ w0t + b0) @ w1t + b1)[0])
+                     for w0t, b0, w1t, b1 in self._heads_t)  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -104,7 +123,13 @@ class PolicyStrategy:
 
     def decide(self, obs: Observation) -> Decision:
         """The policy's decision, through the same codec as in training."""
-        return self.policy.codec.decision(self.action(obs), obs)
+        codec = self.policy.codec
+        if self.sample:
+            return codec.decision(self.action(obs), obs)
+        a0, a1, a2 = self.policy.actor.mean_one(codec.observe(obs))
+        # np.clip's values on floats (NaN stays NaN), twice as action() and decision() clip
+        return codec.decision_of(min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0),
+                                 min(max(a2, -1.0), 1.0), obs)
 
 
 class RandomActionStrategy:
@@ -153,17 +178,45 @@ def _pair(path: str | Path) -> tuple[Path, Path]:
     return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
 
 
+_LOADED: dict[tuple, PolicyFile] = {}
+"""Policies read in this process, by their files' paths, sizes and modification times: a
+policy is read once however many races make a strategy of it (a file rewritten in place
+is read again)."""
+_LOADED_MAX = 16
+
+
 def load_policy(path: str | Path) -> PolicyFile:
     """Read ``NAME.safetensors`` and ``NAME.json`` (either path, or NAME, may be given).
+
+    Loaded policies are kept for the process (they are never changed), keyed by the two
+    files' resolved paths, sizes and modification times.
 
     Raises:
         ArtifactError: a file is missing, unreadable, of another schema, or its arrays do
             not fit the architecture it declares.
     """
+    weights, sidecar = _pair(path)
+    try:
+        stats = [(str(f.resolve()), st.st_size, st.st_mtime_ns) for f in (weights, sidecar)
+                 for st in (f.stat(),)]
+    except OSError:
+        stats = None  # missing or unreadable: _read says which
+    if stats is not None:
+        key = (str(path), *stats)
+        policy = _LOADED.get(key)
+        if policy is None:
+            policy = _read(path, weights, sidecar)
+            if len(_LOADED) >= _LOADED_MAX:
+                _LOADED.pop(next(iter(_LOADED)))
+            _LOADED[key] = policy
+        return policy
+    return _read(path, weights, sidecar)
+
+
+def _read(path: str | Path, weights: Path, sidecar: Path) -> PolicyFile:
     from safetensors import SafetensorError
     from safetensors.numpy import load_file
 
-    weights, sidecar = _pair(path)
     for f in (weights, sidecar):
         if not f.is_file():
             raise ArtifactError(f"{f}: not a policy: file missing (a policy is NAME.safetensors + NAME.json)")

@@ -150,16 +150,22 @@ class Codec:
             0.0 if math.isnan(rival) else 2.0 * rival - 1.0,
             1.0 if self.following(obs) else -1.0,
         )
-        return np.clip(np.asarray(v, dtype=np.float32), -1.0, 1.0)
+        # Clipped before the cast to float32, not after: the same values, since rounding is
+        # monotone and -1, 1 are float32 numbers (and NaN stays NaN either way).
+        return np.asarray([min(max(x, -1.0), 1.0) for x in v], dtype=np.float32)
 
     # ------------------------------------------------------------------ actions
     def decision(self, action: np.ndarray, obs: Observation) -> Decision:
         """The Decision an action vector means at this lap start (see the module docstring)."""
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(ACT_DIM), -1.0, 1.0)
+        return self.decision_of(float(a[0]), float(a[1]), float(a[2]), obs)
+
+    def decision_of(self, a0: float, a1: float, a2: float, obs: Observation) -> Decision:
+        """:meth:`decision` of the action ``(a0, a1, a2)``, each already in [-1, 1]."""
         lo, hi = self.energy_bounds
         soc = obs.energy
-        pit_delta = float(a[1]) * self.pit_threshold_delta
-        charge_delta = float(a[2]) * self.charge_delta
+        pit_delta = a1 * self.pit_threshold_delta
+        charge_delta = a2 * self.charge_delta
         pits = soc < obs.ref_pit_threshold + pit_delta
         charge = min(max(obs.ref_charge + charge_delta, 0.0), 1.0 - soc) if pits else 0.0
         need = lo + self.reserve + _GUARD - soc  # charge the smallest lap needs
@@ -169,8 +175,8 @@ class Codec:
             charge_delta = charge - obs.ref_charge
         usable = soc + charge - self.reserve - _GUARD
         if self.following(obs) and usable >= self.flat_out_energy:
-            return Decision(gap_target=float(a[0]) * self.gap_change_s,
+            return Decision(gap_target=a0 * self.gap_change_s,
                             pit_threshold_delta=pit_delta, charge_delta=charge_delta)
-        energy = lo + 0.5 * (float(a[0]) + 1.0) * (hi - lo)
+        energy = lo + 0.5 * (a0 + 1.0) * (hi - lo)
         energy = max(min(energy, usable), 1e-6)
         return Decision(energy=energy, pit_threshold_delta=pit_delta, charge_delta=charge_delta)
