@@ -130,6 +130,11 @@ class FreeAirLapModel:
 # two free-air laps) to the race's own free-air frontier, so the three models agree far
 # apart and differ only in how they treat two cars close together.
 
+INVERSION_BLOCKS = (48,)
+"""Where the surrogate's inversion splits its candidates into blocks evaluated in turn:
+in the paper's race the first candidate below the target lies among the first 48 of 97."""
+
+
 class SurrogateLapModel:
     """The neural surrogate of the Nash lap (:mod:`lapmodel.surrogate.model`) on a frontier.
 
@@ -198,27 +203,53 @@ class SurrogateLapModel:
 
     def gap_changes(self, gap: float, leader_energy: float) -> tuple[np.ndarray, np.ndarray]:
         """(candidate budgets, raw predicted gap change per budget): one batched call."""
+        x, t_lead = self._inputs(gap, leader_energy)
+        return self._cand, self._changes(x, t_lead, 0, x.shape[0])
+
+    def _inputs(self, gap: float, leader_energy: float) -> tuple[np.ndarray, float]:
+        """The network's inputs for every candidate budget (rows), and the leader's free lap."""
         g = min(max(gap, self._lo[0]), self._hi[0])
         e_l = min(max(leader_energy, self._lo[1]), self._hi[1])
         t_lead = self.free._lap_time(max(leader_energy, self.free._e_min))
         e_in, _ = self._follower_in_domain(self.free._lap_time(max(e_l, self.free._e_min)), self._cand)
-        x = np.column_stack([np.full(e_in.size, g), np.full(e_in.size, e_l), e_in])
-        r = self.surrogate.residuals(x)
+        return np.column_stack([np.full(e_in.size, g), np.full(e_in.size, e_l), e_in]), t_lead
+
+    def _changes(self, x: np.ndarray, t_lead: float, lo: int, hi: int) -> np.ndarray:
+        """The raw predicted gap change of candidates ``lo:hi``."""
+        r = self.surrogate.residuals(x[lo:hi])
         t_l = t_lead + r[:, 0]
-        return self._cand, self._cand_t + r[:, 1] - t_l
+        return self._cand_t[lo:hi] + r[:, 1] - t_l
 
     def follower_energy_for(self, gap: float, leader_energy: float, gap_change: float) -> tuple[float, bool]:
-        """The follower budget whose predicted gap change is ``gap_change`` (clamped to reach)."""
+        """The follower budget whose predicted gap change is ``gap_change`` (clamped to reach).
+
+        The answer depends on the candidates up to the first whose change falls below the
+        target (the envelope, a running minimum, is made of them alone), so the network is
+        evaluated on blocks of candidates in order until one does: :data:`INVERSION_BLOCKS`.
+        Each row's residuals are the same whatever block it is evaluated in (each row of a
+        batch is its own dot products; tests/test_surrogate.py checks it bit for bit), so
+        the answer is that of the whole batch.
+        """
         if gap > self._hi[0]:
             return self.free.follower_energy_for(gap, leader_energy, gap_change)
-        cand, change = self.gap_changes(gap, leader_energy)
-        change = np.minimum.accumulate(change)  # enforce: more energy, never a larger gap
+        x, t_lead = self._inputs(gap, leader_energy)
+        cand, n = self._cand, x.shape[0]
+        parts: list[np.ndarray] = []
+        lo = 0
+        for hi in [*(b for b in INVERSION_BLOCKS if b < n), n]:
+            parts.append(self._changes(x, t_lead, lo, hi))
+            lo = hi
+            if parts[-1].min() < gap_change:
+                break
+        change = np.minimum.accumulate(np.concatenate(parts) if len(parts) > 1 else parts[0])
+        # more energy, never a larger gap
         if gap_change >= change[0]:
             return float(cand[0]), gap_change > change[0]
-        if gap_change <= change[-1]:
+        if lo == n and gap_change <= change[-1]:  # every candidate evaluated: out of reach
             return float(cand[-1]), gap_change < change[-1]
-        # change falls along cand; interpolate on its negation (ascending, ties kept in order)
-        return float(np.interp(-gap_change, -change, cand)), False
+        # change falls along cand; interpolate on its negation (ascending, ties kept in order);
+        # the evaluated prefix ends past the first candidate below the target
+        return float(np.interp(-gap_change, -change, cand[:lo])), False
 
 
 class NashLapModel:

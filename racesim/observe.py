@@ -162,6 +162,7 @@ class TimingBoard:
             rival, signed = None, 0.0
         remaining = self.laps - laps_done
         ref = self._reference(soc, remaining)
+        stops = self.pit_stops
         return Observation(
             lap=laps_done,
             laps_remaining=remaining,
@@ -173,10 +174,10 @@ class TimingBoard:
             ref_charge=ref.charge,
             ref_energy=ref.energy,
             ref_time_remaining=ref.time_remaining,
-            pit_stops_delta=self.pit_stops[car] - (self.pit_stops[rival] if rival is not None else 0),
+            pit_stops_delta=stops[car] - (stops[rival] if rival is not None else 0),
             rival_energy_estimate=self.estimate[rival] if rival is not None else math.nan,
             position=position,
-            pit_stops=self.pit_stops[car],
+            pit_stops=stops[car],
         )
 
     def _behind(self, car: int, laps_done: int) -> tuple[int | None, float | None]:

@@ -55,6 +55,20 @@ class Observation:
     pit_stops: int = 0
     """Own pit stops so far."""
 
+    def __init__(self, lap: int, laps_remaining: int, energy: float, rel_position: float,
+                 gap_ahead: float | None, gap_behind: float | None, ref_pit_threshold: float,
+                 ref_charge: float, ref_energy: float, ref_time_remaining: float,
+                 pit_stops_delta: int, rival_energy_estimate: float, position: int = 1,
+                 pit_stops: int = 0) -> None:
+        # One is made at every car-lap: the fields go in with one call instead of the
+        # generated __init__'s one object.__setattr__ per field (a third of the time).
+        self.__dict__.update(
+            lap=lap, laps_remaining=laps_remaining, energy=energy, rel_position=rel_position,
+            gap_ahead=gap_ahead, gap_behind=gap_behind, ref_pit_threshold=ref_pit_threshold,
+            ref_charge=ref_charge, ref_energy=ref_energy, ref_time_remaining=ref_time_remaining,
+            pit_stops_delta=pit_stops_delta, rival_energy_estimate=rival_energy_estimate,
+            position=position, pit_stops=pit_stops)
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -69,6 +83,12 @@ class Decision:
     gap_target: float | None = None
     pit_threshold_delta: float = 0.0
     charge_delta: float = 0.0
+
+    def __init__(self, energy: float | None = None, gap_target: float | None = None,
+                 pit_threshold_delta: float = 0.0, charge_delta: float = 0.0) -> None:
+        # One is made at every car-lap (as Observation's __init__).
+        self.__dict__.update(energy=energy, gap_target=gap_target,
+                             pit_threshold_delta=pit_threshold_delta, charge_delta=charge_delta)
 
 
 @dataclass(frozen=True)

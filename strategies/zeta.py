@@ -57,7 +57,7 @@ _SNAP = 1e-7  # grid positions this close to a grid point are that point (float 
 _RESERVE_GUARD = 1e-9
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class ZetaRef:
     """ζ's reference at one lap start.
 
@@ -74,6 +74,15 @@ class ZetaRef:
     charge: float
     time_remaining: float
     pit_now: bool
+
+    def __init__(self, energy: float, pit_threshold: float, charge: float, time_remaining: float,
+                 pit_now: bool) -> None:
+        # One is made at every car-lap: the fields go in with one call.
+        self.__dict__.update(energy=energy, pit_threshold=pit_threshold, charge=charge,
+                             time_remaining=time_remaining, pit_now=pit_now)
+
+
+_FINISHED = ZetaRef(0.0, 0.0, 0.0, 0.0, False)
 
 
 @dataclass(frozen=True)
@@ -138,6 +147,7 @@ class ZetaTable:
         # Lists index faster than arrays from Python; reference() runs at every car-lap.
         self._v, self._e = value.tolist(), energy.tolist()
         self._t, self._thr = target.tolist(), threshold.tolist()
+        self._e_smallest = float(budgets[0])
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -225,24 +235,41 @@ class ZetaTable:
         """
         n = laps_remaining
         if n == 0:
-            return ZetaRef(0.0, 0.0, 0.0, 0.0, False)
+            return _FINISHED
         if not 0 < n <= self.laps:
             raise InputError(f"zeta: laps_remaining must lie in [0, {self.laps}], got {n!r}")
-        soc = float(soc)
+        if soc.__class__ is not float:
+            soc = float(soc)
         if not soc == soc:  # NaN; round-off just outside [0, 1] is clipped below
             raise InputError(f"zeta: state of charge must be a number, got {soc!r}")
-        soc = min(max(soc, 0.0), 1.0)
+        # Runs at every car-lap: min/max, _locate and _lerp written out, the same arithmetic.
+        if soc < 0.0:
+            soc = 0.0
+        elif soc > 1.0:
+            soc = 1.0
         thr = self._thr[n]
         pit = soc < thr
         i0, w = self._locate(soc)
-        time_remaining = _lerp(self._v[n], i0, w)
-        charge = max(0.0, min(1.0, _lerp(self._t[n], i0, w)) - soc)
-        after = soc + charge if pit else soc
+        v = self._v[n]
+        time_remaining = v[i0] if w == 0.0 else v[i0] * (1.0 - w) + v[i0 + 1] * w
+        t = self._t[n]
+        full = t[i0] if w == 0.0 else t[i0] * (1.0 - w) + t[i0 + 1] * w
+        charge = (full if full < 1.0 else 1.0) - soc
+        if not charge > 0.0:
+            charge = 0.0
         if pit:
+            after = soc + charge
             i0, w = self._locate(after)
-        e = _lerp(self._e[n], i0, w)
+        else:
+            after = soc
+        row = self._e[n]
+        e = row[i0] if w == 0.0 else row[i0] * (1.0 - w) + row[i0 + 1] * w
         # Never plan below the reserve (the grid guarantees it at grid points).
-        e = max(min(e, after - self.reserve - _RESERVE_GUARD), float(self.budgets[0]))
+        cap = after - self.reserve - _RESERVE_GUARD
+        if cap < e:
+            e = cap
+        if self._e_smallest > e:
+            e = self._e_smallest
         return ZetaRef(e, thr, charge, time_remaining, pit)
 
     def plan(self, soc: float, laps: int) -> ZetaPlan:

@@ -124,6 +124,52 @@ def test_inversion_hits_its_target_and_is_monotone(model):
     assert monotone_violations(model.gap_changes, gaps, leads) == 0
 
 
+def _whole_batch_inversion(model, gap, lead, target):
+    """The inversion from every candidate at once: the envelope of all 97, then the interpolation."""
+    cand, change = model.gap_changes(gap, lead)
+    change = np.minimum.accumulate(change)
+    if target >= change[0]:
+        return float(cand[0]), target > change[0]
+    if target <= change[-1]:
+        return float(cand[-1]), target < change[-1]
+    return float(np.interp(-target, -change, cand)), False
+
+
+def _shipped_model():
+    from lapmodel.frontier import load_frontier
+
+    return SurrogateLapModel(load_frontier(track="zandvoort", vehicle="inmotion"), load_surrogate())
+
+
+def test_rows_of_a_block_are_the_rows_of_the_batch():
+    """The inversion evaluates its candidates in blocks: each row's residuals must not depend
+    on the batch it is in (bit for bit), or the block answer would differ from the whole one."""
+    from lapmodel.transition import INVERSION_BLOCKS
+
+    s = load_surrogate()
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        x = np.column_stack([np.full(97, rng.uniform(s.x_lo[0], s.x_hi[0])),
+                             np.full(97, rng.uniform(s.x_lo[1], s.x_hi[1])),
+                             np.sort(rng.uniform(s.x_lo[2], s.x_hi[2], 97))])
+        whole = s.residuals(x)
+        edges = [0, *INVERSION_BLOCKS, 97]
+        for lo, hi in zip(edges, edges[1:], strict=False):
+            assert np.array_equal(s.residuals(x[lo:hi]), whole[lo:hi])
+
+
+@pytest.mark.parametrize("which", ["stand-in", "shipped"])
+def test_block_inversion_is_the_whole_batch_inversion(model, which):
+    m = model if which == "stand-in" else _shipped_model()
+    rng = np.random.default_rng(11)
+    hi_gap = float(m.surrogate.x_hi[0])
+    cases = [(float(rng.uniform(0.0, hi_gap)), float(rng.uniform(0.025, 0.095)), float(rng.uniform(-3.0, 3.0)))
+             for _ in range(400)]
+    cases += [(0.4, 0.06, -30.0), (0.4, 0.06, 30.0), (1.0, 0.05, 0.0)]
+    for gap, lead, target in cases:
+        assert m.follower_energy_for(gap, lead, target) == _whole_batch_inversion(m, gap, lead, target)
+
+
 def test_training_penalty_makes_the_network_monotone(trained):
     # labels in which the follower's lap gets SLOWER with more energy (600 s per unit against
     # the stand-in frontier's ~444 s per unit of gain at 6 %): fitted as they are, the gap

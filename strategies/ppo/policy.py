@@ -96,7 +96,7 @@ class PolicyStrategy:
         self.policy, self.sample = policy, bool(sample)
         self.name = f"ppo:{Path(policy.path).stem}" + ("?sample" if sample else "")
         self._std = np.exp(policy.actor.log_std.astype(np.float64))
-        self._rng = np.random.default_rng(0)
+        self._rng: np.random.Generator | None = None  # the race's, from reset()
 
     def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None:
         """Refuse a race of other physics or other limits; keep the rng for sampling.
@@ -118,6 +118,8 @@ class PolicyStrategy:
         """The action vector at this lap start (mean, or a sample)."""
         mean = self.policy.actor.mean(self.policy.codec.observe(obs))
         if self.sample:
+            if self._rng is None:  # sampled before any race: a fixed stream
+                self._rng = np.random.default_rng(0)
             mean = mean + self._std * self._rng.standard_normal(mean.shape)
         return np.clip(mean, -1.0, 1.0)
 
