@@ -90,7 +90,7 @@ def main() -> None:
               f"target < {TARGET_S:g} s wall {verdict}")
     w = max(args.workers)
     if w > 1:  # the pit wall keeps its workers from lap to lap: only the first call starts them
-        with ProcessPoolExecutor(w - 1) as ex:  # and this process: w in all
+        with ProcessPoolExecutor(w - 1, inherit=True) as ex:  # and this process: w in all
             first = advise(scenario, args.car, rollouts=args.rollouts, setup=setup, executor=ex)
             again = advise(scenario, args.car, rollouts=args.rollouts, setup=setup, executor=ex)
         total = len(again.candidates) * again.rollouts

@@ -54,6 +54,10 @@ class LapModel(Protocol):
         ...
 
 
+_TABLES = ("_times", "_energies", "_neg_times")
+"""FreeAirLapModel's tables, lists of floats (indexed from Python at every car-lap)."""
+
+
 class FreeAirLapModel:
     """Both cars drive free-air laps: the frontier alone, no slipstream, no contact.
 
@@ -86,6 +90,19 @@ class FreeAirLapModel:
         self._t_fastest = self._times[-1]
         # bisect needs ascending keys: lap times fall with energy, so search their negatives
         self._neg_times = [-t for t in self._times]
+
+    def __getstate__(self) -> dict:
+        # The model travels to worker processes: its tables pickle as arrays (bytes, many
+        # times faster than lists of floats) and become the same lists again on arrival.
+        state = self.__dict__.copy()
+        for k in _TABLES:
+            state[k] = np.asarray(state[k])
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for k in _TABLES:
+            state[k] = state[k].tolist()
+        self.__dict__.update(state)
 
     def _lap_time(self, e: float) -> float:
         if e >= self._e_top:

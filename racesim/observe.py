@@ -62,6 +62,13 @@ class FrontierInverse:
         self._neg_times = (-times).tolist()  # ascending, for bisect
         self._flat_out = frontier.flat_out_energy
 
+    def __getstate__(self) -> dict:
+        # to worker processes as arrays (bytes), back to the same lists on arrival
+        return {**self.__dict__, "_energies": np.asarray(self._energies), "_neg_times": np.asarray(self._neg_times)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _energies=state["_energies"].tolist(), _neg_times=state["_neg_times"].tolist())
+
     def energy_used(self, lap_time: float) -> float:
         """The budget whose free-air lap takes ``lap_time`` (its energy used)."""
         neg, e = self._neg_times, self._energies

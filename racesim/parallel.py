@@ -63,18 +63,31 @@ class InProcessExecutor(Executor):
 
 
 class ProcessPoolExecutor(Executor):
-    """Runs jobs in ``workers`` local processes (``spawn``: no state leaks from the parent).
+    """Runs jobs in ``workers`` local processes.
+
+    By default the workers are fresh interpreters (``spawn``: no state leaks from the
+    parent), each importing the code and preparing what it needs, a second or more.
+    With ``inherit`` they are copies of this process (``fork``, where the platform has it):
+    its imports and caches (a prepared race) come with them, so they start in
+    milliseconds. :meth:`start` makes them at once; call it before this process starts a
+    thread (a progress bar), since a copy made while another thread runs may inherit a
+    lock that thread held.
 
     ``fn`` and the items must be picklable (module-level functions, frozen dataclasses).
     Workers ignore Ctrl-C (the terminal sends it to the whole process group): the parent
     decides, and after an interrupt it ends them (:meth:`abort`) instead of waiting.
     """
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, *, inherit: bool = False) -> None:
         self.workers = workers
+        method = "fork" if inherit and "fork" in multiprocessing.get_all_start_methods() else "spawn"
         self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+            max_workers=workers, mp_context=multiprocessing.get_context(method),
             initializer=_ignore_interrupts)
+
+    def start(self) -> None:
+        """Make the worker processes now (and wait until each has run a job)."""
+        list(self._pool.map(_nothing, range(self.workers)))
 
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         """Submit every item now; yield the results in submission order."""
@@ -150,13 +163,19 @@ def _ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def make_executor(workers: int, *, ray: bool = False, ray_address: str | None = None) -> Executor:
+def _nothing(i: int) -> int:
+    return i
+
+
+def make_executor(workers: int, *, ray: bool = False, ray_address: str | None = None,
+                  inherit: bool = False) -> Executor:
     """In-process for one worker, a local process pool for more, or Ray when asked.
 
     Args:
         workers: parallel jobs (Ray: CPUs of a local instance).
         ray: run on Ray (``--ray``).
         ray_address: a running Ray cluster to join (``--ray-address``; implies ``ray``).
+        inherit: local workers start as copies of this process (:class:`ProcessPoolExecutor`).
 
     Raises:
         InputError: ``workers`` is below 1, or Ray is asked for but unavailable.
@@ -165,4 +184,4 @@ def make_executor(workers: int, *, ray: bool = False, ray_address: str | None = 
         raise InputError(f"--workers: must be an integer >= 1, got {workers!r}")
     if ray or ray_address:
         return RayExecutor(workers, ray_address)
-    return InProcessExecutor() if workers == 1 else ProcessPoolExecutor(workers)
+    return InProcessExecutor() if workers == 1 else ProcessPoolExecutor(workers, inherit=inherit)

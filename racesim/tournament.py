@@ -103,6 +103,12 @@ def _setup(scenario: Scenario):
     return prepare(scenario)
 
 
+def prepare_here(scenario: Scenario) -> None:
+    """Prepare the tournament's physics in this process, once: workers made as copies of
+    this process afterwards (``ProcessPoolExecutor(inherit=True)``) start with it."""
+    _setup(scenario)
+
+
 def play(job: RaceJob) -> list[RaceOutcome]:
     """Run a job's races (in whatever process the executor chose)."""
     from racesim.race import Race

@@ -149,6 +149,16 @@ class ZetaTable:
         self._t, self._thr = target.tolist(), threshold.tolist()
         self._e_smallest = float(budgets[0])
 
+    def __getstate__(self) -> dict:
+        # A table travels to worker processes: without the list copies of its arrays it
+        # pickles as bytes, many times faster; they are made again on arrival.
+        return {k: v for k, v in self.__dict__.items() if k not in ("_v", "_e", "_t", "_thr")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._v, self._e = self.value.tolist(), self.energy.tolist()
+        self._t, self._thr = self.target.tolist(), self.threshold.tolist()
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def for_race(cls, race: RaceInfo, soc_step: float = DEFAULT_SOC_STEP) -> ZetaTable:

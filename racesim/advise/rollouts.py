@@ -149,20 +149,20 @@ def advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice | 
     if executor is not None:
         return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, executor, started,
                        on_race)
-    with _pool(workers) as ex:
-        ex.map(_warm_up, range(_pool_workers(ex)))  # they boot while we prepare
+    with rollout_pool(workers) as ex:  # copies of this process, made when the rollouts start
         return _advise(state_scenario, car, candidates, rollouts, seed, policy, setup, ex, started, on_race)
 
 
-def _pool(workers: int) -> Executor:
-    """``workers`` processes in all: this one, which runs a share too, and a pool of the rest.
+def rollout_pool(workers: int) -> Executor:
+    """``workers`` processes in all: this one, which runs a share too, and a pool of the rest
+    (copies of this process where the platform can make them: ``ProcessPoolExecutor(inherit=True)``).
 
     Raises:
         InputError: ``workers`` is below 1.
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise InputError(f"--workers: must be an integer >= 1, got {workers!r}")
-    return InProcessExecutor() if workers == 1 else ProcessPoolExecutor(workers - 1)
+    return InProcessExecutor() if workers == 1 else ProcessPoolExecutor(workers - 1, inherit=True)
 
 
 def _pool_workers(ex: Executor) -> int:
@@ -281,11 +281,6 @@ def _run(setup: RaceSetup, ego: int, choices: list[LapChoice], seeds: list[int],
     return RolloutResult(np.concatenate([p.ahead for p in parts], axis=1)[:, order],
                          np.concatenate([p.margin for p in parts], axis=1)[:, order],
                          np.concatenate([p.retired for p in parts], axis=1)[:, order])
-
-
-def _warm_up(i: int) -> int:
-    """Nothing: unpickling this function makes a fresh worker import the race code."""
-    return i
 
 
 def _odds(choice: LapChoice, tags: tuple[str, ...], result: RolloutResult, c: int,

@@ -52,8 +52,9 @@ def cmd_advise(args: argparse.Namespace) -> int:
     import dataclasses
 
     from racesim.advise.losses import loss_reasons
-    from racesim.advise.rollouts import advise, with_rollout_noise
+    from racesim.advise.rollouts import advise, rollout_pool, with_rollout_noise
     from racesim.commands.progress import progress
+    from racesim.parallel import ProcessPoolExecutor
     from racesim.race import prepare
     from racesim.scenario import load_state_scenario
 
@@ -62,19 +63,21 @@ def cmd_advise(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise InputError(f"--workers: must be an integer >= 1, got {args.workers}")
     scenario = load_state_scenario(args.state, args.scenario, sys.stdin)
-    with progress("preparing the race", quiet=args.json) as bar:
-        setup = prepare(with_rollout_noise(scenario)[0]) if scenario.state is not None else None
+    with rollout_pool(args.workers) as ex:
+        if isinstance(ex, ProcessPoolExecutor):
+            ex.start()  # copies of this process, made before the progress bar's thread
+        with progress("preparing the race", quiet=args.json) as bar:
+            setup = prepare(with_rollout_noise(scenario)[0]) if scenario.state is not None else None
 
-        def on_race(done: int, total: int) -> None:
-            if done == 1:
-                bar.stage("rollouts", total=total)
-            bar.advance()
+            def on_race(done: int, total: int) -> None:
+                if done == 1:
+                    bar.stage("rollouts", total=total)
+                bar.advance()
 
-        result = advise(scenario, args.car, candidates=args.candidates, rollouts=args.rollouts,
-                        workers=args.workers, seed=args.seed, policy=args.policy, setup=setup,
-                        on_race=on_race)
-        if setup is not None:
-            result = dataclasses.replace(result, loss_reasons=loss_reasons(setup, result))
+            result = advise(scenario, args.car, candidates=args.candidates, rollouts=args.rollouts,
+                            seed=args.seed, policy=args.policy, setup=setup, executor=ex, on_race=on_race)
+            if setup is not None:
+                result = dataclasses.replace(result, loss_reasons=loss_reasons(setup, result))
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:
