@@ -18,6 +18,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
@@ -69,9 +70,10 @@ class ProcessPoolExecutor(Executor):
     parent), each importing the code and preparing what it needs, a second or more.
     With ``inherit`` they are copies of this process (``fork``, where the platform has it):
     its imports and caches (a prepared race) come with them, so they start in
-    milliseconds. :meth:`start` makes them at once; call it before this process starts a
-    thread (a progress bar), since a copy made while another thread runs may inherit a
-    lock that thread held.
+    milliseconds. A copy made while another thread runs may inherit a lock that thread
+    held, so a process already running a second thread gets fresh interpreters instead;
+    :meth:`start` makes the copies at once, before this process starts a thread of its own
+    (a progress bar).
 
     ``fn`` and the items must be picklable (module-level functions, frozen dataclasses).
     Workers ignore Ctrl-C (the terminal sends it to the whole process group): the parent
@@ -80,7 +82,9 @@ class ProcessPoolExecutor(Executor):
 
     def __init__(self, workers: int, *, inherit: bool = False) -> None:
         self.workers = workers
-        method = "fork" if inherit and "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        # a copy only of a process that runs no other thread yet (else fresh interpreters)
+        copy = inherit and "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+        method = "fork" if copy else "spawn"
         self._pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context(method),
             initializer=_ignore_interrupts)

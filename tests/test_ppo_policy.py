@@ -171,3 +171,51 @@ def test_a_shipped_policy_named_from_the_repository_root_loads_from_any_director
     monkeypatch.chdir(tmp_path)  # scenarios name shipped policies as ppo:strategies/ppo/data/NAME
     policy = load_policy("strategies/ppo/data/surrogate-zandvoort.safetensors")
     assert policy.physics_hash
+
+
+def _random_observations(n: int, seed: int):
+    from strategies.base import Observation
+
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        gaps = [None if rng.random() < 0.3 else float(rng.exponential(3.0)) for _ in range(2)]
+        yield Observation(int(rng.integers(0, 6)), int(rng.integers(1, 7)), float(rng.random()),
+                          float(rng.uniform(-1.0, 1.0)), gaps[0], gaps[1], float(rng.random()),
+                          float(rng.random()), float(rng.uniform(0.03, 0.09)), 600.0,
+                          int(rng.integers(-3, 4)), float(rng.random()) if rng.random() < 0.8 else float("nan"))
+
+
+@pytest.mark.parametrize("which", ["small", "shipped"])
+def test_the_race_path_of_a_policy_is_its_batch_path_bit_for_bit(setup, which):
+    """decide() works on floats, mean_one() without the concatenation; their answers must be
+    those of the array path (mean, clip, codec.decision), exactly."""
+    if which == "small":  # head width 5: no multiple of a SIMD width
+        torch.manual_seed(2)
+        pol = _policy(setup)
+        with torch.no_grad():
+            for p in pol.action_net.parameters():
+                p.add_(0.3 * torch.randn_like(p))
+        actor = actor_from_arrays(export_actor(pol), architecture(pol), "test")
+        x = np.random.default_rng(3).uniform(-1, 1, (2000, 9)).astype(np.float32)
+        for row in x:
+            assert actor.mean_one(row) == tuple(actor.mean(row).tolist())
+        return
+    strategy = make_strategy("ppo:strategies/ppo/data/surrogate-zandvoort")
+    x = np.random.default_rng(4).uniform(-1, 1, (2000, 9)).astype(np.float32)
+    actor = strategy.policy.actor
+    for row in x:
+        assert actor.mean_one(row) == tuple(actor.mean(row).tolist())
+    codec = strategy.policy.codec
+    for obs in _random_observations(2000, 5):
+        assert strategy.decide(obs) == codec.decision(strategy.action(obs), obs)
+
+
+def test_a_policy_is_read_once_and_again_when_its_file_changes(tmp_path, setup):
+    codec = Codec.for_race(setup.info)
+    path = constant_policy(tmp_path / "p", (0.1, 0.0, 0.0), codec, "synthetic")
+    first = load_policy(path)
+    assert load_policy(path) is first and load_policy(str(path)) is load_policy(str(path))
+    constant_policy(tmp_path / "p", (-0.4, 0.0, 0.0), codec, "synthetic")  # rewritten in place
+    again = load_policy(path)
+    assert again is not first
+    assert float(again.actor.heads[0][1][1][0]) == pytest.approx(-0.4)

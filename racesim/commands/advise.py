@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 from typing import TYPE_CHECKING
@@ -36,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--car", required=True, help="the car to advise")
     p.add_argument("--scenario", default=None, help="the scenario of a JSON state (overrides its \"scenario\")")
     p.add_argument("--rollouts", type=int, default=200, help="races per candidate (the same seeds for all)")
-    p.add_argument("--workers", type=int, default=1, help="processes that run the rollouts, this one included")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes that run the rollouts, this one included (default: 2, or 1 on one core)")
     p.add_argument("--candidates", nargs="+", default=None, metavar="C",
                    help="decisions to compare: energy=E, gap=G, pit=C (charge), combined with commas; "
                         "ζ's is always added")

@@ -14,6 +14,7 @@ physics is refused with an ArtifactError instead of racing silently wrong.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,7 +64,9 @@ class NumpyActor:
         """Mean action of one observation vector as floats: :meth:`mean`'s values, bit for bit.
 
         The race's path (one decision per car-lap): the same array operations as
-        :meth:`mean` without the concatenation and the array of the result.
+        :meth:`mean` without the concatenation and the array of the result. (Stacking the
+        heads' first layers into one product would save calls but not keep the bits: BLAS
+        sums a row differently when the row count is not a multiple of its block.)
         """
         tanh = np.tanh
         h = np.asarray(x, dtype=np.float64)
@@ -181,30 +184,37 @@ def _pair(path: str | Path) -> tuple[Path, Path]:
 
 
 _LOADED: dict[tuple, PolicyFile] = {}
-"""Policies read in this process, by their files' paths, sizes and modification times: a
+"""Policies read in this process, by their files' identities, sizes and modification times: a
 policy is read once however many races make a strategy of it (a file rewritten in place
 is read again)."""
 _LOADED_MAX = 16
+_PAIRS: dict[tuple[str, str], tuple[Path, Path]] = {}
+"""The two files a policy path names, by the path as given and the working directory."""
 
 
 def load_policy(path: str | Path) -> PolicyFile:
     """Read ``NAME.safetensors`` and ``NAME.json`` (either path, or NAME, may be given).
 
     Loaded policies are kept for the process (they are never changed), keyed by the two
-    files' resolved paths, sizes and modification times.
+    files' device and inode numbers, sizes and modification times.
 
     Raises:
         ArtifactError: a file is missing, unreadable, of another schema, or its arrays do
             not fit the architecture it declares.
     """
-    weights, sidecar = _pair(path)
-    try:
-        stats = [(str(f.resolve()), st.st_size, st.st_mtime_ns) for f in (weights, sidecar)
-                 for st in (f.stat(),)]
+    where = (str(path), os.getcwd())
+    pair = _PAIRS.get(where)
+    if pair is None:
+        if len(_PAIRS) >= 4 * _LOADED_MAX:
+            _PAIRS.clear()
+        pair = _PAIRS[where] = _pair(path)
+    weights, sidecar = pair
+    try:  # the files themselves (device, inode), as they are now (size, modification time)
+        stats = [(st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns) for st in map(os.stat, pair)]
     except OSError:
         stats = None  # missing or unreadable: _read says which
     if stats is not None:
-        key = (str(path), *stats)
+        key = (*where, *stats)
         policy = _LOADED.get(key)
         if policy is None:
             policy = _read(path, weights, sidecar)
