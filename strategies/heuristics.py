@@ -147,8 +147,9 @@ class DraftStrategy(_RaceCraft):
         """Hold the tow, attack late, catch up when out of it, else ζ."""
         if obs.energy < obs.ref_pit_threshold:  # a pit lap is driven alone: ζ's budget
             return self._decision(obs, energy=obs.ref_energy)
-        if self._following(obs):
-            target = self.gap_target(obs.gap_ahead, obs.laps_remaining)
+        gap = obs.gap_ahead
+        if gap is not None and self._following(obs):
+            target = self.gap_target(gap, obs.laps_remaining)
             usable = obs.energy - self._reserve - _RESERVE_GUARD
             worst = self.worst_budget(target)
             if worst <= usable:

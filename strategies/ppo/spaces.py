@@ -85,7 +85,8 @@ class Codec:
     @classmethod
     def for_race(cls, race: RaceInfo, **scales: float) -> Codec:
         """The codec of a race, with the action and observation scales given (or defaults)."""
-        return cls(laps=int(race.laps), energy_bounds=tuple(float(b) for b in race.energy_bounds),
+        lo, hi = race.energy_bounds
+        return cls(laps=int(race.laps), energy_bounds=(float(lo), float(hi)),
                    reserve=float(race.battery_reserve), horizon_s=float(race.interaction_horizon_s),
                    flat_out_energy=float(race.frontier.flat_out_energy), **scales)
 
