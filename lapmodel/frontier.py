@@ -49,6 +49,9 @@ class Frontier:
     pit_loss_s: float
     physics_hash: str
     meta: dict = field(default_factory=dict)
+    # Derived in __post_init__: the monotone interpolant and its derivative.
+    _interp: PchipInterpolator = field(init=False, repr=False, compare=False)
+    _dinterp: PchipInterpolator = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         e = np.asarray(self.energies, dtype=float)

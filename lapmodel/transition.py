@@ -12,8 +12,10 @@ Conventions (DESIGN.md): energies are fractions of battery capacity; ``gap`` is
 from __future__ import annotations
 
 import bisect
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -21,6 +23,8 @@ from lapmodel.files import write_text
 
 if TYPE_CHECKING:
     from lapmodel.frontier import Frontier
+    from lapmodel.surrogate.dataset import Task
+    from lapmodel.surrogate.model import Surrogate
 
 
 @dataclass(frozen=True)
@@ -168,7 +172,7 @@ class SurrogateLapModel:
         candidates: budgets tried per inversion.
     """
 
-    def __init__(self, frontier: Frontier, surrogate, candidates: int = 97) -> None:
+    def __init__(self, frontier: Frontier, surrogate: Surrogate, candidates: int = 97) -> None:
         self.free = FreeAirLapModel(frontier)
         self.surrogate = surrogate
         self._lo = [float(v) for v in surrogate.x_lo]
@@ -183,7 +187,7 @@ class SurrogateLapModel:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""
         return self.free.free_lap(energy)
 
-    def _follower_in_domain(self, t_lead: float, e_follow: np.ndarray | float):
+    def _follower_in_domain(self, t_lead: float, e_follow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The follower budget moved inside the design's band of free-air time differences."""
         t_f = np.interp(e_follow, self._e_grid, self._t_grid)
         t_in = np.clip(t_f, t_lead + self._dt_lo, t_lead + self._dt_hi)
@@ -283,11 +287,10 @@ class NashLapModel:
     ``inverse`` (the surrogate, or free air): inverting exact solves would cost dozens.
     """
 
-    def __init__(self, frontier: Frontier, solve, cache_dir, *, gap_min: float = 0.15,
+    def __init__(self, frontier: Frontier, solve: Callable[[Task], dict[str, Any]],
+                 cache_dir: str | Path, *, gap_min: float = 0.15,
                  gap_max: float = 2.5, inverse: LapModel | None = None,
                  fallback: LapModel | None = None, decimals: tuple[int, int, int] = (3, 4, 4)) -> None:
-        from pathlib import Path
-
         self.free = FreeAirLapModel(frontier)
         self.solve = solve
         self.cache_dir = Path(cache_dir)

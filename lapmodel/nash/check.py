@@ -39,7 +39,7 @@ class BestResponder:
 
     def _solver(self, warm: bool) -> ca.Function:
         if warm not in self._solvers:
-            ipopt = {"tol": self._options.ipopt_tol, "max_iter": self._options.max_iter,
+            ipopt: dict[str, str | float] = {"tol": self._options.ipopt_tol, "max_iter": self._options.max_iter,
                      "print_level": self._options.print_level, "linear_solver": "mumps",
                      "sb": "yes"}
             if warm:
@@ -90,6 +90,8 @@ class BestResponder:
         """Inf-norm of stationarity, primal infeasibility and complementarity at ``point``."""
         pl, x = self.player, point.x
         lam_g, lam_x = point.lam_g, point.lam_x
+        if lam_g is None or lam_x is None:
+            raise ValueError(f"kkt residual of {pl.name}: the point carries no multipliers")
         g = np.asarray(self.g_fun(x, rival_x, self.p_value)).ravel()
         stat = np.asarray(self.stationarity(x, rival_x, self.p_value, lam_g, lam_x)).ravel()
         parts = [np.abs(stat)]

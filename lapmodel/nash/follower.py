@@ -17,7 +17,11 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from lapmodel.errors import InputError, SolveError
+from lapmodel.lapsolution import LapSolution
+from lapmodel.nash.check import BestResponder
 from lapmodel.nash.game import NashSolver
 from lapmodel.nash.lap_game import (
     GameParams,
@@ -30,7 +34,7 @@ from lapmodel.nash.lap_game import (
     load_game_params,
     prepare_game,
 )
-from lapmodel.nash.types import GameSolution, NashOptions, PlayerPoint, Verification
+from lapmodel.nash.types import BestResponse, GameSolution, NashOptions, PlayerPoint, Verification
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
 
@@ -91,7 +95,7 @@ BEST_OF_STARTS = (("own_lap", 1.0), ("own_lap", -1.0), ("own_lap", 0.0), ("rival
 ``follower_offset_m``; + is left)."""
 
 
-def _starts(lap: LapGame, free, y: int, fixed: int, offset_m: float) -> dict[str, PlayerPoint]:
+def _starts(lap: LapGame, free: tuple[LapSolution, LapSolution], y: int, fixed: int, offset_m: float) -> dict[str, PlayerPoint]:
     """The responder ``y``'s first guesses of :data:`BEST_OF_STARTS`, by name."""
     nan = float("nan")
     out = {}
@@ -102,13 +106,16 @@ def _starts(lap: LapGame, free, y: int, fixed: int, offset_m: float) -> dict[str
     return out
 
 
-def _best_of(responder, rival_x, starts: dict[str, PlayerPoint]):
+def _best_of(responder: BestResponder, rival_x: np.ndarray, starts: dict[str, PlayerPoint]
+             ) -> tuple[BestResponse, dict[str, float | None]]:
     """Solve from every start (warm where it carries multipliers, else cold); the best converged
     BestResponse (or the last failed one, with the iterations of all attempts) and each start's
     objective (None where it failed)."""
     scale = responder.player.objective_scale
     found: dict[str, float | None] = {}
-    best, last, used = None, None, 0
+    best: BestResponse | None = None
+    last: BestResponse | None = None
+    used = 0
     for name, start in starts.items():
         last = responder.solve(rival_x, start, warm=start.lam_g is not None, rho=0.0)
         used += last.iterations
@@ -116,6 +123,8 @@ def _best_of(responder, rival_x, starts: dict[str, PlayerPoint]):
         if last.success and (best is None or last.point.f < best.point.f):
             best = last
     pick = best or last
+    if pick is None:
+        raise ValueError("follower response: no start to solve from")
     return dataclasses.replace(pick, iterations=used), found
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -35,6 +36,9 @@ from lapmodel.errors import InputError, SolveError
 from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.check import BestResponder, verify
 from lapmodel.nash.types import BestResponse, Game, GameSolution, NashOptions, PlayerPoint
+
+if TYPE_CHECKING:
+    from lapmodel.nash.kkt import StackedKKT
 
 log = logging.getLogger(__name__)
 
@@ -56,9 +60,9 @@ class NashSolver:
     def __init__(self, game: Game, options: NashOptions | None = None) -> None:
         self.game = game
         self.options = options or NashOptions()
-        self.responders = tuple(BestResponder(game, i, self.options) for i in range(2))
-        self._kkt = None
-        self._projector = None
+        self.responders = (BestResponder(game, 0, self.options), BestResponder(game, 1, self.options))
+        self._kkt: StackedKKT | None = None
+        self._projector: ca.Function | None = None
 
     def solve(self, method: str, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Find and verify an equilibrium with ``method`` ("ibr" or "kkt").
@@ -206,10 +210,10 @@ class NashSolver:
         a, b = self.game.players
         if self._projector is None:
             anchor = ca.SX.sym("anchor", a.x.numel() + b.x.numel())
-            x = ca.vertcat(a.x, b.x)
-            nlp = {"x": x, "p": ca.vertcat(self.game.p, anchor), "f": 0.5 * ca.sumsqr(x - anchor),
+            joint = ca.vertcat(a.x, b.x)
+            nlp = {"x": joint, "p": ca.vertcat(self.game.p, anchor), "f": 0.5 * ca.sumsqr(joint - anchor),
                    "g": ca.vertcat(a.g, b.g)}
-            ipopt = {"tol": self.options.ipopt_tol, "max_iter": self.options.max_iter,
+            ipopt: dict[str, str | float] = {"tol": self.options.ipopt_tol, "max_iter": self.options.max_iter,
                      "print_level": self.options.print_level, "linear_solver": "mumps", "sb": "yes"}
             self._projector = ca.nlpsol("project", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
         start = np.concatenate([pts[0].x, pts[1].x])

@@ -118,7 +118,7 @@ class StackedKKT:
         p = ca.vertcat(game.p)
         # The stacked system is a degenerate feasibility problem: IPOPT stalls a few 1e-6
         # short of a tight tolerance, so accept 1e-5 feasibility (verification re-checks).
-        ipopt = {"tol": 1e-6, "constr_viol_tol": 1e-5, "acceptable_tol": 1e-4,
+        ipopt: dict[str, str | float] = {"tol": 1e-6, "constr_viol_tol": 1e-5, "acceptable_tol": 1e-4,
                  "acceptable_constr_viol_tol": 1e-5, "acceptable_iter": 5,
                  "max_iter": options.max_iter,
                  "print_level": options.print_level, "linear_solver": "mumps", "sb": "yes",

@@ -87,7 +87,7 @@ class GameParams:
 
     def nash_options(self, **overrides: Any) -> NashOptions:
         """Solver options for this game: ``tol`` 1 in units of :func:`change_scale`."""
-        base = {"tol": 1.0, "max_rounds": self.max_rounds, "damping": self.damping,
+        base: dict[str, Any] = {"tol": 1.0, "max_rounds": self.max_rounds, "damping": self.damping,
                 "proximal": self.proximal, "multistart": self.multistart,
                 "max_iter": self.max_iter, "stall_rounds": self.stall_rounds,
                 "nash_tol": self.nash_tol_s, "perturbation": self.perturbation}
@@ -418,7 +418,8 @@ def prepare_game(track: Track, vehicle: VehicleParams, gap: float, energy_a: flo
     lap = (built or build_lap_game(track, vehicle, params, slipstream)).with_values(gap, energy_a, energy_b)
     ocp = LapOCP(track, vehicle, lap.cars[0].config)
     free = (ocp.solve(energy_a), ocp.solve(energy_b))
-    players = tuple(dataclasses.replace(pl, x0=f.w) for pl, f in zip(lap.game.players, free, strict=True))
+    lead, follow = lap.game.players
+    players = (dataclasses.replace(lead, x0=free[0].w), dataclasses.replace(follow, x0=free[1].w))
     return lap, Game(players, lap.game.p, lap.game.p_value, lap.game.homotopy), free
 
 

@@ -7,6 +7,8 @@ surrogate's alone. The keys are those of ``racesim lapmodel validate --json``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pyarrow as pa
 
@@ -49,7 +51,7 @@ def repeat_noise(table: pa.Table) -> tuple[float, int]:
     return float(np.sqrt(np.mean(np.square(spreads)))), len(spreads)
 
 
-def monotone_violations(gap_changes, gaps: np.ndarray, leader_energies: np.ndarray, tol: float = 1e-9) -> int:
+def monotone_violations(gap_changes: Callable[[float, float], tuple[np.ndarray, np.ndarray]], gaps: np.ndarray, leader_energies: np.ndarray, tol: float = 1e-9) -> int:
     """Grid points where the raw predicted gap change rises with the follower's budget.
 
     Args:

@@ -15,7 +15,7 @@ dataset that trained it. Training is in :mod:`lapmodel.surrogate.train` (torch).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -56,6 +56,11 @@ class Surrogate:
     y_std: np.ndarray
     dt_free_s: tuple[float, float]
     meta: dict[str, Any]
+    # Derived in __post_init__: the folded layers and the batch-1 buffers.
+    _aug: tuple[np.ndarray, ...] = field(init=False, repr=False)
+    _bufs: tuple[np.ndarray, ...] = field(init=False, repr=False)
+    _views: tuple[np.ndarray, ...] = field(init=False, repr=False)
+    _out: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n_in = self.weights[0][0].shape[1]

@@ -154,7 +154,7 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     std_fl = torch.tensor(y_std[1]), torch.tensor(y_std[0])
     need = -config.monotone_margin * config.monotone_step
 
-    def fit(init_seed: int):
+    def fit(init_seed: int) -> tuple[torch.nn.Sequential, float, list[tuple[int, float, float]]]:
         torch.manual_seed(init_seed)
         sizes = (3, *config.hidden, 4)
         layers: list[torch.nn.Module] = []
@@ -165,13 +165,15 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
         net = torch.nn.Sequential(*layers)
         opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
-        best, best_state, history = float("inf"), None, []
+        best = float("inf")
+        best_state: dict[str, torch.Tensor] | None = None
+        history: list[tuple[int, float, float]] = []
         rng = np.random.default_rng(init_seed + 1)
         penalty = torch.tensor(0.0)
         for epoch in range(config.epochs):
             opt.zero_grad()
             loss = torch.mean((net(xt) - yt) ** 2)
-            if mono:
+            if mono and lap_time is not None:
                 if epoch % config.monotone_redraw == 0:
                     c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points,
                                                     config.monotone_step, rng)
@@ -192,6 +194,9 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
                 val += float(penalty.detach())   # keep an epoch that fits AND is monotone
                 if val < best:
                     best, best_state = val, {k: v.clone() for k, v in net.state_dict().items()}
+        if best_state is None:
+            raise ArtifactError(f"training: no finite validation loss in {config.epochs} epochs "
+                                f"(initial seed {init_seed})")
         net.load_state_dict(best_state)
         return net, best, history
 
