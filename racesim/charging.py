@@ -9,7 +9,6 @@ import heapq
 
 import simpy
 import simpy.resources.resource
-from simpy.core import BoundClass
 
 from lapmodel.errors import InputError
 
@@ -18,6 +17,10 @@ class ChargerRequest(simpy.resources.resource.Request):
     """A car's request for a charger; once granted, ``charger_id`` names the one it got."""
 
     charger_id: int = -1
+
+    def __enter__(self) -> ChargerRequest:
+        # simpy types the context of any request as its base Put; a bank's is this request.
+        return self
 
 
 class ChargerBank(simpy.Resource):
@@ -41,15 +44,19 @@ class ChargerBank(simpy.Resource):
         super().__init__(env, capacity=count)
         self._free_ids = list(range(count))
 
-    request = BoundClass(ChargerRequest)  # type: ignore[assignment]
+    def request(self) -> ChargerRequest:
+        """Ask for a charger; requests are granted in arrival order."""
+        return ChargerRequest(self)
 
-    def _do_put(self, event: ChargerRequest) -> None:
-        if len(self.users) < self.capacity:
+    def _do_put(self, event: simpy.resources.resource.Request) -> None:
+        # Only a ChargerRequest carries an id; request() makes nothing else.
+        if len(self.users) < self.capacity and isinstance(event, ChargerRequest):
             event.charger_id = heapq.heappop(self._free_ids)
         super()._do_put(event)
 
     def _do_get(self, event: simpy.resources.resource.Release) -> None:
         request = event.request
-        if request in self.users:  # a request that was never granted holds no charger
+        # A request that was never granted holds no charger.
+        if isinstance(request, ChargerRequest) and request in self.users:
             heapq.heappush(self._free_ids, request.charger_id)
         super()._do_get(event)

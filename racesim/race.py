@@ -28,19 +28,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator, Sequence
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 import simpy
 
 from lapmodel.charger import ChargeCurve
 from lapmodel.interrupts import user_interrupted
+from lapmodel.transition import LapOutcome
 from racesim.charging import ChargerBank
 from racesim.log import RaceLog
 from racesim.observe import TimingBoard
 from racesim.race_setup import RaceSetup, make_strategies, prepare, reset_strategy
 from racesim.results import CarResult, LapRecord
-from strategies.base import CarInfo, Decision, Strategy
+from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
 
 __all__ = ["ENERGY_TOL", "CarStanding", "MIN_FOLLOW_GAP_S", "Race", "RaceSetup", "make_strategies", "prepare", "run_race"]
 # RaceSetup, prepare and make_strategies live in racesim.race_setup and are re-exported here.
@@ -55,7 +57,8 @@ nor a pass into none; the pair stays at least this far apart (a transponder's 1 
 
 
 
-class CarStanding(NamedTuple):
+@dataclass(frozen=True)
+class CarStanding:
     """A car's state at this moment of the race (:meth:`Race.standing`)."""
 
     name: str
@@ -68,6 +71,17 @@ class CarStanding(NamedTuple):
     out: bool            # retired or finished: off the timing screen
 
 
+class SteppedStrategy(Protocol):
+    """A strategy decided from outside the race (racesim.rl.env): ``decide`` returns an
+    untriggered event, and the car waits for the Decision it carries."""
+
+    name: str
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None: ...
+
+    def decide(self, obs: Observation) -> simpy.Event: ...
+
+
 class _Car:
     """One car's true state during a race (mutable; never shown to other strategies)."""
 
@@ -77,7 +91,10 @@ class _Car:
                  "charge_s", "pitted", "clamped", "clipped", "interacting", "leader", "decision",
                  "line")
 
-    def __init__(self, index: int, name: str, strategy: Strategy, curve: ChargeCurve, soc: float,
+    process: simpy.Process
+    """The car's SimPy process (set when the race starts it)."""
+
+    def __init__(self, index: int, name: str, strategy: Strategy | SteppedStrategy, curve: ChargeCurve, soc: float,
                  laps: int, pit_stops: int, noise: list[float]) -> None:
         self.index, self.name, self.strategy, self.curve = index, name, strategy, curve
         self.soc, self.laps, self.pit_stops = soc, laps, pit_stops
@@ -106,7 +123,7 @@ class Race:
         seed: the seed of every random draw (default: the scenario's).
     """
 
-    def __init__(self, setup: RaceSetup, strategies: Sequence[Strategy], seed: int | None = None) -> None:
+    def __init__(self, setup: RaceSetup, strategies: Sequence[Strategy | SteppedStrategy], seed: int | None = None) -> None:
         sc = setup.scenario
         n = len(sc.cars)
         if len(strategies) != n:
@@ -187,7 +204,7 @@ class Race:
                            self.board.times[index].get(car.laps), self.board.out[index])
 
     # ------------------------------------------------------------------ a car's race
-    def _drive(self, car: _Car):
+    def _drive(self, car: _Car) -> Generator[simpy.Event, Any, None]:
         """The car's process: the race as it happens to this car."""
         env = self.env
         if self._starts[car.index] > 0.0:
@@ -207,7 +224,7 @@ class Race:
                     continue
             self._cross_line(car)
 
-    def _pit_stop(self, car: _Car):
+    def _pit_stop(self, car: _Car) -> Generator[simpy.Event, Any, None]:
         """Queue for a charger (FIFO), charge exactly along the curve, drive out of the pit lane."""
         env = self.env
         entry = env.now
@@ -245,6 +262,8 @@ class Race:
             car.pit_stops += 1
         self.board.lap_done(car.index, lap_time, car.queue_s, car.charge_s, car.pitted)
         d = car.decision
+        if d is None:
+            raise RuntimeError(f"{car.name} crossed the line of a lap it never decided")
         self.log.lap(LapRecord(
             car.name, car.laps, car.lap_start, now, lap_time, position, gap, car.soc_start,
             car.used, car.charged, car.soc, car.budget, car.pitted, car.queue_s, car.charge_s,
@@ -308,16 +327,18 @@ class Race:
             lead = self.cars[leader]
             if d.energy is not None:
                 budget = d.energy  # a follower's budget is its own (the paper bounds leaders only)
-            else:
+            elif d.gap_target is not None:
                 budget, car.clamped = self._model.follower_energy_for(now - lead.lap_start, lead.budget,
                                                                       d.gap_target)
+            else:  # _invalid turns such a decision away
+                return self._retire(car, "invalid decision: neither energy nor gap_target given")
             outcome = self._model.lap(now - lead.lap_start, lead.budget, budget)  # ρ, eq. 6
             used = outcome.energy_used[1]
             car.clamped = car.clamped or outcome.clamped
         else:
             if d.energy is not None:
                 budget = d.energy
-            elif ahead is not None:
+            elif ahead is not None and gap_ahead is not None and d.gap_target is not None:
                 ref = self.cars[ahead]
                 budget, car.clamped = self._model.follower_energy_for(gap_ahead, ref.budget, d.gap_target)
             else:
@@ -347,7 +368,7 @@ class Race:
             return o if now - other.lap_start <= self._horizon else None
         return None
 
-    def _resolve_pair(self, lead: _Car, car: _Car, outcome, now: float) -> None:
+    def _resolve_pair(self, lead: _Car, car: _Car, outcome: LapOutcome, now: float) -> None:
         """Fix the follower's crossing from the pair's lap (and the leader's, at a train's head)."""
         if lead.head:
             end = lead.lap_start + self._lap_noise(lead, outcome.lap_time[0])
