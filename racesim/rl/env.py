@@ -35,7 +35,7 @@ from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, s
 from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
 
-_FIRST = -1
+_FIRST = simpy.events.EventPriority(-1)
 """Priority of an answer: before SimPy's URGENT (0) events at the same instant."""
 
 
@@ -69,6 +69,8 @@ class OutsideStrategy:
 
     def decide(self, obs: Observation) -> DecisionRequest:
         """Open a request; the race waits for its answer."""
+        if self.env is None:
+            raise RuntimeError(f"{self.agent}: decide() before the environment attached its race")
         request = DecisionRequest(self.env, self.agent, obs)
         self._inbox.append(request)
         return request
@@ -143,7 +145,7 @@ class RaceParallelEnv(ParallelEnv):
         return dict(self._obs), self._infos()
 
     def step(self, actions: dict[str, np.ndarray]
-             ) -> tuple[dict, dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
+             ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
         """Answer the open request with its agent's action; run to the next one (or the end)."""
         if self.race is None or self._done:
             raise RuntimeError("step() called before reset() or after the race ended")
@@ -155,8 +157,8 @@ class RaceParallelEnv(ParallelEnv):
         request.answer(self.codec.decision(actions[request.agent], request.obs))
         self._advance()
         rewards = self._settle()
-        terminated = dict.fromkeys(self.agents, self._done)
-        truncated = dict.fromkeys(self.agents, False)
+        terminated: dict[str, bool] = dict.fromkeys(self.agents, self._done)
+        truncated: dict[str, bool] = dict.fromkeys(self.agents, False)
         infos = self._infos()
         obs = dict(self._obs)
         if self._done:
@@ -166,12 +168,18 @@ class RaceParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ the race
     def _advance(self) -> None:
         """Step the simulation until a request is open or nothing is left to happen."""
-        env = self.race.env
+        race = self._running()
+        env = race.env
         while not self._inbox and env.peek() != float("inf"):
             env.step()
         if not self._inbox:
-            self.race.run()  # the queue is empty: this only classifies the finish
+            race.run()  # the queue is empty: this only classifies the finish
             self._done = True
+
+    def _running(self) -> Race:
+        if self.race is None:
+            raise RuntimeError("no race: call reset() first")
+        return self.race
 
     def _settle(self) -> dict[str, float]:
         """Rewards paid now: the acting agent's shaping, or everyone's terminal reward."""
@@ -182,14 +190,16 @@ class RaceParallelEnv(ParallelEnv):
             for a in self.agents:
                 gap = self._finishing_gap(a)
                 r_sparse = sparse(cfg, gap)
-                rewards[a] = r_sparse + (0.0 if self._phi[a] is None else shaping(cfg, self._phi[a], 0.0))
+                phi = self._phi[a]
+                rewards[a] = r_sparse + (0.0 if phi is None else shaping(cfg, phi, 0.0))
                 self._finish[a] = {"gap": gap, "won": gap > 0, "reward_sparse": r_sparse}
             return rewards
         request = self._inbox[0]
         a = request.agent
         phi_next = potential(cfg, self.predicted_gap(a))
-        if self._phi[a] is not None:  # an agent's first lap start pays nothing
-            rewards[a] = shaping(cfg, self._phi[a], phi_next)
+        phi = self._phi[a]
+        if phi is not None:  # an agent's first lap start pays nothing
+            rewards[a] = shaping(cfg, phi, phi_next)
         self._phi[a] = phi_next
         self._obs[a] = self.codec.observe(request.obs)
         return rewards
@@ -214,7 +224,7 @@ class RaceParallelEnv(ParallelEnv):
         (the paper's t_gap + t̂_rem,rival - t̂_rem,ego). Uses the true states: a potential
         may be any function of the state.
         """
-        race, cfg = self.race, self.reward_config
+        race, cfg = self._running(), self.reward_config
         me = self._index[agent]
         ego, rival = race.standing(me), race.standing(1 - me)
         if rival.out:
@@ -227,11 +237,12 @@ class RaceParallelEnv(ParallelEnv):
         t_line = car.line_time
         if t_line is None:  # not across the start yet: where the grid puts it (jitter unseen)
             t_line = sum(c.start_gap_s for c in self.setup.scenario.cars[1:car.index + 1])
-        return t_line + self.setup.reference(car.soc, self.race.laps - car.laps).time_remaining
+        return t_line + self.setup.reference(car.soc, self._running().laps - car.laps).time_remaining
 
     def _finishing_gap(self, agent: str) -> float:
         me = self._index[agent]
-        ego, rival = self.race.standing(me), self.race.standing(1 - me)
+        race = self._running()
+        ego, rival = race.standing(me), race.standing(1 - me)
         t = [c.finish_time if c.status == "finished" else None for c in (ego, rival)]
         return finishing_gap(self.reward_config, t[0], t[1])
 

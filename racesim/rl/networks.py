@@ -24,6 +24,7 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 ACTIVATION = "tanh"
@@ -35,7 +36,7 @@ class Trunk(BaseFeaturesExtractor):
     def __init__(self, observation_space: spaces.Box, widths: tuple[int, ...] = (64, 64)) -> None:
         super().__init__(observation_space, features_dim=int(widths[-1]))
         layers: list[nn.Module] = []
-        d = int(np.prod(observation_space.shape))
+        d = _flat_size(observation_space)
         for w in widths:
             layers += [nn.Linear(d, int(w)), nn.Tanh()]
             d = int(w)
@@ -59,6 +60,14 @@ class SeparateHeads(nn.Module):
         """Action means, shape (batch, n_actions)."""
         return torch.cat([h(latent) for h in self.heads], dim=-1)
 
+    def linears(self) -> list[tuple[nn.Linear, nn.Linear]]:
+        """Each head's (hidden, output) layers, in action order."""
+        pairs = []
+        for head in self.heads:
+            hidden, output = (m for m in head.modules() if isinstance(m, nn.Linear))
+            pairs.append((hidden, output))
+        return pairs
+
 
 class HeadsPolicy(ActorCriticPolicy):
     """SB3 actor-critic with a shared :class:`Trunk` and :class:`SeparateHeads`.
@@ -78,16 +87,19 @@ class HeadsPolicy(ActorCriticPolicy):
                       net_arch={"pi": [], "vf": []}, share_features_extractor=True)
         super().__init__(*args, **kwargs)
 
-    def _build(self, lr_schedule) -> None:
+    def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
-        n_actions = int(np.prod(self.action_space.shape))
-        self.action_net = SeparateHeads(self.mlp_extractor.latent_dim_pi, n_actions, self.head_hidden)
+        heads = SeparateHeads(self.mlp_extractor.latent_dim_pi, _flat_size(self.action_space), self.head_hidden)
+        self.action_net = heads
         if self.ortho_init:  # as SB3 does for its action net: small outputs at the start
-            for head in self.action_net.heads:
-                head[0].apply(lambda m: self.init_weights(m, gain=np.sqrt(2)))
-                head[2].apply(lambda m: self.init_weights(m, gain=0.01))
-        # the heads replaced SB3's action net: the optimizer must see their parameters
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+            for hidden, output in heads.linears():
+                hidden.apply(lambda m: self.init_weights(m, gain=np.sqrt(2)))
+                output.apply(lambda m: self.init_weights(m, gain=0.01))
+        # the heads replaced SB3's action net: the optimizer must see their parameters.
+        # SB3's own _build makes the same call: its optimizer_class is typed as the base
+        # Optimizer, whose constructor takes no lr.
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
+                                              **self.optimizer_kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -101,8 +113,8 @@ class HeadsPolicy(ActorCriticPolicy):
 def architecture(policy: HeadsPolicy) -> dict[str, Any]:
     """The sidecar's description of the network (what the numpy forward needs)."""
     return {"trunk": list(policy.trunk_widths), "head_hidden": policy.head_hidden,
-            "activation": ACTIVATION, "n_actions": int(np.prod(policy.action_space.shape)),
-            "obs_dim": int(np.prod(policy.observation_space.shape))}
+            "activation": ACTIVATION, "n_actions": _flat_size(policy.action_space),
+            "obs_dim": _flat_size(policy.observation_space)}
 
 
 def export_actor(policy: HeadsPolicy) -> dict[str, np.ndarray]:
@@ -110,14 +122,25 @@ def export_actor(policy: HeadsPolicy) -> dict[str, np.ndarray]:
 
     ``trunk.{i}.weight|bias``, ``head.{j}.{0|1}.weight|bias``, ``log_std``.
     """
+    trunk, heads = policy.features_extractor, policy.action_net
+    if not isinstance(trunk, Trunk) or not isinstance(heads, SeparateHeads):
+        raise TypeError(f"export_actor: expected a Trunk and SeparateHeads, got "
+                        f"{type(trunk).__name__} and {type(heads).__name__}")
     out: dict[str, np.ndarray] = {}
-    linears = [m for m in policy.features_extractor.net if isinstance(m, nn.Linear)]
+    linears = [m for m in trunk.net if isinstance(m, nn.Linear)]
     for i, lin in enumerate(linears):
         out[f"trunk.{i}.weight"] = lin.weight.detach().cpu().numpy().astype(np.float32)
         out[f"trunk.{i}.bias"] = lin.bias.detach().cpu().numpy().astype(np.float32)
-    for j, head in enumerate(policy.action_net.heads):
-        for k, lin in enumerate((head[0], head[2])):
+    for j, pair in enumerate(heads.linears()):
+        for k, lin in enumerate(pair):
             out[f"head.{j}.{k}.weight"] = lin.weight.detach().cpu().numpy().astype(np.float32)
             out[f"head.{j}.{k}.bias"] = lin.bias.detach().cpu().numpy().astype(np.float32)
     out["log_std"] = policy.log_std.detach().cpu().numpy().astype(np.float32)
     return out
+
+
+def _flat_size(space: spaces.Space) -> int:
+    """The number of scalars in one element of a (Box) space."""
+    if space.shape is None:
+        raise ValueError(f"{type(space).__name__}: a space without a shape has no flat size")
+    return int(np.prod(space.shape))

@@ -74,16 +74,23 @@ def make_model(cfg: TrainConfig, env: PoolRaceEnv) -> PPO:
 
 def learner_strategy(model: PPO, codec: Codec, physics_hash: str) -> Callable[[], PolicyStrategy]:
     """Fresh deterministic numpy strategies of the learner as it is now."""
-    actor = actor_from_arrays(export_actor(model.policy), architecture(model.policy), "<learner>")
+    net = _heads(model)
+    actor = actor_from_arrays(export_actor(net), architecture(net), "<learner>")
     policy = PolicyFile("<learner>", actor, codec, physics_hash, {})
     return lambda: PolicyStrategy(policy)
 
 
 def save_learner(model: PPO, codec: Codec, physics_hash: str, path: Path, meta: dict) -> Path:
     """Write the learner as a ``ppo:`` policy (safetensors + JSON sidecar)."""
-    weights, _ = save_policy(path, export_actor(model.policy), architecture(model.policy), codec,
-                             physics_hash, meta)
+    net = _heads(model)
+    weights, _ = save_policy(path, export_actor(net), architecture(net), codec, physics_hash, meta)
     return weights
+
+
+def _heads(model: PPO) -> HeadsPolicy:
+    if not isinstance(model.policy, HeadsPolicy):
+        raise TypeError(f"expected a PPO with a HeadsPolicy, got {type(model.policy).__name__}")
+    return model.policy
 
 
 class PoolCallback(BaseCallback):
@@ -101,6 +108,8 @@ class PoolCallback(BaseCallback):
         t = self.trainer
         if self.num_timesteps - t.state.last_eval < t.cfg.pool.eval_interval:
             return True
+        if not isinstance(self.model, PPO):
+            raise TypeError(f"PoolCallback: expected a PPO model, got {type(self.model).__name__}")
         return t.evaluate_and_checkpoint(self.model)
 
 
