@@ -11,13 +11,18 @@ was trained for, or when the physics it was trained with has changed since.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from lapmodel.errors import ArtifactError, InputError
 from lapmodel.frontier import Frontier, cache_dir
 from lapmodel.transition import FreeAirLapModel, LapModel, NashLapModel, SurrogateLapModel
 from racesim.scenario import Scenario
 
+if TYPE_CHECKING:
+    from lapmodel.surrogate.model import Surrogate
 
-def load_checked_surrogate(scenario: Scenario):
+
+def load_checked_surrogate(scenario: Scenario) -> Surrogate:
     """The shipped surrogate, after checking it fits the scenario's track, car and physics.
 
     Raises:

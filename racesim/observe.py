@@ -28,12 +28,22 @@ from strategies.base import Observation, RaceInfo
 
 
 class Reference(Protocol):
-    """ζ's reference at a lap start (strategies.zeta.ZetaRef has these fields)."""
+    """ζ's reference at a lap start (strategies.zeta.ZetaRef has these fields, read-only)."""
 
-    energy: float
-    pit_threshold: float
-    charge: float
-    time_remaining: float
+    @property
+    def energy(self) -> float: ...
+
+    @property
+    def pit_threshold(self) -> float: ...
+
+    @property
+    def charge(self) -> float: ...
+
+    @property
+    def time_remaining(self) -> float: ...
+
+    @property
+    def pit_now(self) -> bool: ...
 
 
 ReferenceFn = Callable[[float, int], Reference]

@@ -21,7 +21,7 @@ import sys
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from lapmodel.errors import InputError
 
@@ -147,7 +147,7 @@ class RayExecutor(Executor):
 
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         """Submit every item now; yield the results in submission order."""
-        remote = self._ray.remote(num_cpus=1)(_call)
+        remote: Any = self._ray.remote(num_cpus=1)(_call)
         fn_ref = self._ray.put(fn)
         refs = [remote.remote(fn_ref, item) for item in items]
         return (self._ray.get(ref) for ref in refs)

@@ -270,7 +270,7 @@ def _build(cls: type, table: Mapping[str, Any], checks: dict[str, Check], where:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
                 raise InputError(f"{source}: {where}.{name}: missing")
             continue
-        value = _coerce(table[name], f.type, f"{source}: {where}.{name}")
+        value = _coerce(table[name], str(f.type), f"{source}: {where}.{name}")
         problem = checks.get(name, lambda v: None)(value)
         if problem:
             raise InputError(f"{source}: {where}.{name}: {problem}, got {table[name]!r}")

@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -28,7 +28,10 @@ from lapmodel.errors import InputError
 from lapmodel.files import write_parquet, write_via
 from racesim.parallel import Executor
 from racesim.results import head_to_head
-from racesim.scenario import Scenario
+from racesim.scenario import Scenario, TournamentSpec
+
+if TYPE_CHECKING:
+    from racesim.race_setup import RaceSetup
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
 
@@ -77,13 +80,12 @@ def tournament_seeds(seed: int, count: int) -> list[int]:
 
 def plan(scenario: Scenario, races: int, batch: int = 10) -> list[RaceJob]:
     """The jobs of a tournament, in a fixed order."""
-    if scenario.tournament is None:
-        raise InputError(f"{scenario.source}: tournament: missing section ([tournament] strategies = [...])")
+    spec = _tournament(scenario)
     if len(scenario.cars) != 2:
         raise InputError(f"{scenario.source}: cars: a tournament races two seats, got {len(scenario.cars)} cars")
     if races < 1:
         raise InputError(f"--races: must be >= 1, got {races!r}")
-    names = scenario.tournament.strategies
+    names = spec.strategies
     seeds = tournament_seeds(scenario.race.seed, (races + 1) // 2)
     jobs = []
     for i, a in enumerate(names):
@@ -97,7 +99,7 @@ def plan(scenario: Scenario, races: int, batch: int = 10) -> list[RaceJob]:
 
 
 @functools.lru_cache(maxsize=4)
-def _setup(scenario: Scenario):
+def _setup(scenario: Scenario) -> RaceSetup:
     from racesim.race import prepare
 
     return prepare(scenario)
@@ -127,13 +129,20 @@ def play(job: RaceJob) -> list[RaceOutcome]:
 def run_tournament(scenario: Scenario, races: int, executor: Executor,
                    on_progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Play the tournament and summarise it (see the module docstring)."""
+    names = _tournament(scenario).strategies
     jobs = plan(scenario, races)
     outcomes: list[RaceOutcome] = []
     for batch in executor.map(play, jobs):
         outcomes.extend(batch)
         if on_progress is not None:
             on_progress(len(batch))
-    return summarise(scenario.tournament.strategies, outcomes)
+    return summarise(names, outcomes)
+
+
+def _tournament(scenario: Scenario) -> TournamentSpec:
+    if scenario.tournament is None:
+        raise InputError(f"{scenario.source}: tournament: missing section ([tournament] strategies = [...])")
+    return scenario.tournament
 
 
 def summarise(names: tuple[str, ...], outcomes: list[RaceOutcome]) -> dict[str, Any]:

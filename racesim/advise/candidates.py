@@ -66,7 +66,7 @@ def candidate_choices(obs: Observation, info: RaceInfo, reference: ReferenceFn) 
     top = min(hi, soc - reserve - _GUARD)
     if top < lo:
         pass  # not even the smallest budget ends the lap above the reserve: stop or retire
-    elif following:
+    elif following and obs.gap_ahead is not None:
         gap = obs.gap_ahead
         for target in (-(gap + PASS_MARGIN_S), -0.5 * gap, 0.0, 0.5, 1.0):
             out.append(LapChoice(None, round(target, 3)))
@@ -113,7 +113,7 @@ def policy_choice(spec: str | None, setup: RaceSetup, ego: int, obs: Observation
         InputError: ``spec`` names an unknown strategy or a policy file that cannot be loaded.
     """
     shipped = spec is None
-    if shipped:
+    if spec is None:
         spec, reason = shipped_policy()
         if spec is None:
             return PolicyView(None, None, reason)

@@ -44,6 +44,7 @@ from racesim.race import Race, RaceSetup, make_strategies, prepare
 from racesim.results import head_to_head
 from racesim.scenario import NoiseSpec, Scenario
 from racesim.tournament import Z95, tournament_seeds, wilson
+from strategies.base import Observation
 
 DEFAULT_NOISE = NoiseSpec(lap_time_sigma_s=0.15)
 """Used when the scenario has no lap-time noise: a driver's lap-to-lap scatter, the
@@ -184,17 +185,20 @@ def _advise(state_scenario: Scenario, car: str, candidates: Sequence[LapChoice |
     obs = _observe(setup, ego)
     zeta = zeta_choice(obs)
     view = policy_choice(policy, setup, ego, obs)
+    given: list[LapChoice] | None = None
     if candidates is not None:
         texts = [c for c in candidates if isinstance(c, str)]
         parsed = iter(parse_candidates(texts, obs, setup.info, setup.reference))
-        candidates = [next(parsed) if isinstance(c, str) else c for c in candidates]
-    choices, tags = _assemble(obs, setup, zeta, view, candidates)
+        given = [next(parsed) if isinstance(c, str) else c for c in candidates]
+    choices, tags = _assemble(obs, setup, zeta, view, given)
     seeds = tournament_seeds(scenario.race.seed if seed is None else int(seed), rollouts)
     result = _run(setup, ego, choices, seeds, executor, on_race)
     rivals = [c.name for i, c in enumerate(scenario.cars) if i != ego]
     odds = tuple(_odds(ch, tg, result, c, rivals) for c, (ch, tg) in enumerate(zip(choices, tags, strict=True)))
     best, runner_up = _ranking(odds)
     zeta_at, policy_at = _index_of(tags, "zeta"), _index_of(tags, "policy")
+    if zeta_at is None or scenario.state is None:  # _assemble keeps ζ; advise() needs a state
+        raise RuntimeError("advise: no ζ candidate or no race state")
     state = scenario.state.car(car)
     return Advice(
         car=car, lap=state.laps + 1, laps_remaining=scenario.race.laps - state.laps, soc=state.soc,
@@ -225,7 +229,7 @@ def _car_index(scenario: Scenario, car: str) -> int:
     return names.index(car)
 
 
-def _observe(setup: RaceSetup, ego: int):
+def _observe(setup: RaceSetup, ego: int) -> Observation:
     """What the car's pit wall sees at the restart: one race, its first observation."""
     strategies = make_strategies(setup.scenario)
     look = FirstLook(strategies[ego])
@@ -236,7 +240,7 @@ def _observe(setup: RaceSetup, ego: int):
     return look.obs
 
 
-def _assemble(obs, setup: RaceSetup, zeta: LapChoice, view: PolicyView,
+def _assemble(obs: Observation, setup: RaceSetup, zeta: LapChoice, view: PolicyView,
               given: Sequence[LapChoice] | None) -> tuple[list[LapChoice], list[tuple[str, ...]]]:
     """The candidates with their tags (``zeta``, ``policy``), duplicates merged, ζ first."""
     base = list(given) if given is not None else candidate_choices(obs, setup.info, setup.reference)

@@ -22,6 +22,8 @@ from racesim.commands.lap_inputs import (
 # The track (scipy) and the solver stack load in the subcommands, so that `racesim --help`
 # and the other command groups do not pay for them.
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from lapmodel.lapsolution import LapSolution
     from lapmodel.track.circuit import Track
     from lapmodel.vehicle import VehicleParams
@@ -144,7 +146,7 @@ def write_outputs(sol: LapSolution, track: Track, out_dir: Path) -> list[Path]:
 
 
 
-def _plot(sol: LapSolution, track: Track):
+def _plot(sol: LapSolution, track: Track) -> Figure:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(13, 8), layout="constrained")

@@ -11,10 +11,16 @@ import argparse
 import contextlib
 import json
 import math
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from lapmodel.errors import InputError
 from lapmodel.files import check_out_dir, check_out_file
+
+if TYPE_CHECKING:
+    from lapmodel.surrogate.dataset import Design, NashSolve, Task
+    from lapmodel.surrogate.model import Surrogate
 
 SHIPPED_DATASET = "zandvoort_inmotion_follower.parquet"
 """The shipped dataset in ``lapmodel/data/datasets/``."""
@@ -157,7 +163,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _build_plan(args: argparse.Namespace):
+def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[str, Any]]:
     """(tasks, solve, meta) of a build from the command's arguments (checked)."""
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate.dataset import Design, NashSolve, dataset_physics_hash, make_tasks
@@ -180,7 +186,8 @@ def _build_plan(args: argparse.Namespace):
     # the design's free-air band comes from the frontier on the game's own grid
     frontier = load_frontier(track, vehicle, args.ds)
     tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
-    overrides = () if args.proximal is None else (("proximal", float(args.proximal)),)
+    overrides: tuple[tuple[str, float], ...] = (
+        () if args.proximal is None else (("proximal", float(args.proximal)),))
     if args.max_iter is not None:
         _count(args.max_iter, "--max-iter", 1, MAX_ITER)
         overrides += (("max_iter", int(args.max_iter)),)
@@ -195,7 +202,7 @@ def _build_plan(args: argparse.Namespace):
 
 
 @contextlib.contextmanager
-def _progress(total: int):
+def _progress(total: int) -> Iterator[Callable[[dict], None]]:
     """A rich progress bar with an ETA over this run's solves; yields the per-row callback.
 
     Off a terminal (a nohup log) it also prints one plain line per solve.
@@ -220,7 +227,7 @@ def _progress(total: int):
         yield on_row
 
 
-def _design_dict(design) -> dict:
+def _design_dict(design: Design) -> dict:
     from dataclasses import asdict
 
     return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(design).items()}
@@ -314,7 +321,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     if meta.get("physics_hash") != surrogate.meta.get("dataset_physics_hash"):
         raise InputError(f"{path}: physics_hash: the surrogate was trained on another dataset "
                          f"({str(surrogate.meta.get('dataset_physics_hash'))[:12]} vs {str(meta.get('physics_hash'))[:12]})")
-    report = validation_report(surrogate, table)
+    report: dict[str, Any] = dict(validation_report(surrogate, table))
     report["monotone_violations"] = _monotone(surrogate)
     if plots is not None:
         from lapmodel.surrogate.plots import write_validation_plots
@@ -328,7 +335,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _monotone(surrogate) -> int:
+def _monotone(surrogate: Surrogate) -> int:
     """Raw violations on a dense (gap, leader budget) grid, each with the full budget sweep."""
     import numpy as np
 

@@ -13,7 +13,9 @@ half-written.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +24,9 @@ from lapmodel.lapsolution import PROFILE_UNITS
 from lapmodel.nash.lap_game import LapGameSolution
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 # Overall length of an LMP3-class car (E: Ginetta G58 about 4.6 m); the width is the TOML's.
 CAR_LENGTH_M = 4.6
@@ -53,7 +58,7 @@ def write_nash_outputs(sol: LapGameSolution, track: Track, vehicle: VehicleParam
                                      "gap_end_s": repr(sol.gap_end_s), "track": track.name})
         table = pa.table({k: pa.array(np.asarray(v, float)) for k, v in cols.items()}, schema=schema)
         written.append(write_via(out_dir / f"profiles_{name}.parquet",
-                               lambda tmp, t=table: pq.write_table(t, tmp)))
+                               functools.partial(pq.write_table, table)))
     written.append(write_via(out_dir / "nash_profiles.png",
                            lambda tmp: _profiles_figure(sol).savefig(tmp, format="png", dpi=110)))
     written.append(write_via(out_dir / "nash_overtake.png",
@@ -62,7 +67,7 @@ def write_nash_outputs(sol: LapGameSolution, track: Track, vehicle: VehicleParam
     return written
 
 
-def _profiles_figure(sol: LapGameSolution):
+def _profiles_figure(sol: LapGameSolution) -> Figure:
     from matplotlib.figure import Figure  # noqa: PLC0415
 
     fig = Figure(figsize=(11, 11), layout="constrained")
@@ -111,7 +116,7 @@ def _car_outline(track: Track, s: float, y: float, psi: float, width: float) -> 
                      for dl, dw in corners])
 
 
-def _overtake_figure(sol: LapGameSolution, track: Track, vehicle: VehicleParams):
+def _overtake_figure(sol: LapGameSolution, track: Track, vehicle: VehicleParams) -> Figure:
     from matplotlib.figure import Figure  # noqa: PLC0415
     from matplotlib.patches import Polygon  # noqa: PLC0415
 

@@ -159,12 +159,13 @@ def _require_free_port(option: str, port: int) -> None:
             raise InputError(f"{option}: port {port} is in use; pick another") from None
 
 
-def _wait_until_listening(server: subprocess.Popen, port: int) -> None:
+def _wait_until_listening(server: subprocess.Popen[str], port: int) -> None:
     """Wait until the web viewer accepts connections; a server that died is an error."""
     deadline = time.monotonic() + _SERVER_START_S
     while time.monotonic() < deadline:
         if server.poll() is not None:
-            last = (server.stderr.read().strip().splitlines() or ["no message"])[-1]
+            said = server.stderr.read() if server.stderr is not None else ""
+            last = (said.strip().splitlines() or ["no message"])[-1]
             raise RacesimError(f"the Rerun web viewer did not start: {last}")
         with socket.socket() as probe:
             if probe.connect_ex((_LOCALHOST, port)) == 0:

@@ -52,13 +52,14 @@ def cmd_train(args: argparse.Namespace) -> int:
                   TimeElapsedColumn(), console=console, transient=args.json) as progress:
         task = progress.add_task("learner decisions", total=cfg.run.total_timesteps)
         result = train(cfg, out, on_progress=lambda n: progress.update(task, completed=n))
+    files = [str(f) for f in result.files]
     summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),
-               "wall_time_s": round(time.monotonic() - start, 1), "files": [str(f) for f in result.files]}
+               "wall_time_s": round(time.monotonic() - start, 1), "files": files}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         console = Console()
         console.print(f"trained {result.timesteps} decisions ({result.stopped}) in "
                       f"{summary['wall_time_s']} s; pool: {', '.join(result.pool)}")
-        console.print(f"outputs: {', '.join(summary['files'])}")
+        console.print(f"outputs: {', '.join(files)}")
     return 0

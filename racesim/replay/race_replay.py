@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -85,7 +86,7 @@ def build_recording(run_dir: str | Path, recording: rr.RecordingStream | None = 
     return rec
 
 
-def save_race_recording(run_dir: str | Path, out_rrd: str | Path, **kwargs: object) -> Path:
+def save_race_recording(run_dir: str | Path, out_rrd: str | Path, **kwargs: Any) -> Path:
     """Write a race's recording to ``out_rrd`` (atomically); kwargs go to :func:`build_recording`."""
     read_run(run_dir)  # fail on bad input before any file is created
     return save_atomically(out_rrd, lambda rec: build_recording(run_dir, rec, **kwargs))
