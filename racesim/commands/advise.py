@@ -126,11 +126,11 @@ def _print(a: Advice) -> None:
     for i in range(len(a.candidates)):
         if _reason(a, i):  # the candidates that lose the same way share a line
             losers.setdefault(re.sub(r"\d+", "#", _reason(a, i)), []).append(i)
-    for same in losers.values():
-        first = a.candidates[same[0]].label
-        who = first if len(same) == 1 else f"{first} and {len(same) - 1} more like it"
-        console.print(f"✗ {who}: {'loses' if len(same) == 1 else 'lose'} every rollout: "
-                      f"{_reason(a, same[0])}", highlight=False)
+    for group in losers.values():
+        first = a.candidates[group[0]].label
+        who = first if len(group) == 1 else f"{first} and {len(group) - 1} more like it"
+        console.print(f"✗ {who}: {'loses' if len(group) == 1 else 'lose'} every rollout: "
+                      f"{_reason(a, group[0])}", highlight=False)
     console.print(f"{a.rollouts} rollouts per candidate, {a.wall_time_s:.1f} s; "
                   "paired comparisons, noise and seeds: --json", highlight=False)
 
