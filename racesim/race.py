@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import simpy
@@ -40,9 +40,9 @@ from lapmodel.transition import LapOutcome
 from racesim.charging import ChargerBank
 from racesim.log import RaceLog
 from racesim.observe import TimingBoard
-from racesim.race_setup import RaceSetup, make_strategies, prepare, reset_strategy
+from racesim.race_setup import RaceSetup, SteppedStrategy, make_strategies, prepare, reset_strategy
 from racesim.results import CarResult, LapRecord
-from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
+from strategies.base import CarInfo, Decision, Strategy
 
 __all__ = ["ENERGY_TOL", "CarStanding", "MIN_FOLLOW_GAP_S", "Race", "RaceSetup", "make_strategies", "prepare", "run_race"]
 # RaceSetup, prepare and make_strategies live in racesim.race_setup and are re-exported here.
@@ -69,17 +69,6 @@ class CarStanding:
     finish_time: float   # NaN until it finishes
     line_time: float | None  # when it crossed the line of lap ``laps``; None before its start
     out: bool            # retired or finished: off the timing screen
-
-
-class SteppedStrategy(Protocol):
-    """A strategy decided from outside the race (racesim.rl.env): ``decide`` returns an
-    untriggered event, and the car waits for the Decision it carries."""
-
-    name: str
-
-    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None: ...
-
-    def decide(self, obs: Observation) -> simpy.Event: ...
 
 
 class _Car:

@@ -8,7 +8,7 @@ run many :class:`racesim.race.Race` from the same :class:`RaceSetup`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -20,8 +20,22 @@ from lapmodel.transition import LapModel
 from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
-from strategies.base import CarInfo, RaceInfo, Strategy
+from strategies.base import CarInfo, Observation, RaceInfo, Strategy
 from strategies.registry import make_strategy
+
+if TYPE_CHECKING:
+    import simpy
+
+
+class SteppedStrategy(Protocol):
+    """A strategy decided from outside the race (racesim.rl.env): ``decide`` returns an
+    untriggered event, and the car waits for the Decision it carries."""
+
+    name: str
+
+    def reset(self, car: CarInfo, race: RaceInfo, rng: np.random.Generator) -> None: ...
+
+    def decide(self, obs: Observation) -> simpy.Event: ...
 
 
 @dataclass(frozen=True)
@@ -99,7 +113,7 @@ def make_strategies(scenario: Scenario) -> list[Strategy]:
     return [make_strategy(car.strategy) for car in scenario.cars]
 
 
-def reset_strategy(strategy: Strategy, car: CarInfo, info: RaceInfo, rng: np.random.Generator) -> None:
+def reset_strategy(strategy: Strategy | SteppedStrategy, car: CarInfo, info: RaceInfo, rng: np.random.Generator) -> None:
     """``strategy.reset(...)``; a strategy that cannot start (any exception but the user's
     Ctrl-C, ``SystemExit`` included) is the scenario's input error, named by its car.
 
