@@ -245,7 +245,8 @@ def check_rows_match_build(table: pa.Table, meta: dict[str, Any], where: str) ->
 
     from lapmodel.surrogate.dataset import dataset_physics_hash
 
-    build = meta.get("build") if isinstance(meta.get("build"), dict) else {}
+    raw_build = meta.get("build")
+    build: dict[str, Any] = raw_build if isinstance(raw_build, dict) else {}
     method = build.get("method", "ibr")
     if method not in ("ibr", "kkt", "follower"):
         raise ArtifactError(f"{where}: build.method: expected 'ibr' or 'follower', got {method!r}")
@@ -257,7 +258,8 @@ def check_rows_match_build(table: pa.Table, meta: dict[str, Any], where: str) ->
         raise ArtifactError(f"{where}: physics_hash: not the physics of its build (track, vehicle, ds "
                             f"{build.get('ds')!r}, method {method!r}): {str(meta.get('physics_hash'))[:12]} vs "
                             f"{want[:12]}")
-    design = build.get("design") if isinstance(build.get("design"), dict) else {}
+    raw_design = build.get("design")
+    design: dict[str, Any] = raw_design if isinstance(raw_design, dict) else {}
     for column, key in (("gap_s", "gap_s"), ("leader_energy", "leader_energy"), ("follower_energy", "follower_energy")):
         values = np.asarray(table[column].to_pylist(), dtype=float)
         try:
