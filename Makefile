@@ -9,7 +9,7 @@ OUT     ?= out/zandvoort-45
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	OMP_NUM_THREADS=1 $(BIN)/pip install --quiet -e '.[dev,ray]'
+	OMP_NUM_THREADS=1 $(BIN)/pip install --quiet -e '.[dev,ray,analysis]'
 	touch $(STAMP)
 
 ## run: the main job (creates .venv, installs, runs it)

@@ -2,10 +2,13 @@
 
     .venv/bin/python docs/make_images.py
 
-Runs `racesim run scenarios/zandvoort-45.toml`, copies its race.png to
-docs/images/race-plot.png, serves its replay with `racesim replay --serve` and takes a
-headless-Chromium screenshot of the web viewer (docs/images/replay.png) once the map and
-both cars are drawn. Needs Debian's chromium (.ci/run installs it).
+    .venv/bin/python docs/make_images.py --plots-only    # the race plots, no browser
+
+Runs `racesim run scenarios/zandvoort-45.toml` and `scenarios/four-cars.toml`, copies their
+race.png to docs/images/race-plot.png and docs/images/race-plot-four-cars.png, serves the
+first replay with `racesim replay --serve` and takes a headless-Chromium screenshot of the
+web viewer (docs/images/replay.png) once the map and both cars are drawn. The screenshot
+needs Debian's chromium (.ci/run installs it).
 """
 
 from __future__ import annotations
@@ -35,11 +38,16 @@ def _colour_pixels(image: np.ndarray, rgb: tuple[int, int, int], tol: int = 30) 
 def main() -> int:
     racesim = str(Path(sys.executable).with_name("racesim"))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    out = Path(tempfile.mkdtemp(prefix="racesim-images-")) / "z45"
-    subprocess.run([racesim, "run", str(ROOT / "scenarios/zandvoort-45.toml"), "--out", str(out)],
-                   check=True, env=env, stdout=subprocess.DEVNULL)
+    runs = Path(tempfile.mkdtemp(prefix="racesim-images-"))
     images = ROOT / "docs/images"
-    shutil.copyfile(out / "race.png", images / "race-plot.png")
+    for scenario, image in (("zandvoort-45", "race-plot.png"), ("four-cars", "race-plot-four-cars.png")):
+        subprocess.run([racesim, "run", str(ROOT / f"scenarios/{scenario}.toml"), "--out",
+                        str(runs / scenario)], check=True, env=env, stdout=subprocess.DEVNULL)
+        shutil.copyfile(runs / scenario / "race.png", images / image)
+    if "--plots-only" in sys.argv[1:]:
+        print(f"wrote {images / 'race-plot.png'} and {images / 'race-plot-four-cars.png'}")
+        return 0
+    out = runs / "zandvoort-45"
     server = subprocess.Popen([racesim, "replay", str(out), "--serve"], stdout=subprocess.PIPE,
                               text=True, env=env, start_new_session=True)
     try:

@@ -54,6 +54,11 @@ EVENT_SCHEMA = pa.schema([
     ("charger_id", pa.int16()),        # charger_start / charger_end only
     ("other_car", pa.string()),        # overtake: the car passed
     ("detail", pa.string()),
+    ("soc_before", pa.float64()),      # pit_entry, charger_start, charger_end: SoC arriving
+    ("soc_after", pa.float64()),       # charger_start, charger_end, pit_exit: SoC leaving
+    ("wait_s", pa.float64()),          # charger_start: the wait for a free charger
+    ("duration_s", pa.float64()),      # charger_end: the charge; pit_exit: the whole stop
+    ("position", pa.int16()),          # finished: the classified position
 ])
 
 _LAP_KEYS = LAP_SCHEMA.names
@@ -87,8 +92,10 @@ class RaceLog:
         return {k: list(v) for k, v in zip(_LAP_KEYS, columns, strict=True)}
 
     def event(self, time: float, car: int, kind: str, lap: int, charger_id: int | None = None,
-              other: str | None = None, detail: str = "") -> None:
-        """One row of events.parquet."""
+              other: str | None = None, detail: str = "", *, soc_before: float | None = None,
+              soc_after: float | None = None, wait_s: float | None = None,
+              duration_s: float | None = None, position: int | None = None) -> None:
+        """One row of events.parquet (the structured columns are null where they do not apply)."""
         e = self.events
         e["time_s"].append(time)
         e["car"].append(self.names[car])
@@ -97,6 +104,11 @@ class RaceLog:
         e["charger_id"].append(charger_id)
         e["other_car"].append(other)
         e["detail"].append(detail)
+        e["soc_before"].append(soc_before)
+        e["soc_after"].append(soc_after)
+        e["wait_s"].append(wait_s)
+        e["duration_s"].append(duration_s)
+        e["position"].append(position)
 
     def finish(self, results: Sequence[CarResult]) -> None:
         """Classify the cars' results (finishers by time, then the retired by laps done)."""

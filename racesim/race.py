@@ -211,7 +211,7 @@ class Race:
         """Queue for a charger (FIFO), charge exactly along the curve, drive out of the pit lane."""
         env = self.env
         entry = env.now
-        self.log.event(entry, car.index, "pit_entry", car.laps + 1)
+        self.log.event(entry, car.index, "pit_entry", car.laps + 1, soc_before=car.soc_start)
         with self.bank.request() as req:
             yield req
             car.queue_s = env.now - entry
@@ -219,11 +219,14 @@ class Race:
             car.charged = target - car.soc_start
             car.charge_s = car.curve.time_to_charge(car.soc_start, target)
             self.log.event(env.now, car.index, "charger_start", car.laps + 1, req.charger_id,
-                           detail=f"soc {car.soc_start:.4f} -> {target:.4f}")
+                           detail=f"soc {car.soc_start:.4f} -> {target:.4f}",
+                           soc_before=car.soc_start, soc_after=target, wait_s=car.queue_s)
             yield env.timeout(car.charge_s)
-            self.log.event(env.now, car.index, "charger_end", car.laps + 1, req.charger_id)
+            self.log.event(env.now, car.index, "charger_end", car.laps + 1, req.charger_id,
+                           soc_before=car.soc_start, soc_after=target, duration_s=car.charge_s)
         yield env.timeout(self._pit_loss)
-        self.log.event(env.now, car.index, "pit_exit", car.laps + 1)
+        self.log.event(env.now, car.index, "pit_exit", car.laps + 1, soc_after=target,
+                       duration_s=env.now - entry)
 
     def _lap_noise(self, car: _Car, lap_time: float) -> float:
         return lap_time + car.noise[car.laps]
@@ -254,7 +257,8 @@ class Race:
         self._log_overtakes(car, now)
         if car.laps >= self.laps:
             car.status, car.finish_time = "finished", now
-            self.log.event(now, car.index, "finished", car.laps, detail=f"position {position}")
+            self.log.event(now, car.index, "finished", car.laps, detail=f"position {position}",
+                           position=position)
 
     def _log_overtakes(self, car: _Car, now: float) -> None:
         """Cars that crossed the previous line ahead of this one and have not crossed this one."""

@@ -215,10 +215,23 @@ def _heatmap(result: dict[str, Any], path: Path) -> Path:
             dark = i != j and abs(data[i, j] - 0.5) > 0.3  # white text on the saturated cells
             ax.text(j, i, txt, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     fig.colorbar(im, ax=ax, label="win rate")
-    ax.set_title("row beats column (Wilson 95 %)")
+    ax.set_title(f"row beats column (Wilson 95 %), {_races_per_pair(result['races'])}")
     fig.tight_layout()
     try:
         write_via(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None}))
     finally:
         plt.close(fig)
     return path
+
+
+def _races_per_pair(races: list[list[int]]) -> str:
+    """``"20 races per pair"``, or the range when unfinished races made the cells differ.
+
+    >>> _races_per_pair([[0, 20], [20, 0]]), _races_per_pair([[0, 19], [20, 0]])
+    ('20 races per pair', '19-20 races per pair')
+    """
+    off = [n for i, row in enumerate(races) for j, n in enumerate(row) if i != j]
+    if not off:
+        return "no pairs"
+    lo, hi = min(off), max(off)
+    return f"{lo} races per pair" if lo == hi else f"{lo}-{hi} races per pair"

@@ -1,16 +1,17 @@
-"""The race plot: three panels (energy, gap, budget), pit stops marked, written atomically."""
+"""The race plot: five panels (energy, gap, gap in the tow, budget, pit time), written atomically."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from PIL import Image
 from synthetic_run import synthetic_tables
 
 from lapmodel.errors import InputError
-from racesim.replay.plots import race_figure, race_plot, two_car_gap
+from racesim.replay.plots import pit_cycles, race_figure, race_plot, two_car_gap
 from racesim.replay.run_output import laps_from_table
 
 
@@ -19,22 +20,58 @@ def laps():
     return laps_from_table(synthetic_tables(n_laps=6, cars=("B", "A"), pit_lap=3)[0])
 
 
-def test_three_panels_with_every_car_and_the_pit_stops(laps) -> None:
-    fig = race_figure(laps)
-    energy_ax, gap_ax, budget_ax = fig.axes
-    assert len(fig.axes) == 3
-    assert {line.get_label() for line in energy_ax.get_lines()} >= {"A", "B"}
-    assert {line.get_label() for line in budget_ax.get_lines()} >= {"A", "B"}
+def test_five_panels_with_every_car_and_the_pit_stops(laps) -> None:
+    fig = race_figure(laps, strategies={"A": "zeta", "B": "draft"})
+    energy_ax, gap_ax, tow_ax, budget_ax, pit_ax = fig.axes
+    assert len(fig.axes) == 5
+    # the legend names each car's strategy
+    assert {line.get_label() for line in energy_ax.get_lines()} >= {"A (zeta)", "B (draft)"}
+    assert {line.get_label() for line in budget_ax.get_lines()} >= {"A (zeta)", "B (draft)"}
     # One dotted vertical line per car's pit stop in each panel, at the pit lap.
     for ax in fig.axes:
         pit_lines = [line for line in ax.get_lines() if line.get_linestyle() == ":"]
         assert len(pit_lines) == 2
         assert all(np.allclose(line.get_xdata(), 3) for line in pit_lines)
     # Energy starts full (lap 0) and ends where the log says, in percent.
-    a = [line for line in energy_ax.get_lines() if line.get_label() == "A"][0]
+    a = [line for line in energy_ax.get_lines() if line.get_label() == "A (zeta)"][0]
     assert a.get_ydata()[0] == pytest.approx(100.0)
     assert a.get_ydata()[-1] == pytest.approx(100 * laps.of("A").energy_end[-1])
     assert gap_ax.get_ylabel() == "t_B - t_A (s)"
+    assert tow_ax.get_ylabel() == "on track: t_B - t_A (s)"
+    assert pit_ax.get_ylabel() == "time lost in the pits (s)"
+
+
+def test_the_tow_panel_zooms_past_the_pit_cycle_and_shades_it() -> None:
+    table, _ = synthetic_tables(n_laps=12, cars=("B", "A"), pit_lap=6)
+    laps = laps_from_table(table)
+    assert pit_cycles(laps) == [(5.0, 6.0)]  # both stop on lap 6: one cycle
+    tow_ax = race_figure(laps).axes[2]
+    lap, gap = two_car_gap(laps, "A", "B")
+    outside = gap[(lap <= 5) | (lap > 6)]
+    lo, hi = tow_ax.get_ylim()
+    assert hi == pytest.approx(-lo) and hi == pytest.approx(max(2 * np.median(np.abs(outside)), 1.0))
+    assert [p.get_label() for p in tow_ax.patches][:1] == ["pit cycle"]
+
+
+def test_a_queue_at_the_charger_is_a_hatched_bar_with_its_wait() -> None:
+    table, _ = synthetic_tables(n_laps=6, cars=("B", "A"), pit_lap=3)
+    queue = [40.0 if (c, lap) == ("A", 3) else 0.0 for c, lap in zip(table["car"].to_pylist(),
+                                                                     table["lap"].to_pylist(), strict=True)]
+    times = [t + q for t, q in zip(table["lap_time_s"].to_pylist(), queue, strict=True)]
+    table = table.set_column(table.schema.get_field_index("queue_time_s"), "queue_time_s", pa.array(queue))
+    table = table.set_column(table.schema.get_field_index("lap_time_s"), "lap_time_s", pa.array(times))
+    pit_ax = race_figure(laps_from_table(table)).axes[4]
+    waits = [p for p in pit_ax.patches if p.get_hatch() == "///"]
+    assert max(p.get_height() for p in waits) == pytest.approx(40.0)
+    labels = [t.get_text() for t in pit_ax.texts]
+    assert labels == ["A waited 2 s", "A waited 40 s"] or "A waited 40 s" in labels
+    # every label lies inside the panel: it neither runs off the top nor the sides
+    fig = pit_ax.figure
+    fig.canvas.draw()
+    box = pit_ax.get_window_extent()
+    for t in pit_ax.texts:
+        ext = t.get_window_extent()
+        assert box.x0 <= ext.x0 and ext.x1 <= box.x1 and ext.y1 <= box.y1, t.get_text()
 
 
 def test_gap_is_t_b_minus_t_a_at_each_line(laps) -> None:
@@ -74,4 +111,4 @@ def test_a_race_without_laps_still_gets_its_plot(tmp_path: Path) -> None:
     table, _ = synthetic_tables()
     out = race_plot(table.slice(0, 0), tmp_path / "race.png")
     assert out.is_file()
-    assert len(race_figure(laps_from_table(table.slice(0, 0))).axes) == 3
+    assert len(race_figure(laps_from_table(table.slice(0, 0))).axes) == 5

@@ -1,13 +1,18 @@
-"""The race plot (race.png), in the style of the paper's figure 6.
+"""The race plot (race.png), in the style of the paper's figure 6, for the pit wall.
 
-Three panels over lap number: battery energy of each car (%), the time gap (``t_B - t_A``
-for two cars, as in the paper; each car's gap to the car ahead for more), and the energy
-budget each car drove per lap (%). Pit stops are marked in every panel in the car's colour.
+Five panels over lap number: battery energy of each car (%); the time gap (``t_B - t_A``
+for two cars, as in the paper; each car's gap to the car ahead for more) over the whole race,
+with the pit cycles shaded; the same gap zoomed on the laps outside the pit cycles (the
+sub-second fight in the tow that a pit cycle's minute would flatten); the energy budget each
+car drove per lap (%); and what each stop cost against a flying lap, split into the pit
+lane, the wait for a charger and the charge itself, with every wait labelled. The legend
+names each car's strategy. Pit laps are dotted in every panel in the car's colour.
 Drawn with matplotlib's object API on an Agg canvas: no display and no global backend state.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -26,25 +31,35 @@ if TYPE_CHECKING:
     from racesim.scenario import Scenario
 
 RACE_PNG = "race.png"
-_SIZE_IN = (8.0, 7.5)
+_SIZE_IN = (8.0, 11.0)
 # Cars may drive identical races (same strategy); dashes keep the later ones visible on top.
 _LINE_STYLES = ("-", "--", "-.")
 _DPI = 110
+_CYCLE_LAPS = 6
+"""A stop of one car and the next stop of the other within this many laps are one pit
+cycle: the gap between them measures who stopped when, not the race on track."""
+_QUEUE_COLOUR = "0.15"  # near black: no car's colour
+_LANE_COLOUR = "0.75"
+_LABEL_SEP_LAPS = 0.7
+"""Least distance between two rotated labels of the pit panel, in laps (a label is about
+half a lap wide on a 45-lap axis)."""
 
 
-def race_plot(laps_table: pa.Table | Laps, out_png: str | Path, title: str | None = None) -> Path:
+def race_plot(laps_table: pa.Table | Laps, out_png: str | Path, title: str | None = None,
+              strategies: Mapping[str, str] | None = None) -> Path:
     """Draw the race plot of a lap table and write it to ``out_png`` (atomically).
 
     Args:
         laps_table: laps.parquet as a table (or already as :class:`Laps`).
         out_png: where to write the PNG.
         title: figure title; by default the cars and the number of laps.
+        strategies: each car's strategy name, for the legend.
 
     Returns:
         The path written.
     """
     laps = laps_table if isinstance(laps_table, Laps) else laps_from_table(laps_table)
-    fig = race_figure(laps, title)
+    fig = race_figure(laps, title, strategies)
     return write_via(out_png, lambda tmp: FigureCanvasAgg(fig).print_png(tmp))
 
 
@@ -52,74 +67,185 @@ def write_race_plot(log: RaceLog, scenario: Scenario, out_dir: str | Path) -> Pa
     """The ``racesim run`` post-run writer: ``out_dir/race.png`` from the race's log."""
     summary = log.summary()
     winner = summary.get("winner") or "none"
-    title = (f"{scenario.race.track}, {scenario.race.laps} laps: winner {winner} "
-             f"(dotted: pit stops)")
-    return race_plot(log.lap_table(), Path(out_dir) / RACE_PNG, title=title)
+    title = f"{scenario.race.track}, {scenario.race.laps} laps: winner {winner} (dotted: pit stops)"
+    strategies = {c["name"]: c["strategy"] for c in summary["cars"]}
+    return race_plot(log.lap_table(), Path(out_dir) / RACE_PNG, title=title, strategies=strategies)
 
 
-def race_figure(laps: Laps, title: str | None = None) -> Figure:
-    """The three-panel figure (energy, gap, budget over laps) of a race's laps."""
+def race_figure(laps: Laps, title: str | None = None,
+                strategies: Mapping[str, str] | None = None) -> Figure:
+    """The five-panel figure (energy, gap, gap in the tow, budget, pit time) of a race's laps."""
     fig = Figure(figsize=_SIZE_IN, dpi=_DPI, layout="constrained")
-    energy_ax, gap_ax, budget_ax = fig.subplots(3, 1, sharex=True)
+    axes = fig.subplots(5, 1, sharex=True, height_ratios=(1.0, 0.8, 0.8, 0.8, 0.9))
+    energy_ax, gap_ax, tow_ax, budget_ax, pit_ax = axes
     for i, car in enumerate(laps.cars):
-        _draw_car(energy_ax, budget_ax, laps.of(car), i)
-        _mark_pit_stops((energy_ax, gap_ax, budget_ax), laps.of(car), i)
+        name = car if not strategies or car not in strategies else f"{car} ({strategies[car]})"
+        _draw_car(energy_ax, budget_ax, laps.of(car), i, name)
+        for ax in axes:
+            _mark_pit_laps(ax, laps.of(car), i)
     if laps.cars:
-        _draw_gaps(gap_ax, laps)
-        energy_ax.legend(loc="upper right", fontsize=8, ncols=min(len(laps.cars), 4))
+        cycles = pit_cycles(laps)
+        _draw_gaps(gap_ax, tow_ax, laps, cycles)
+        _draw_pit_time(pit_ax, laps)
+        energy_ax.legend(loc="lower left", fontsize=8, ncols=min(len(laps.cars), 2))
     else:
         energy_ax.text(0.5, 0.5, "no car completed a lap", ha="center", va="center",
                        transform=energy_ax.transAxes)
     energy_ax.set_ylabel("battery energy (%)")
     budget_ax.set_ylabel("energy per lap (%)")
-    budget_ax.set_xlabel("lap")
-    for ax in (energy_ax, gap_ax, budget_ax):
+    pit_ax.set_ylabel("time lost in the pits (s)")
+    pit_ax.set_xlabel("lap")
+    for ax in axes:
         ax.grid(True, alpha=0.3)
     n_laps = int(laps.lap.max()) if laps.lap.size else 0
     fig.suptitle(title or f"{' vs '.join(laps.cars)}, {n_laps} laps (dotted: pit stops)",
                  fontsize=10)
+    _fit_labels(pit_ax)  # last: everything that moves the layout is in place
     return fig
 
 
-def _draw_car(energy_ax: Axes, budget_ax: Axes, mine: Laps, index: int) -> None:
+def _draw_car(energy_ax: Axes, budget_ax: Axes, mine: Laps, index: int, label: str) -> None:
     """One car's battery energy (from the start line on) and its budget per lap, in %."""
     colour = car_colour_mpl(index)
     style = _LINE_STYLES[index % len(_LINE_STYLES)]
-    car = mine.cars[0]
     lap_axis = np.concatenate([[mine.lap[0] - 1], mine.lap])
     energy = 100 * np.concatenate([[mine.energy_start[0]], mine.energy_end])
-    energy_ax.plot(lap_axis, energy, color=colour, ls=style, label=car, lw=1.6)
+    energy_ax.plot(lap_axis, energy, color=colour, ls=style, label=label, lw=1.6)
     budget_ax.step(mine.lap, 100 * mine.budget, where="mid", color=colour, ls=style,
-                   label=car, lw=1.4)
+                   label=label, lw=1.4)
 
 
-def _mark_pit_stops(axes: tuple[Axes, ...], mine: Laps, index: int) -> None:
-    """A dotted line at each pit lap in every panel; the energy charged in the first."""
-    colour = car_colour_mpl(index)
-    for lap, charged in zip(mine.lap[mine.pitted], mine.energy_charged[mine.pitted],
-                            strict=True):
-        for ax in axes:
-            ax.axvline(lap, color=colour, ls=":", lw=1.0)
-        axes[0].annotate(f"pit {mine.cars[0]}: +{100 * charged:.1f} %",
-                         (lap, 0.04 + 0.09 * index), xycoords=("data", "axes fraction"),
-                         xytext=(3, 0), textcoords="offset points", fontsize=7, color=colour)
+def _mark_pit_laps(ax: Axes, mine: Laps, index: int) -> None:
+    """A dotted line at each of the car's pit laps."""
+    for lap in mine.lap[mine.pitted]:
+        ax.axvline(lap, color=car_colour_mpl(index), ls=":", lw=1.0)
 
 
-def _draw_gaps(ax: Axes, laps: Laps) -> None:
-    """``t_B - t_A`` at each line for two cars; each car's gap to the car ahead for more."""
+def pit_cycles(laps: Laps) -> list[tuple[float, float]]:
+    """The lap spans (start line, end line) over which a stop distorts the gap at the line.
+
+    A stop on lap ``p`` shows from the line of lap ``p`` on; it is paid back when the car it
+    was measured against stops too, within ``_CYCLE_LAPS`` laps (the cycle ends at that stop),
+    else at once (a stop nobody answers leaves a lasting offset, not a cycle).
+    """
+    stops = sorted((int(lap), car) for car in laps.cars
+                   for lap in laps.of(car).lap[laps.of(car).pitted])
+    spans: list[tuple[float, float]] = []
+    for lap, car in stops:
+        answer = [q for q, other in stops if other != car and lap <= q <= lap + _CYCLE_LAPS]
+        span = (lap - 1.0, float(answer[0]) if answer else float(lap))
+        if spans and span[0] <= spans[-1][1]:
+            spans[-1] = (spans[-1][0], max(spans[-1][1], span[1]))
+        else:
+            spans.append(span)
+    return spans
+
+
+def _draw_gaps(gap_ax: Axes, tow_ax: Axes, laps: Laps, cycles: list[tuple[float, float]]) -> None:
+    """The gap over the whole race (pit cycles shaded) and zoomed on the laps outside them."""
+    series = _gap_series(laps)
+    for ax in (gap_ax, tow_ax):
+        for k, (lo, hi) in enumerate(cycles):
+            ax.axvspan(lo, hi, color="0.88", lw=0, label="pit cycle" if k == 0 else None)
+        for x, y, kwargs in series:
+            ax.plot(x, y, **kwargs)
+        ax.axhline(0.0, color="0.5", lw=0.8)
+    ylabel = ("t_{1} - t_{0} (s)".format(*sorted(laps.cars)) if len(laps.cars) == 2
+              else "gap to car ahead (s)")
+    gap_ax.set_ylabel(ylabel)
+    tow_ax.set_ylabel("on track: " + ylabel)
+    outside = [y[~_in_cycles(x, cycles)] for x, y, _ in series]
+    values = np.concatenate(outside) if outside else np.array([])
+    values = values[np.isfinite(values)]
+    if values.size:  # most of the race, not the laps just after a stop: those are clipped
+        reach = max(2.0 * float(np.median(np.abs(values))), 1.0)
+        # t_B - t_A has both signs; a gap to the car ahead is never negative
+        tow_ax.set_ylim(-reach if len(laps.cars) == 2 else -0.05 * reach, reach)
+    tow_ax.text(0.01, 0.95, "zoomed on the gap outside the pit cycles", transform=tow_ax.transAxes,
+                fontsize=7, va="top", color="0.3")
+    gap_ax.legend(loc="lower left", fontsize=7, ncols=min(len(series) + 1, 5))
+
+
+def _gap_series(laps: Laps) -> list[tuple[np.ndarray, np.ndarray, dict]]:
     if len(laps.cars) == 2:
         a, b = sorted(laps.cars)
         lap_axis, gap = two_car_gap(laps, a, b)
-        ax.plot(lap_axis, gap, color="0.2", lw=1.6)
-        ax.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_ylabel(f"t_{b} - t_{a} (s)")
-        return
+        return [(lap_axis, gap, {"color": "0.2", "lw": 1.6, "label": f"t_{b} - t_{a}"})]
+    out = []
     for i, car in enumerate(laps.cars):
         mine = laps.of(car)
-        ax.plot(mine.lap, mine.gap_ahead, color=car_colour_mpl(i), lw=1.2, label=car,
-                ls=_LINE_STYLES[i % len(_LINE_STYLES)])
-    ax.set_ylabel("gap to car ahead (s)")
-    ax.legend(loc="upper right", fontsize=8, ncols=min(len(laps.cars), 4))
+        out.append((mine.lap.astype(float), mine.gap_ahead,
+                    {"color": car_colour_mpl(i), "lw": 1.2, "label": car,
+                     "ls": _LINE_STYLES[i % len(_LINE_STYLES)]}))
+    return out
+
+
+def _in_cycles(x: np.ndarray, cycles: list[tuple[float, float]]) -> np.ndarray:
+    inside = np.zeros(x.shape, dtype=bool)
+    for lo, hi in cycles:
+        inside |= (x > lo) & (x <= hi)
+    return inside
+
+
+def _draw_pit_time(ax: Axes, laps: Laps) -> None:
+    """What each stop cost against a flying lap, as a stacked bar (pit lane, waiting for a
+    charger, charging); a stop that waited is labelled with its wait. The energy charged is
+    the jump of the energy panel."""
+    n = len(laps.cars)
+    width = 0.8 / max(n, 1)
+    tallest, waits = 0.0, []
+    for i, car in enumerate(laps.cars):
+        mine = laps.of(car)
+        stop = mine.pitted
+        if not stop.any():
+            continue
+        x = mine.lap[stop] + (i - (n - 1) / 2) * width
+        charge, queue = mine.charge_time[stop], mine.queue_time[stop]
+        # The lap table has no flying lap of a pit lap: the pit lane is what the stop cost
+        # beyond the wait and the charge, against the car's typical flying lap.
+        lane = np.maximum(mine.lap_time[stop] - charge - queue - _flying(mine), 0.0)
+        ax.bar(x, lane, width, color=_LANE_COLOUR, label="pit lane" if i == 0 else None)
+        ax.bar(x, queue, width, bottom=lane, color=_QUEUE_COLOUR, hatch="///", edgecolor="white",
+               lw=0, label="waiting for a charger" if i == 0 else None)
+        ax.bar(x, charge, width, bottom=lane + queue, color=car_colour_mpl(i), label=f"{car} charging")
+        waits += [(float(xi), float(t), float(q), car) for xi, t, q
+                  in zip(x, lane + queue + charge, queue, strict=True) if q >= 1.0]
+        tallest = max(tallest, float(np.max(lane + queue + charge)))
+    placed = -np.inf
+    for xi, top, q, car in sorted(waits):
+        placed = max(xi, placed + _LABEL_SEP_LAPS)  # side by side, never on top of each other
+        ax.annotate(f"{car} waited {q:.0f} s", (placed, top), xytext=(0, 2), textcoords="offset points",
+                    rotation=90, ha="center", va="bottom", fontsize=6.5, color="0.15")
+    ax.set_ylim(0.0, tallest * 1.6 + 1.0)  # a first guess; _fit_labels makes the room exact
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=7, ncols=min(n + 2, 6),
+              frameon=False, borderaxespad=0.2)
+
+
+def _fit_labels(ax: Axes, rounds: int = 8) -> None:
+    """Raise the top of ``ax`` until every label above a bar lies inside it.
+
+    The labels' size is in points, so the room they need in seconds depends on the drawn
+    size of the panel, and the constrained layout settles over a few draws: draw, measure,
+    widen, until two draws in a row fit.
+    """
+    fig, fitted = ax.figure, 0
+    for _ in range(rounds):
+        FigureCanvasAgg(fig).draw()
+        top = ax.get_window_extent().y1
+        over = max((t.get_window_extent().y1 for t in ax.texts), default=-np.inf)
+        if over <= top - 2.0:
+            fitted += 1
+            if fitted == 2:
+                return
+            continue
+        fitted = 0
+        ax.set_ylim(0.0, ax.transData.inverted().transform((0.0, over + 12.0))[1])
+
+
+def _flying(mine: Laps) -> float:
+    """A typical flying lap of the car: the median lap time of its laps without a stop."""
+    flying = mine.lap_time[~mine.pitted]
+    return float(np.median(flying)) if flying.size else 0.0
 
 
 def two_car_gap(laps: Laps, a: str, b: str) -> tuple[np.ndarray, np.ndarray]:

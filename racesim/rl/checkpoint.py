@@ -27,6 +27,7 @@ from lapmodel.files import jsonable, write_parquet, write_text, write_via
 from racesim.rl.pool import Member
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
     from stable_baselines3 import PPO
 
     from racesim.rl.pool import OpponentPool
@@ -125,26 +126,39 @@ _CURVE_SCHEMA = pa.schema([
 ])
 
 
-def write_curves(out: Path, curves: list[dict]) -> list[Path]:
-    """curves.parquet (one row per evaluation and opponent) and curves.png."""
+def write_curves(out: Path, curves: list[dict], admit_rate: float = 0.7) -> list[Path]:
+    """curves.parquet (one row per evaluation and opponent) and curves.png.
+
+    Args:
+        out: the run directory.
+        curves: the evaluation rows.
+        admit_rate: the win rate against every member that admits the learner to the pool
+            (``[pool] admit_rate``), drawn as a line.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415
+
     cols = {name: [_none_if_nan(r.get(name)) for r in curves] for name in _CURVE_SCHEMA.names}
     files = [write_parquet(pa.Table.from_pydict(cols, schema=_CURVE_SCHEMA), out / "curves.parquet", compression="zstd")]
-    files.append(_plot(curves, out / "curves.png"))
+    fig = curves_figure(curves, admit_rate)
+    files.append(write_via(out / "curves.png", lambda tmp: FigureCanvasAgg(fig).print_png(
+        tmp, metadata={"Software": None})))
     return files
 
 
-def _plot(curves: list[dict], path: Path) -> Path:
-    import matplotlib
+def curves_figure(curves: list[dict], admit_rate: float = 0.7) -> Figure:
+    """The learning curves: win rate against each member over training, and the episode
+    reward with the pool's size (a whole number of members)."""
+    from matplotlib.figure import Figure  # noqa: PLC0415
+    from matplotlib.ticker import MaxNLocator  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax, bx) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig = Figure(figsize=(7, 6.4), dpi=110, layout="constrained")
+    ax, bx = fig.subplots(2, 1, sharex=True)
     for name in dict.fromkeys(r["opponent"] for r in curves):
         rows = [r for r in curves if r["opponent"] == name]
         ax.plot([r["timesteps"] for r in rows], [_f(r["learner_win_rate"]) for r in rows], marker=".",
                 label=name)
-    ax.axhline(0.7, color="grey", lw=0.8, ls="--")
+    ax.axhline(admit_rate, color="grey", lw=0.8, ls="--",
+               label=f"{admit_rate:g}: beat every member to join the pool")
     ax.set_ylabel("learner win rate")
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=7, ncol=3)
@@ -155,13 +169,10 @@ def _plot(curves: list[dict], path: Path) -> Path:
     bx.set_xlabel("learner decisions (timesteps)")
     tx = bx.twinx()
     tx.step(steps, [evals[s]["pool_size"] for s in steps], where="post", color="tab:red")
-    tx.set_ylabel("pool size", color="tab:red")
-    fig.tight_layout()
-    try:
-        write_via(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None}))
-    finally:
-        plt.close(fig)
-    return path
+    tx.set_ylabel("pool size (members)", color="tab:red")
+    tx.yaxis.set_major_locator(MaxNLocator(integer=True))
+    fig.suptitle("PPO against the opponent pool: win rate per member, reward, pool size", fontsize=10)
+    return fig
 
 
 def _f(v: Any) -> float:

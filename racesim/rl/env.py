@@ -27,6 +27,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import simpy
+from gymnasium.utils import env_checker
 from pettingzoo import ParallelEnv
 
 from lapmodel.errors import InputError
@@ -82,18 +83,21 @@ class RaceParallelEnv(ParallelEnv):
         reward: reward weights and the discount.
         codec: observation and action scaling (default: the race's, with default scales).
 
+        render_mode: None, or ``"ansi"``: :meth:`render` returns a line per car.
+
     Reset options: ``"strategies"``: {car name: Strategy} for cars driven in-race (not by an
     agent); ``"race_seed"``: the race's seed (default: drawn from the env's generator).
     """
 
-    metadata = {"name": "racesim_race_v0", "render_modes": []}
+    metadata = {"name": "racesim_race_v0", "render_modes": ["ansi"]}
 
     def __init__(self, setup: RaceSetup, reward: RewardConfig | None = None,
-                 codec: Codec | None = None) -> None:
+                 codec: Codec | None = None, render_mode: str | None = None) -> None:
         cars = setup.scenario.cars
         if len(cars) != 2:
             raise InputError(f"{setup.scenario.source}: cars: the RL environment races two cars, "
                              f"got {len(cars)}")
+        self.render_mode = _render_mode(render_mode, self.metadata)
         self.setup = setup
         self.reward_config = reward or RewardConfig()
         self.codec = codec or Codec.for_race(setup.info)
@@ -162,6 +166,12 @@ class RaceParallelEnv(ParallelEnv):
         if self._done:
             self.agents = []
         return obs, rewards, terminated, truncated, infos
+
+    def render(self) -> str | None:
+        """The race now, one line per car (``"ansi"``); None without a render mode."""
+        if self.render_mode is None or self.race is None:
+            return None
+        return standings_text(self.race)
 
     # ------------------------------------------------------------------ the race
     def _advance(self) -> None:
@@ -247,13 +257,17 @@ class PoolRaceEnv(gym.Env):
         parallel: the two-car race environment.
         opponents: draws (name, strategy) for each episode (racesim.rl.pool.OpponentPool).
 
+        render_mode: None, or ``"ansi"`` (as the parallel environment's).
+
     Reset options: ``"seat"`` (0 or 1; default drawn), ``"opponent"`` (a (name, Strategy)
     pair; default drawn), ``"race_seed"``.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["ansi"]}
 
-    def __init__(self, parallel: RaceParallelEnv, opponents: OpponentSampler) -> None:
+    def __init__(self, parallel: RaceParallelEnv, opponents: OpponentSampler,
+                 render_mode: str | None = None) -> None:
+        self.render_mode = _render_mode(render_mode, self.metadata)
         self.parallel = parallel
         self.opponents = opponents
         self.observation_space = parallel.observation_space(parallel.possible_agents[0])
@@ -281,3 +295,35 @@ class PoolRaceEnv(gym.Env):
         obs, rew, term, trunc, infos = self.parallel.step({self._ego: action})
         return (obs[self._ego], float(rew[self._ego]), bool(term[self._ego]), bool(trunc[self._ego]),
                 {**infos[self._ego], **self._meta})
+
+    def render(self) -> str | None:
+        """The race now, one line per car (``"ansi"``); None without a render mode."""
+        if self.render_mode is None or self.parallel.race is None:
+            return None
+        return standings_text(self.parallel.race)
+
+
+def standings_text(race: Race) -> str:
+    """One line per car: laps done, state of charge, status."""
+    lines = []
+    for i in range(len(race.setup.scenario.cars)):
+        c = race.standing(i)
+        lines.append(f"{c.name}: {c.laps}/{race.laps} laps, SoC {100 * c.soc:.1f} %, {c.status}")
+    return "\n".join(lines)
+
+
+def _render_mode(mode: str | None, metadata: dict[str, Any]) -> str | None:
+    if mode is not None and mode not in metadata["render_modes"]:
+        raise ValueError(f"render_mode: must be None or one of {metadata['render_modes']}, got {mode!r}")
+    return mode
+
+
+def check_conventions(single: PoolRaceEnv, parallel: RaceParallelEnv) -> None:
+    """Run the ecosystem's checkers: Gymnasium's and Stable-Baselines3's on ``single``,
+    PettingZoo's parallel API test on ``parallel``; each raises on a violation."""
+    from pettingzoo.test import parallel_api_test  # noqa: PLC0415
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env  # noqa: PLC0415 (torch)
+
+    env_checker.check_env(single, skip_render_check=single.render_mode is None)
+    sb3_check_env(single, warn=True)
+    parallel_api_test(parallel, num_cycles=100)

@@ -217,6 +217,6 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
     files = [save_learner(model, codec, trainer.physics_hash, out / "policy",
                           {"timesteps": int(model.num_timesteps), "scenario": str(cfg.scenario_path),
                            "stopped": trainer.stopped})]
-    files += ckpt.write_curves(out, trainer.curves)
+    files += ckpt.write_curves(out, trainer.curves, cfg.pool.admit_rate)
     return TrainResult(int(model.num_timesteps), tuple(m.name for m in trainer.pool.members),
                        trainer.stopped, tuple(files))
