@@ -112,3 +112,23 @@ def test_a_race_without_laps_still_gets_its_plot(tmp_path: Path) -> None:
     out = race_plot(table.slice(0, 0), tmp_path / "race.png")
     assert out.is_file()
     assert len(race_figure(laps_from_table(table.slice(0, 0))).axes) == 5
+
+
+def test_the_training_curves_have_a_title_a_labelled_admission_line_and_whole_pool_sizes(tmp_path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from racesim.rl.checkpoint import curves_figure, write_curves
+
+    curves = [{"timesteps": t, "opponent": o, "races": 10, "learner_win_rate": w,
+               "opponent_win_rate": 1 - w, "learner_wins_first_seat": 3, "learner_wins_second_seat": 2,
+               "mean_gap_s": 1.0, "pool_size": p, "admitted": False, "ep_rew_mean": -1.0}
+              for t, p in ((1000, 5), (2000, 5), (3000, 6)) for o, w in (("zeta", 0.4), ("draft", 0.8))]
+    fig = curves_figure(curves, admit_rate=0.7)
+    FigureCanvasAgg(fig).draw()
+    assert fig.get_suptitle()
+    win_ax, reward_ax, pool_ax = fig.axes
+    assert any(line.get_label().startswith("0.7: beat every member") for line in win_ax.get_lines())
+    ticks = [t for t in pool_ax.get_yticks() if pool_ax.get_ylim()[0] <= t <= pool_ax.get_ylim()[1]]
+    assert ticks and all(float(t).is_integer() for t in ticks)
+    files = write_curves(tmp_path, curves)
+    assert [f.name for f in files] == ["curves.parquet", "curves.png"]
