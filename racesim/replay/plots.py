@@ -228,7 +228,9 @@ def _fit_labels(ax: Axes, rounds: int = 8) -> None:
     size of the panel, and the constrained layout settles over a few draws: draw, measure,
     widen, until two draws in a row fit.
     """
-    fig, fitted = ax.figure, 0
+    fig, fitted = ax.get_figure(root=True), 0
+    if fig is None:
+        raise ValueError("the axes belong to no figure")
     for _ in range(rounds):
         FigureCanvasAgg(fig).draw()
         top = ax.get_window_extent().y1
