@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lapmodel.nash.plans import Plan, PairingModel, arrival_delay, priced_objective
+from lapmodel.nash.plans import PairingModel, Plan, arrival_delay, priced_objective
 from lapmodel.ocp_config import OCPConfig
 from lapmodel.vehicle import G
 

@@ -40,9 +40,9 @@ import numpy as np
 
 from lapmodel.aero import downforce_factor, drag_factor, interaction_params
 from lapmodel.errors import InputError
-from lapmodel.lap_game import GameParams, measurement_nodes
 from lapmodel.lapsolution import LapSolution
-from lapmodel.track import Track
+from lapmodel.nash.lap_game import GameParams, measurement_nodes
+from lapmodel.track.circuit import Track
 from lapmodel.vehicle import G, VehicleParams, build_node_model
 
 ENERGY_PRICE = 2.0
