@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -61,6 +62,7 @@ class LapOracle:
                  params: GameParams | None = None, slipstream: bool = True, built: LapGame | None = None,
                  seed: int = 0) -> None:
         check_budgets((("energy_a", energy_a), ("energy_b", energy_b)))
+        start = time.perf_counter()
         self.params = params or load_game_params()
         self.gap, self.budgets = float(gap), (float(energy_a), float(energy_b))
         built = built or build_lap_game(track, vehicle, self.params, slipstream)
@@ -86,6 +88,8 @@ class LapOracle:
         self._keep: list[Plan] = []  # plans whose id() keys the cache stay alive
         self._rng = np.random.default_rng(seed)
         self.max_iter = self.params.max_iter
+        self.setup_time_s = time.perf_counter() - start
+        """Wall time of the single-car laps and the starting responses."""
 
     def initial_plans(self) -> tuple[list[Plan], list[Plan]]:
         """Each car's single-car lap and its answer to the rival's single-car lap."""
@@ -139,7 +143,7 @@ class LapOracle:
                                                   rivals), None))
         out, best = [], None
         for label, x0, lam in starts:
-            ans = mr.solve(rivals, probs, x0, label, lam)
+            ans = mr.solve(rivals, probs, x0, label, lam, local=label == "support")
             log.debug("car %s, %d rival plans, start %s: %s after %d iterations, %.1f s, objective %.4f",
                       "AB"[player], len(rivals), label, ans.status, ans.iterations, ans.time_s,
                       ans.objective * self.params.w_pos)
@@ -206,7 +210,10 @@ class LapOracleSolution:
             "status": self.status, "method": "oracle", "slipstream": orc.pm.slipstream,
             "equilibrium": "pure" if sol.pure else "mixed", "pure": sol.pure,
             "gap_start_s": orc.gap, "gap_end_s": gap_end, "p_order_change": p_change,
-            "rounds": sol.rounds, "solve_time_s": sol.solve_time_s, "exploitability_s": sol.exploitability,
+            # wall time of everything: the single-car laps, the starting responses and the loop
+            "rounds": sol.rounds, "solve_time_s": orc.setup_time_s + sol.solve_time_s,
+            "setup_time_s": orc.setup_time_s, "loop_time_s": sol.solve_time_s, "loop_cpu_time_s": sol.cpu_time_s,
+            "exploitability_s": sol.exploitability,
             "max_violation": self.max_violation,
             "free_air_lap_time_s": [f.lap_time_s for f in orc.free],
             "energy_budget": list(orc.budgets), "dT_dE_s": list(orc.dtde),
@@ -220,7 +227,8 @@ def history_entry(r: RoundRecord) -> dict[str, Any]:
     """One round as JSON."""
     return {"round": r.round, "set_sizes": list(r.set_sizes), "support_sizes": list(r.support_sizes),
             "restricted": r.kind, "values_s": list(r.values), "improvements_s": list(r.improvements),
-            "exploitability_s": r.exploitability, "time_s": r.time_s, "certificate_starts": r.thorough,
+            "exploitability_s": r.exploitability, "time_s": r.time_s, "cpu_s": r.cpu_s,
+            "certificate_starts": r.thorough,
             "starts": [list(r.responses[0]), list(r.responses[1])] if r.responses else []}
 
 

@@ -32,7 +32,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from lapmodel.nash.plans import PairingModel, Plan, arrival_delay, priced_objective
+from lapmodel.nash.plans import (
+    ENERGY_SLACK,
+    FORCE_SLACK,
+    MARGIN_SLACK,
+    PairingModel,
+    Plan,
+    arrival_delay,
+    priced_objective,
+)
 from lapmodel.ocp_config import OCPConfig
 from lapmodel.vehicle import G
 
@@ -112,13 +120,14 @@ class MixtureResponder:
             grip_f, grip_r, power = pm.model.limits.map(n)(X, u, trk_dm, fac)
             sig_f, sig_r, sig_m = U[3, :], U[4, :], U[5, :]
             g += [((r_j[0, :] - dvds) / _SHARED_SCALES[5]).T,
-                  (grip_f - (1 + sig_f) ** 2).T, (grip_r - (1 + sig_r) ** 2).T,
+                  (grip_f - (1 + FORCE_SLACK + sig_f) ** 2).T, (grip_r - (1 + FORCE_SLACK + sig_r) ** 2).T,
                   (U[0, :] / vp.drive_force_max - sig_m).T, (power - sig_m).T, power.T]
             lbg += [np.zeros(n), np.full(n, -np.inf), np.full(n, -np.inf), np.full(n, -np.inf),
                     np.full(n, -np.inf), np.full(n, -regen_ratio)]
-            ubg += [np.zeros(n), np.zeros(n), np.zeros(n), np.ones(n), np.ones(n), np.full(n, np.inf)]
+            ubg += [np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 1 + FORCE_SLACK), np.full(n, 1 + FORCE_SLACK),
+                    np.full(n, np.inf)]
             energy = ca.dot(ca.DM(pm.weights), r_j[4, :].T)
-            g += [(energy - budget - _OVERRUN_SCALE * over[j]) / 0.1, bounded + intr[j]]
+            g += [(energy - budget - ENERGY_SLACK - _OVERRUN_SCALE * over[j]) / 0.1, bounded + MARGIN_SLACK + intr[j]]
             lbg += [[-np.inf], np.zeros(n)]
             ubg += [[0.0], np.full(n, np.inf)]
             excess_time = ca.sum2(tau * (sig_f + sig_r + sig_m))
@@ -140,7 +149,7 @@ class MixtureResponder:
         self.f_fun = ca.Function("f", [self.x, self.p], [self.f])
         self._nlp = {"x": self.x, "p": self.p, "f": self.f, "g": self.g}
         self._max_iter, self._tol = max_iter, tol
-        self._solvers: dict[bool, ca.Function] = {}
+        self._solvers: dict[str, ca.Function] = {}
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         n, vp, cfg, track = self.n, self.pm.vehicle, self.config, self.pm.track
@@ -182,10 +191,10 @@ class MixtureResponder:
         over, intr, delay = [], [], []
         for rival in rivals:
             out = self.pm.car_outcome(plan, rival)
-            split = np.vstack([out.f_em, out.f_brake_f, out.f_brake_r, out.excess])
+            split = np.vstack([out.f_em, out.f_brake_f, out.f_brake_r, np.maximum(out.excess - FORCE_SLACK, 0.0)])
             parts.append((split / _SPLIT_SCALES[:, None]).ravel(order="F"))
-            over.append(out.overrun / _OVERRUN_SCALE)
-            intr.append(out.intrusion)
+            over.append(max(0.0, out.overrun - ENERGY_SLACK) / _OVERRUN_SCALE)
+            intr.append(max(0.0, out.intrusion - MARGIN_SLACK))
             delay.append(out.delay_s)
         x0 = np.concatenate(parts + [np.asarray(over), np.asarray(intr), np.asarray(delay)])
         return np.clip(x0, self.lbx, self.ubx)
@@ -198,28 +207,30 @@ class MixtureResponder:
         return Plan(self.car, label, shared[0].copy(), shared[1].copy(), shared[2].copy(), t,
                     shared[4].copy(), shared[5].copy())
 
-    def _solver(self, warm: bool) -> ca.Function:
-        if warm not in self._solvers:
+    def _solver(self, mode: str) -> ca.Function:
+        if mode not in self._solvers:
             ipopt = {"tol": self._tol, "max_iter": self._max_iter, "print_level": 0,
                      "linear_solver": "mumps", "sb": "yes"}
-            if warm:
+            if mode == "warm":
                 ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
                               "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-6})
-            else:
-                ipopt["mu_strategy"] = "adaptive"
-            self._solvers[warm] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{int(warm)}", "ipopt",
+            elif mode == "local":
+                # a small barrier and bound push keep IPOPT near a start that is nearly optimal
+                ipopt.update({"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8})
+            self._solvers[mode] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt",
                                             self._nlp, {"ipopt": ipopt, "print_time": False})
-        return self._solvers[warm]
+        return self._solvers[mode]
 
     def solve(self, rivals: list[Plan], probs: np.ndarray, x0: np.ndarray, label: str,
-              lam: tuple[np.ndarray, np.ndarray] | None = None) -> MixtureAnswer:
-        """Solve from ``x0`` (warm when multipliers ``lam = (lam_g, lam_x)`` are given)."""
+              lam: tuple[np.ndarray, np.ndarray] | None = None, local: bool = False) -> MixtureAnswer:
+        """Solve from ``x0``: warm when multipliers ``lam = (lam_g, lam_x)`` are given, else
+        with a small barrier (``local``, to refine a good start) or IPOPT's default (to explore)."""
         p = self.p_value(rivals, probs)
         args = {"x0": np.clip(x0, self.lbx, self.ubx), "p": p, "lbx": self.lbx, "ubx": self.ubx,
                 "lbg": self.lbg, "ubg": self.ubg}
         if lam is not None:
             args.update({"lam_g0": lam[0], "lam_x0": lam[1]})
-        solver = self._solver(lam is not None)
+        solver = self._solver("warm" if lam is not None else "local" if local else "cold")
         start = time.perf_counter()
         sol = solver(**args)
         stats = solver.stats()

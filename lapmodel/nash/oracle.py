@@ -101,9 +101,12 @@ class RoundRecord:
     improvements: tuple[float, float]
     exploitability: float
     time_s: float
+    """Wall time since the start of the loop."""
     thorough: bool
     responses: tuple[tuple[str, ...], tuple[str, ...]] = ()
     """Per player, each start's outcome: "label: improvement" or "label: failed (status)"."""
+    cpu_s: float = float("nan")
+    """CPU time of this process since the start of the loop (what a shared machine does not inflate)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +131,7 @@ class OracleSolution:
     history: tuple[RoundRecord, ...]
     solve_time_s: float
     kind: str = "mixed"
+    cpu_time_s: float = float("nan")
 
     def support(self, player: int) -> list[int]:
         """Indices of ``player``'s plans with positive probability."""
@@ -296,7 +300,7 @@ def double_oracle(game: OracleGame, options: OracleOptions | None = None,
         SolveError: the restricted game could not be solved.
     """
     opts = options or OracleOptions()
-    start_time = time.perf_counter()
+    start_time, start_cpu = time.perf_counter(), time.process_time()
     sets: list[list[Any]] = [[], []]
     for i, plans in enumerate(game.initial_plans()):
         for plan in plans:
@@ -329,13 +333,13 @@ def double_oracle(game: OracleGame, options: OracleOptions | None = None,
         record = RoundRecord(rnd, (len(sets[0]), len(sets[1])),
                              tuple(int(np.sum(p > PROB_FLOOR)) for p in probs), kind, values,
                              (improvements[0], improvements[1]), expl, time.perf_counter() - start_time,
-                             thorough, (notes[0], notes[1]))
+                             thorough, (notes[0], notes[1]), time.process_time() - start_cpu)
         history.append(record)
         if progress is not None:
             progress(record)
         if expl <= opts.tol:
             return OracleSolution((sets[0], sets[1]), probs, mats, expl, rnd, tuple(history),
-                                  time.perf_counter() - start_time, kind)
+                                  time.perf_counter() - start_time, kind, time.process_time() - start_cpu)
         for i in range(2):
             if answers[i] is None or not improvements[i] > opts.add_tol:
                 continue

@@ -53,6 +53,12 @@ INTRUSION_PRICE = 4.0
 """Objective units (Delta p units) per unit of the deepest bounded eq. 3 intrusion."""
 VIOLATION_TOL = 1e-4
 """An outcome whose overrun, force excess or intrusion exceeds this is a violation."""
+ENERGY_SLACK = 1e-7
+FORCE_SLACK = 1e-6
+MARGIN_SLACK = 1e-7
+"""What is priced is the violation beyond these (energy as a fraction of capacity, force
+excess relative, bounded margin): an IPOPT solution meets its constraints only to about
+1e-8 in scaled units, and that is not a violation of the plan."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,10 +262,13 @@ class PairingModel:
         p_batt = _rows(self._signals(x, u, self.trk, fac))[2]
         energy = float(np.sum(self.weights * p_batt * dtds)) / vp.battery_capacity_j
         overrun = max(0.0, energy - self.budgets[i])
-        tau = self.weights * dtds
-        delay = float(arrival_delay(overrun, float(np.sum(tau * excess.sum(axis=0))), self.dtde[i]))
         intrusion = max(0.0, -float(np.min(bounded)))
-        cost = priced_objective(own.t[-1], own.t[0], rival.t[-1], delay, intrusion, self.params)
+        tau = self.weights * dtds
+        priced = np.maximum(excess - FORCE_SLACK, 0.0)
+        delay = float(arrival_delay(max(0.0, overrun - ENERGY_SLACK), float(np.sum(tau * priced.sum(axis=0))),
+                                    self.dtde[i]))
+        cost = priced_objective(own.t[-1], own.t[0], rival.t[-1], delay, max(0.0, intrusion - MARGIN_SLACK),
+                                self.params)
         return CarOutcome(float(cost) * self.params.w_pos, float(np.tanh(self.params.k_pos * (own.t[-1] + delay - rival.t[-1]))),
                           own.lap_time_s + delay, delay, energy, overrun, float(np.max(excess)), intrusion,
                           excess, f_em, f_bf, f_br, p_batt, drag, down)
@@ -309,7 +318,9 @@ def split_forces(f_x: np.ndarray, f_lat: np.ndarray, v: np.ndarray, fz_f: np.nda
     """
     lat_f = f_lat * vp.front_weight_fraction           # F_lat l_r / L
     lat_r = f_lat * (1.0 - vp.front_weight_fraction)   # F_lat l_f / L
-    pk_f, pk_r = _peak(fz_f, vp), _peak(fz_r, vp)
+    # the circles are as large as the best-response NLP's: a cornering axle has only a few
+    # newtons of longitudinal room left, and FORCE_SLACK is part of it there
+    pk_f, pk_r = (1.0 + FORCE_SLACK) * _peak(fz_f, vp), (1.0 + FORCE_SLACK) * _peak(fz_r, vp)
     room_f2, room_r2 = pk_f**2 - lat_f**2, pk_r**2 - lat_r**2
     room_f, room_r = np.sqrt(np.maximum(room_f2, 0.0)), np.sqrt(np.maximum(room_r2, 0.0))
     braking = f_x < 0.0

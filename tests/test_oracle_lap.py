@@ -1,0 +1,102 @@
+"""Lap plans: the pairing evaluation reproduces its solve; the lap game as an oracle game."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from lap_tracks import oval_track
+
+from lapmodel.nash.follower import solve_response
+from lapmodel.nash.lap_game import build_lap_game
+from lapmodel.nash.lap_oracle import LapOracle
+from lapmodel.nash.mixture import MixtureResponder
+from lapmodel.nash.oracle import OracleOptions, double_oracle
+from lapmodel.nash.plans import PairingModel, plan_from_solution, split_forces
+from lapmodel.vehicle import load_vehicle
+
+GAP, EA, EB = -0.3, 0.012, 0.011
+
+
+@pytest.fixture(scope="module")
+def case():
+    track, vehicle = oval_track(ds=20.0), load_vehicle("inmotion")
+    built = build_lap_game(track, vehicle)
+    sol, _ = solve_response(track, vehicle, GAP, EA, EB, 0, built=built)  # B answers A's lap
+    pm = PairingModel(track, vehicle, built.params, True, GAP, (EA, EB), (500.0, 500.0))
+    a = plan_from_solution(sol.free_air[0], 0, track, vehicle, "single-car")
+    b = plan_from_solution(sol.cars[1], 1, track, vehicle, "response")
+    return track, vehicle, built, sol, pm, a, b
+
+
+def test_pairing_reproduces_the_solve(case) -> None:
+    """B's answer paired with the plan it answered: its lap time, Delta p and energy."""
+    _, _, built, sol, pm, a, b = case
+    out = pm.evaluate(a, b).cars[1]
+    solved = sol.cars[1]
+    assert out.lap_time_s == pytest.approx(solved.lap_time_s, abs=1e-6)
+    dp_solve = np.tanh(built.params.k_pos * (solved.t[-1] - sol.cars[0].t[-1]))
+    assert out.delta_p_line == pytest.approx(dp_solve, abs=1e-6)
+    assert out.energy_used <= solved.energy_used + 1e-6
+    assert out.energy_used == pytest.approx(solved.energy_used, abs=1e-4)  # the split is the solve's, nearly
+    assert out.violation < 1e-6 and out.delay_s < 1e-6
+    # eq. 3 with B's own Delta p: the same bounded margin as the game's
+    margin = sol.ellipse_margin[1]
+    assert -out.intrusion == pytest.approx(min(0.0, float(np.min(margin / np.sqrt(1 + margin**2)))), abs=1e-6)
+
+
+def test_single_car_plan_far_from_the_rival_is_its_free_lap(case) -> None:
+    _, _, _, sol, pm, a, b = case
+    far = dataclasses.replace(b, t=b.t + 30.0)
+    out = pm.car_outcome(a, far)
+    assert out.lap_time_s == pytest.approx(sol.free_air[0].lap_time_s, abs=1e-5)
+    assert out.energy_used <= sol.free_air[0].energy_used + 1e-6
+    assert out.delta_p_line < -0.99 and out.intrusion == 0.0
+
+
+def test_a_plan_driven_in_free_air_that_was_towed_overruns_and_pays(case) -> None:
+    """B's answer without A's wake needs more energy: the overrun delays it by the price."""
+    _, _, _, _, pm, a, b = case
+    far_a = dataclasses.replace(a, t=a.t + 30.0)
+    towed, alone = pm.car_outcome(b, a), pm.car_outcome(b, far_a)
+    assert alone.energy_used > towed.energy_used
+    assert alone.delay_s == pytest.approx(2 * 500.0 * (alone.overrun - 1e-7) + 2 * np.sum(
+        pm.weights * (1 - pm.track.curvature[:-1] * b.y) / (b.v * np.cos(b.psi)) * np.maximum(alone.excess - 1e-6, 0).sum(axis=0)), rel=1e-9)
+    assert alone.delay_s > 0
+
+
+def test_split_takes_the_least_battery_power() -> None:
+    vp = load_vehicle("inmotion")
+    v = np.full(4, 40.0)
+    f_x = np.array([3000.0, -1000.0, -12000.0, -30000.0])
+    fz = np.full(4, 8000.0)
+    f_em, f_bf, f_br = split_forces(f_x, np.zeros(4), v, fz, fz, vp)
+    assert f_em - f_bf - f_br == pytest.approx(f_x)
+    assert f_em[0] == pytest.approx(3000.0) and f_em[1] == pytest.approx(-1000.0)  # all regenerated
+    assert f_em[2] == pytest.approx(-vp.regen_force_max) and f_bf[2] + f_br[2] > 0  # regen limit, brakes do the rest
+    assert np.all(f_bf >= 0) and np.all(f_br >= 0)
+
+
+def test_mixture_nlp_with_one_rival_plan_is_the_response(case) -> None:
+    """Against one plan the NLP is the responder's own problem made elastic: from the response
+    it stays there (up to the smoothing term, worth about 20 ms of lap time)."""
+    _, _, _, _, pm, a, b = case
+    mr = MixtureResponder(pm, 1, 1)
+    ans = mr.solve([a], np.array([1.0]), mr.start_from(b, [a]), "from the response")
+    assert ans.success
+    found, answered = pm.evaluate(a, ans.plan).cars[1], pm.evaluate(a, b).cars[1]
+    assert found.cost_s == pytest.approx(answered.cost_s, abs=0.03)
+    assert found.violation < 1e-4
+
+
+def test_lap_oracle_far_apart_is_pure_and_free_air() -> None:
+    track, vehicle = oval_track(ds=20.0), load_vehicle("inmotion")
+    orc = LapOracle(track, vehicle, -4.0, 0.012, 0.012)
+    sol = double_oracle(orc, OracleOptions(tol=0.01))
+    assert sol.pure and sol.exploitability <= 0.01
+    (ka,), (kb,) = sol.support(0), sol.support(1)
+    pair = orc.pairing(sol.plans[0][ka], sol.plans[1][kb])
+    for car in (0, 1):
+        assert pair.cars[car].lap_time_s == pytest.approx(orc.free[car].lap_time_s, abs=0.05)
+    assert pair.gap_end_s == pytest.approx(-4.0, abs=0.05)
