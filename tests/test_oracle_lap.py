@@ -23,7 +23,8 @@ GAP, EA, EB = -0.3, 0.012, 0.011
 def case():
     track, vehicle = oval_track(ds=20.0), load_vehicle("inmotion")
     built = build_lap_game(track, vehicle)
-    sol, _ = solve_response(track, vehicle, GAP, EA, EB, 0, built=built)  # B answers A's lap
+    # B answers A's lap; starts that end locally infeasible stop at 300 iterations
+    sol, _ = solve_response(track, vehicle, GAP, EA, EB, 0, built=built, options=built.params.nash_options(max_iter=300))
     pm = PairingModel(track, vehicle, built.params, True, GAP, (EA, EB), (500.0, 500.0))
     a = plan_from_solution(sol.free_air[0], 0, track, vehicle, "single-car")
     b = plan_from_solution(sol.cars[1], 1, track, vehicle, "response")
@@ -47,7 +48,10 @@ def test_pairing_reproduces_the_solve(case) -> None:
 
 
 def test_single_car_plan_far_from_the_rival_is_its_free_lap(case) -> None:
-    _, _, _, sol, pm, a, b = case
+    track, vehicle, _, sol, pm, a, b = case
+    assert b.t[0] == pytest.approx(GAP) and a.t[0] == 0.0
+    single_b = plan_from_solution(sol.free_air[1], 1, track, vehicle, "single-car", t0=GAP)
+    assert single_b.t[0] == pytest.approx(GAP) and single_b.lap_time_s == pytest.approx(sol.free_air[1].lap_time_s)
     far = dataclasses.replace(b, t=b.t + 30.0)
     out = pm.car_outcome(a, far)
     assert out.lap_time_s == pytest.approx(sol.free_air[0].lap_time_s, abs=1e-5)
@@ -83,20 +87,52 @@ def test_mixture_nlp_with_one_rival_plan_is_the_response(case) -> None:
     it stays there (up to the smoothing term, worth about 20 ms of lap time)."""
     _, _, _, _, pm, a, b = case
     mr = MixtureResponder(pm, 1, 1)
-    ans = mr.solve([a], np.array([1.0]), mr.start_from(b, [a]), "from the response")
+    ans = mr.solve([a], np.array([1.0]), mr.start_from(b, [a]), "from the response", local=True)
     assert ans.success
     found, answered = pm.evaluate(a, ans.plan).cars[1], pm.evaluate(a, b).cars[1]
     assert found.cost_s == pytest.approx(answered.cost_s, abs=0.03)
     assert found.violation < 1e-4
+    # the NLP's own objective is the evaluation's, plus the smoothing and energy terms
+    assert ans.objective * pm.params.w_pos == pytest.approx(found.cost_s, abs=0.05)
 
 
+@pytest.mark.slow
 def test_lap_oracle_far_apart_is_pure_and_free_air() -> None:
     track, vehicle = oval_track(ds=20.0), load_vehicle("inmotion")
     orc = LapOracle(track, vehicle, -4.0, 0.012, 0.012)
     sol = double_oracle(orc, OracleOptions(tol=0.01))
     assert sol.pure and sol.exploitability <= 0.01
+    assert [p.t[0] for p in orc.initial_plans()[1]] == pytest.approx([-4.0, -4.0])  # B starts at the gap
     (ka,), (kb,) = sol.support(0), sol.support(1)
     pair = orc.pairing(sol.plans[0][ka], sol.plans[1][kb])
     for car in (0, 1):
         assert pair.cars[car].lap_time_s == pytest.approx(orc.free[car].lap_time_s, abs=0.05)
     assert pair.gap_end_s == pytest.approx(-4.0, abs=0.05)
+
+
+def test_cli_oracle_bad_input_exit_2(capsys) -> None:
+    from racesim.cli import main
+
+    assert main(["lap", "nash", "--method", "oracle", "--gap", "soon", "--energy-a", "0.05", "--energy-b", "0.05"]) == 2
+    assert main(["lap", "nash", "--method", "oracle", "--gap", "-0.2", "--energy-a", "1.5", "--energy-b", "0.05"]) == 2
+    assert main(["lap", "nash", "--method", "oracles", "--gap", "-0.2", "--energy-a", "0.05", "--energy-b", "0.05"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 3 and "Traceback" not in err and "oracle" in err
+
+
+@pytest.mark.slow
+def test_cli_paper_case_is_a_certified_mixture(capsys) -> None:
+    """The paper's case at ds = 20 m: solved, probabilities sum to 1, gaps consistent."""
+    import json
+
+    from racesim.cli import main
+
+    code = main(["lap", "nash", "--track", "zandvoort", "--gap", "-0.2", "--energy-a", "0.053",
+                 "--energy-b", "0.048", "--method", "oracle", "--ds", "20", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 0 and doc["status"] == "solved" and doc["exploitability_s"] <= 0.01
+    for car in "AB":
+        assert sum(p["probability"] for p in doc["support"] if p["car"] == car) == pytest.approx(1.0, abs=1e-9)
+    for o in doc["outcomes"]:
+        assert o["gap_end_s"] == pytest.approx(doc["gap_start_s"] + o["lap_time_s"][1] - o["lap_time_s"][0], abs=1e-3)
+    assert 0.0 <= doc["p_order_change"] <= 1.0 and len(doc["history"]) == doc["rounds"]

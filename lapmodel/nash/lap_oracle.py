@@ -80,7 +80,8 @@ class LapOracle:
         cfg = built.cars[0].config
         self.dtde = tuple(max(DTDE_FLOOR, 1000.0 * float(f.lam_g[-1]) + 100.0 * cfg.energy_weight) for f in free)
         self.pm = PairingModel(track, vehicle, self.params, slipstream, self.gap, self.budgets, self.dtde)
-        self.single = tuple(plan_from_solution(f, i, track, vehicle, "single-car") for i, f in enumerate(free))
+        self.single = tuple(plan_from_solution(f, i, track, vehicle, "single-car", t0=self.pm.t0[i])
+                            for i, f in enumerate(free))
         self.responses = (responses[0], responses[1])
         self._responders: dict[tuple[int, int], MixtureResponder] = {}
         self._last: dict[tuple[int, int], MixtureAnswer] = {}

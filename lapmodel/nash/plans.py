@@ -155,15 +155,21 @@ def priced_objective(t_end: Any, t0: Any, t_rival_end: Any, delay: Any, intrusio
 
 
 def plan_from_solution(sol: LapSolution, car: int, track: Track, vehicle: VehicleParams,
-                       label: str) -> Plan:
-    """The plan of a solved lap: its states, F_lat and dv/ds from the solve's own forces."""
+                       label: str, t0: float | None = None) -> Plan:
+    """The plan of a solved lap: its states, F_lat and dv/ds from the solve's own forces.
+
+    ``t0`` moves its clock to start there (a single-car lap is solved from t = 0, and car B
+    starts at the gap); by default the solve's own clock is kept.
+    """
     n = len(track.s) - 1
     v, y, psi = (np.asarray(a, float)[:n] for a in (sol.v, sol.y, sol.psi))
     dtds = (1.0 - track.curvature[:n] * y) / (v * np.cos(psi))
     f_x = sol.F_em[:n] - sol.F_brake_f[:n] - sol.F_brake_r[:n]
     a_x = (f_x - sol.F_drag[:n] - sol.F_roll[:n] - vehicle.mass * G * np.sin(track.slope[:n])) / vehicle.mass
-    return Plan(car, label, v, y, psi, np.asarray(sol.t, float).copy(), np.asarray(sol.F_lat, float)[:n].copy(),
-                a_x * dtds)
+    t = np.asarray(sol.t, float).copy()
+    if t0 is not None:
+        t += t0 - t[0]
+    return Plan(car, label, v, y, psi, t, np.asarray(sol.F_lat, float)[:n].copy(), a_x * dtds)
 
 
 def node_weights(track: Track) -> np.ndarray:

@@ -1,0 +1,140 @@
+"""The domain gate of the mixed lap game: the double oracle on the lap dataset's test design.
+
+Takes the first ``--samples`` rows of the shipped lap dataset's independent test design, as
+``experiments/nash_region.py`` takes them (sorted by sample id, first repeat: gap 0.15-2.5 s,
+leader 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the leader (starts
+at t = 0), car B the follower (``gap`` behind). Each sample is solved with
+``lapmodel.nash.lap_oracle.solve_lap_oracle`` at ``--ds`` and its status, rounds, support
+sizes, exploitability and times are appended as one JSON line to ``--out``; a sample already
+in that file is skipped, so an interrupted run resumes where it stopped.
+
+    python -m experiments.oracle_region --samples 30 --out experiments/results/oracle_region.jsonl
+    python -m experiments.oracle_region --samples 30 --out experiments/results/oracle_region.jsonl --table
+
+``--table`` prints the markdown table of the file and the share solved (with a 95 % Wilson
+interval) instead of solving.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from experiments.common import run
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _solve(item: tuple[int, float, float, float], ds: float) -> dict:
+    """One sample by double oracle; a failure is a row with its reason, never dropped."""
+    from lapmodel.errors import RacesimError
+    from lapmodel.nash.lap_game import build_lap_game
+    from lapmodel.nash.lap_oracle import solve_lap_oracle
+    from lapmodel.nash.oracle import OracleError
+    from lapmodel.track.circuit import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    sample_id, gap, e_l, e_f = item
+    track, vehicle = load_track("zandvoort", ds), load_vehicle("inmotion")
+    row: dict = {"sample_id": sample_id, "gap_s": gap, "leader_energy": e_l, "follower_energy": e_f, "ds": track.ds}
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        sol = solve_lap_oracle(track, vehicle, gap, e_l, e_f, built=build_lap_game(track, vehicle))
+        s = sol.summary()
+        row.update({k: s[k] for k in ("status", "equilibrium", "rounds", "exploitability_s", "gap_end_s",
+                                      "p_order_change", "max_violation", "set_sizes")})
+        row["support_sizes"] = [sum(1 for p in s["support"] if p["car"] == c) for c in "AB"]
+    except OracleError as exc:
+        row.update({"status": "not converged", "rounds": len(exc.history), "exploitability_s": exc.exploitability,
+                    "error": str(exc)[:200]})
+    except RacesimError as exc:
+        row.update({"status": "failed", "error": str(exc)[:200]})
+    row["time_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0
+    return row
+
+
+def _items(dataset: str | None, samples: int) -> list[tuple[int, float, float, float]]:
+    from lapmodel.errors import InputError
+    from lapmodel.surrogate.dataset import TEST_ID_OFFSET
+    from lapmodel.surrogate.store import read_rows
+    from racesim.commands.lapmodel import dataset_path
+
+    path = dataset_path(dataset)
+    table, _ = read_rows(path)
+    cols = table.to_pydict()
+    seen: dict[int, tuple[int, float, float, float]] = {}
+    for sid, rep, g, el, ef in zip(cols["sample_id"], cols["repeat"], cols["gap_s"], cols["leader_energy"],
+                                   cols["follower_energy"], strict=True):
+        if sid >= TEST_ID_OFFSET and rep == 0:
+            seen[sid] = (int(sid), float(g), float(el), float(ef))
+    items = [seen[k] for k in sorted(seen)][:samples]
+    if not items:
+        raise InputError(f"{path}: no test-design rows")
+    return items
+
+
+def _table(rows: list[dict]) -> str:
+    from experiments.nash_region import wilson
+
+    lines = ["| sample | gap (s) | leader / follower (%) | status | equilibrium | rounds | support A/B | "
+             "exploitability (s) | E[gap_end] (s) | P(order change) | wall (s) | CPU (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: r["sample_id"]):
+        sup = "/".join(str(k) for k in r.get("support_sizes", [])) or "-"
+
+        def f(key: str, fmt: str, r: dict = r) -> str:
+            return format(r[key], fmt) if isinstance(r.get(key), int | float) else "-"
+
+        lines.append(f"| {r['sample_id']} | {r['gap_s']:.3f} | {100 * r['leader_energy']:.2f} / "
+                     f"{100 * r['follower_energy']:.2f} | {r['status']} | {r.get('equilibrium', '-')} | "
+                     f"{r.get('rounds', '-')} | {sup} | {f('exploitability_s', '.4f')} | {f('gap_end_s', '+.3f')} | "
+                     f"{f('p_order_change', '.3f')} | {r['time_s']:.0f} | {r['cpu_s']:.0f} |")
+    solved = sum(r["status"] == "solved" for r in rows)
+    lo, hi = wilson(solved, len(rows))
+    lines.append("")
+    lines.append(f"solved {solved} of {len(rows)} (share {solved / max(len(rows), 1):.3f}, 95 % interval "
+                 f"{lo:.3f}-{hi:.3f}); median wall time {sorted(r['time_s'] for r in rows)[len(rows) // 2]:.0f} s")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
+    ap.add_argument("--samples", type=int, default=30, help="first test-design samples to solve")
+    ap.add_argument("--ds", type=float, default=20.0, help="grid step, m")
+    ap.add_argument("--out", required=True, help="JSON-lines file of the rows (appended; resumes)")
+    ap.add_argument("--table", action="store_true", help="print the table of --out instead of solving")
+    args = ap.parse_args(argv)
+    from lapmodel.errors import InputError
+
+    if args.samples < 1:
+        raise InputError(f"--samples: must be >= 1, got {args.samples}")
+    out = Path(args.out)
+    done: dict[int, dict] = {}
+    if out.exists():
+        for line in out.read_text(encoding="utf-8").splitlines():
+            if line.strip():
+                row = json.loads(line)
+                done[row["sample_id"]] = row
+    items = _items(args.dataset, args.samples)
+    if args.table:
+        print(_table([done[i[0]] for i in items if i[0] in done]))
+        return 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for item in items:
+        if item[0] in done:
+            continue
+        row = _solve(item, args.ds)
+        with out.open("a", encoding="utf-8") as fh:  # one whole line per sample: a crash loses none
+            fh.write(json.dumps(row) + "\n")
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    run("oracle_region", main)
