@@ -13,7 +13,15 @@ from lapmodel.nash.lap_game import build_lap_game
 from lapmodel.nash.lap_oracle import LapOracle
 from lapmodel.nash.mixture import MixtureResponder
 from lapmodel.nash.oracle import OracleOptions, double_oracle
-from lapmodel.nash.plans import PairingModel, plan_from_solution, split_forces
+from lapmodel.nash.plans import (
+    ENERGY_PRICE,
+    ENERGY_SLACK,
+    FORCE_PRICE,
+    FORCE_SLACK,
+    PairingModel,
+    plan_from_solution,
+    split_forces,
+)
 from lapmodel.vehicle import load_vehicle
 
 GAP, EA, EB = -0.3, 0.012, 0.011
@@ -65,8 +73,9 @@ def test_a_plan_driven_in_free_air_that_was_towed_overruns_and_pays(case) -> Non
     far_a = dataclasses.replace(a, t=a.t + 30.0)
     towed, alone = pm.car_outcome(b, a), pm.car_outcome(b, far_a)
     assert alone.energy_used > towed.energy_used
-    assert alone.delay_s == pytest.approx(2 * 500.0 * (alone.overrun - 1e-7) + 2 * np.sum(
-        pm.weights * (1 - pm.track.curvature[:-1] * b.y) / (b.v * np.cos(b.psi)) * np.maximum(alone.excess - 1e-6, 0).sum(axis=0)), rel=1e-9)
+    tau = pm.weights * (1 - pm.track.curvature[:-1] * b.y) / (b.v * np.cos(b.psi))
+    assert alone.delay_s == pytest.approx(ENERGY_PRICE * 500.0 * max(0.0, alone.overrun - ENERGY_SLACK) + FORCE_PRICE * np.sum(
+        tau * np.maximum(alone.excess - FORCE_SLACK, 0).sum(axis=0)), rel=1e-9)
     assert alone.delay_s > 0
 
 

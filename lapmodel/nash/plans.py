@@ -47,13 +47,13 @@ from lapmodel.vehicle import G, VehicleParams, build_node_model
 
 ENERGY_PRICE = 2.0
 """Arrival delay per unit of energy overrun, in units of the frontier's |dT/dE|."""
-FORCE_PRICE = 2.0
+FORCE_PRICE = 10.0
 """Arrival delay per unit of relative force excess, in units of the time at the node."""
 INTRUSION_PRICE = 4.0
 """Objective units (Delta p units) per unit of the deepest bounded eq. 3 intrusion."""
 VIOLATION_TOL = 1e-4
 """An outcome whose overrun, force excess or intrusion exceeds this is a violation."""
-ENERGY_SLACK = 1e-7
+ENERGY_SLACK = 1e-6
 FORCE_SLACK = 1e-6
 MARGIN_SLACK = 1e-7
 """What is priced is the violation beyond these (energy as a fraction of capacity, force
