@@ -61,7 +61,7 @@ def run_oracle(args: argparse.Namespace, gap: float, energy_a: float, energy_b: 
 
 
 def support_cars(sol: Any) -> list[Any]:
-    """Every plan of the support as a car of the lap recording, named with its probability;
+    """Every plan of the support as a car of the lap recording, named with its probability (e.g. "A2_p0.62");
     its motor power is the one it needs against the rival's most probable plan."""
     import numpy as np  # noqa: PLC0415
 
@@ -76,7 +76,7 @@ def support_cars(sol: Any) -> list[Any]:
             rival = mix.plans[1 - car][rival_k]
             pair = sol.oracle.pairing(plan, rival) if car == 0 else sol.oracle.pairing(rival, plan)
             power = np.append(pair.cars[car].f_em * plan.v, pair.cars[car].f_em[0] * plan.v[0]) / 1e3
-            cars.append(LapGameCar(name=f"{'AB'[car]}{k} p={mix.probs[car][k]:.2f}", s=s, t=plan.t,
+            cars.append(LapGameCar(name=f"{'AB'[car]}{k}_p{mix.probs[car][k]:.2f}", s=s, t=plan.t,
                                    lateral=np.append(plan.y, plan.y[0]), v=np.append(plan.v, plan.v[0]),
                                    power_kw=power))
     return cars

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from racesim.commands.nash_output import _atomic, _car_outline
+from lapmodel.files import write_via
+from racesim.commands.nash_output import _car_outline
 
 _COLOURS = ({0: "tab:blue", 1: "tab:cyan", 2: "navy", 3: "tab:purple"},
             {0: "tab:red", 1: "tab:orange", 2: "darkred", 3: "tab:pink"})
@@ -40,9 +41,9 @@ def _support(sol: Any) -> list[tuple[int, int, int, float]]:
 def write_oracle_outputs(sol: Any, track: Any, vehicle: Any, out_dir: Path) -> list[Path]:
     """Write ``oracle_profiles.png`` and ``oracle_lines.png`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    return [_atomic(out_dir / "oracle_profiles.png",
+    return [write_via(out_dir / "oracle_profiles.png",
                     lambda tmp: _profiles(sol, track).savefig(tmp, format="png", dpi=110)),
-            _atomic(out_dir / "oracle_lines.png",
+            write_via(out_dir / "oracle_lines.png",
                     lambda tmp: _lines(sol, track, vehicle).savefig(tmp, format="png", dpi=110))]
 
 
