@@ -74,11 +74,15 @@ class LapOracle:
                                     built=built, options=options, slipstream=slipstream)
             responses.append(plan_from_solution(sol.cars[1 - fixed], 1 - fixed, track, vehicle, "response"))
             free = sol.free_air
+        if free is None:  # solve_response returns or raises; a response always carries both laps
+            raise RuntimeError("the starting responses gave no single-car laps")
         self.free = free
         # |dT/dE| from the energy row's multiplier of each single-car lap (row (e - budget) / 0.1,
         # objective lap_time / 100 + energy_weight e): the lap-time slope of the frontier
         cfg = built.cars[0].config
-        self.dtde = tuple(max(DTDE_FLOOR, 1000.0 * float(f.lam_g[-1]) + 100.0 * cfg.energy_weight) for f in free)
+        slopes = [max(DTDE_FLOOR, 1000.0 * float(np.asarray(f.lam_g)[-1]) + 100.0 * cfg.energy_weight)
+                  for f in free]
+        self.dtde = (slopes[0], slopes[1])
         self.pm = PairingModel(track, vehicle, self.params, slipstream, self.gap, self.budgets, self.dtde)
         self.single = tuple(plan_from_solution(f, i, track, vehicle, "single-car", t0=self.pm.t0[i])
                             for i, f in enumerate(free))
@@ -195,7 +199,7 @@ class LapOracleSolution:
                 support.append({"car": "AB"[car], "id": f"{'AB'[car]}{k}", "probability": float(sol.probs[car][k]),
                                 "lap_time_s": sol.plans[car][k].lap_time_s, "energy_used": energy,
                                 "origin": sol.plans[car][k].label})
-        rows = []
+        rows: list[dict[str, Any]] = []
         for ia, ib, prob, pair in outcomes:
             rows.append({
                 "plans": [f"A{ia}", f"B{ib}"], "probability": prob, "gap_end_s": pair.gap_end_s,

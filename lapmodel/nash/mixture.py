@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -97,7 +98,7 @@ class MixtureResponder:
         dtds = rates[3, :]
         half = ca.DM(0.5 * ds).T
 
-        def nxt(row):
+        def nxt(row: ca.SX) -> ca.SX:
             return ca.horzcat(row[:, 1:], row[:, 0])
 
         d_v = (nxt(v) - v - half * (dvds + nxt(dvds))) / _SHARED_SCALES[0]
@@ -105,12 +106,14 @@ class MixtureResponder:
         d_psi = (nxt(psi) - psi - half * (rates[2, :] + nxt(rates[2, :]))) / _SHARED_SCALES[2]
         d_t = (t_rel[:, 1:] - t_rel[:, :n] - half * (dtds + nxt(dtds))) / _SHARED_SCALES[3]
         g = [ca.vec(ca.vertcat(d_v, d_y, d_psi, d_t))]
-        lbg, ubg = [np.zeros(4 * n)], [np.zeros(4 * n)]
+        lbg: list[Any] = [np.zeros(4 * n)]
+        ubg: list[Any] = [np.zeros(4 * n)]
         tau = ca.DM(pm.weights).T * dtds
         regen_ratio = vp.regen_power_max / vp.motor_power_max
         smooth_w = self.config.control_smoothing * (10.0 / np.median(ds))
         smoothing = ca.sumsqr(nxt(S[4, :]) - S[4, :])
-        expected, energies = 0, 0
+        expected: Any = 0
+        energies: Any = 0
         for j in range(size):
             U = ca.diag(ca.DM(_SPLIT_SCALES)) @ Us[j]
             drag, down, bounded = pm.interaction(v.T, y.T, t_abs, yr[j], tr[j])
@@ -209,7 +212,7 @@ class MixtureResponder:
 
     def _solver(self, mode: str) -> ca.Function:
         if mode not in self._solvers:
-            ipopt = {"tol": self._tol, "max_iter": self._max_iter, "print_level": 0,
+            ipopt: dict[str, Any] = {"tol": self._tol, "max_iter": self._max_iter, "print_level": 0,
                      "linear_solver": "mumps", "sb": "yes"}
             if mode == "warm":
                 ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
@@ -218,7 +221,7 @@ class MixtureResponder:
                 # a small barrier and bound push keep IPOPT near a start that is nearly optimal
                 ipopt.update({"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8})
             self._solvers[mode] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt",
-                                            self._nlp, {"ipopt": ipopt, "print_time": False})
+                                            self._nlp, {"ipopt": dict(ipopt), "print_time": False})
         return self._solvers[mode]
 
     def solve(self, rivals: list[Plan], probs: np.ndarray, x0: np.ndarray, label: str,

@@ -103,7 +103,7 @@ class RoundRecord:
     time_s: float
     """Wall time since the start of the loop."""
     thorough: bool
-    responses: tuple[tuple[str, ...], tuple[str, ...]] = ()
+    responses: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
     """Per player, each start's outcome: "label: improvement" or "label: failed (status)"."""
     cpu_s: float = float("nan")
     """CPU time of this process since the start of the loop (what a shared machine does not inflate)."""
@@ -322,7 +322,8 @@ def double_oracle(game: OracleGame, options: OracleOptions | None = None,
         values = (float(x @ mats[0] @ y), float(x @ mats[1] @ y))
         thorough = False
         while True:
-            answers, improvements, notes = [None, None], [float("nan"), float("nan")], [(), ()]
+            answers, improvements = [None, None], [float("nan"), float("nan")]
+            notes: list[tuple[str, ...]] = [(), ()]
             for i in range(2):
                 answers[i], improvements[i], notes[i] = _respond(game, i, sets, probs, values[i], thorough)
             expl = float(sum(max(0.0, d) for d in improvements)) if all(np.isfinite(improvements)) else float("nan")
@@ -331,14 +332,14 @@ def double_oracle(game: OracleGame, options: OracleOptions | None = None,
             thorough = True  # the certificate: re-ask with the extra (cold, perturbed) starts
         best_expl = min(best_expl, expl) if np.isfinite(expl) else best_expl
         record = RoundRecord(rnd, (len(sets[0]), len(sets[1])),
-                             tuple(int(np.sum(p > PROB_FLOOR)) for p in probs), kind, values,
+                             (int(np.sum(probs[0] > PROB_FLOOR)), int(np.sum(probs[1] > PROB_FLOOR))), kind, values,
                              (improvements[0], improvements[1]), expl, time.perf_counter() - start_time,
                              thorough, (notes[0], notes[1]), time.process_time() - start_cpu)
         history.append(record)
         if progress is not None:
             progress(record)
         if expl <= opts.tol:
-            return OracleSolution((sets[0], sets[1]), probs, mats, expl, rnd, tuple(history),
+            return OracleSolution((sets[0], sets[1]), (probs[0], probs[1]), (mats[0], mats[1]), expl, rnd, tuple(history),
                                   time.perf_counter() - start_time, kind, time.process_time() - start_cpu)
         for i in range(2):
             if answers[i] is None or not improvements[i] > opts.add_tol:
@@ -362,8 +363,7 @@ def _respond(game: OracleGame, i: int, sets: list[list[Any]], probs: tuple[np.nd
     rival_idx = np.flatnonzero(probs[r] > PROB_FLOOR)
     q = probs[r][rival_idx] / probs[r][rival_idx].sum()
     rivals = [sets[r][k] for k in rival_idx]
-    own_idx = np.argsort(-probs[i])
-    own_idx = [int(k) for k in own_idx if probs[i][k] > PROB_FLOOR]
+    own_idx = [int(k) for k in np.argsort(-probs[i]) if probs[i][k] > PROB_FLOOR]
     candidates = game.best_responses(i, rivals, q, [sets[i][k] for k in own_idx], probs[i][own_idx], thorough)
     best, best_cost, notes = None, float("inf"), []
     for cand in candidates:

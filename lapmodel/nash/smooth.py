@@ -16,6 +16,7 @@ closed form, and as the smallest example of :class:`lapmodel.nash.oracle.OracleG
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -69,7 +70,7 @@ class SmoothGame:
             q = ca.SX.sym("q", size)
             f = sum(q[j] * self.costs[i](x, rivals[j]) for j in range(size))
             nlp = {"x": x, "p": ca.vertcat(q, *rivals), "f": f}
-            opts = {"ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10}, "print_time": False}
+            opts: dict[str, Any] = {"ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10}, "print_time": False}
             self._solvers[(i, size)] = ca.nlpsol(f"smooth_br{i}_{size}", "ipopt", nlp, opts)
         return self._solvers[(i, size)]
 

@@ -47,7 +47,7 @@ def write_oracle_outputs(sol: Any, track: Any, vehicle: Any, out_dir: Path) -> l
                     lambda tmp: _lines(sol, track, vehicle).savefig(tmp, format="png", dpi=110))]
 
 
-def _profiles(sol: Any, track: Any):
+def _profiles(sol: Any, track: Any) -> Any:
     from matplotlib.figure import Figure  # noqa: PLC0415
 
     mix, orc = sol.solution, sol.oracle
@@ -93,7 +93,7 @@ def _window(track: Any) -> tuple[float, float]:
     return track.length / 3, 2 * track.length / 3
 
 
-def _lines(sol: Any, track: Any, vehicle: Any):
+def _lines(sol: Any, track: Any, vehicle: Any) -> Any:
     from matplotlib.figure import Figure  # noqa: PLC0415
     from matplotlib.patches import Polygon  # noqa: PLC0415
 

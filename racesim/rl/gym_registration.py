@@ -27,9 +27,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from racesim.rl.env import OpponentSampler, PoolRaceEnv, RaceParallelEnv
     from racesim.rl.reward import RewardConfig
     from racesim.scenario import Scenario
+    from strategies.base import Strategy
 
 ENV_ID = "racesim/Race-v0"
 DEFAULT_OPPONENTS: tuple[str, ...] = ("zeta", "draft", "push-early", "early-pit", "constant")
@@ -87,7 +90,7 @@ def uniform_opponents(names: Sequence[str] = DEFAULT_OPPONENTS) -> OpponentSampl
 
     chosen = tuple(names)
 
-    def draw(rng):
+    def draw(rng: np.random.Generator) -> tuple[str, Strategy]:
         name = chosen[int(rng.integers(len(chosen)))]
         return name, make_strategy(name)
 
