@@ -65,6 +65,18 @@ BAD = {
     "bounds": (lambda d: d.update(constants={"energy_min": 0.09, "energy_max": 0.03}), "constants.energy_min"),
     "negative gap": (lambda d: d["cars"][1].update(start_gap_s=-1.0), "cars[1].start_gap_s: must be >= 0"),
     "no race": (lambda d: d.pop("race"), "race: missing section"),
+    "laps huge": (lambda d: d["race"].update(laps=10000), "race.laps: must be <= 1000, got 10000"),
+    "laps near 2^63": (lambda d: d["race"].update(laps=2**63 - 1), f"race.laps: must be <= 1000, got {2**63 - 1}"),
+    "sigma huge": (lambda d: d.update(noise={"lap_time_sigma_s": 1e6}),
+                   "noise.lap_time_sigma_s: must be <= 5, got 1000000.0"),
+    "sigma nan": (lambda d: d.update(noise={"lap_time_sigma_s": float("nan")}),
+                  "noise.lap_time_sigma_s: must be finite, got nan"),
+    "chargers huge": (lambda d: d["chargers"].update(count=10**12), "chargers.count: must be <= 20"),
+    "tournament twice": (lambda d: d.update(tournament={"strategies": ["zeta", "draft", "zeta"]}),
+                         "tournament.strategies: must not name 'zeta' twice, got ['zeta', 'draft', 'zeta']"),
+    "tournament races": (lambda d: d.update(tournament={"strategies": ["zeta"], "races": 10**9}),
+                         "tournament.races: must be <= 100000"),
+    "section not a table": (lambda d: d.update(noise=3), "noise: must be a table, got 3"),
 }
 
 
@@ -102,6 +114,16 @@ def test_cli_gives_one_line_and_exit_status_2(tmp_path, capsys, text, field):
     assert err.count("\n") == 1 and "Traceback" not in err
     assert str(path) in err and field in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("data", [bytes(range(256)), b"\xff\xfe[race]\n", "laps = 45".encode("utf-16")])
+def test_a_binary_file_is_one_line(tmp_path, capsys, data):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(data)
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"{path}: not valid TOML" in err
 
 
 def test_cli_missing_file_and_every_lap_model_parses(tmp_path, capsys):

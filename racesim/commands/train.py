@@ -40,7 +40,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.timesteps is not None:
         if args.timesteps < 1:
             raise InputError(f"--timesteps: must be >= 1, got {args.timesteps}")
-        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, total_timesteps=args.timesteps))
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, total_timesteps=args.timesteps))
     # the machine is shared: one BLAS thread (set before torch loads)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -50,7 +50,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     start = time.monotonic()
     with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=args.json) as progress:
-        task = progress.add_task("learner decisions", total=cfg.run.total_timesteps)
+        task = progress.add_task("learner decisions", total=cfg.train.total_timesteps)
         result = train(cfg, out, on_progress=lambda n: progress.update(task, completed=n))
     files = [str(f) for f in result.files]
     summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),

@@ -21,10 +21,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
+
+from lapmodel.config import Checked, non_negative, open_fraction, positive
 
 
 @dataclass(frozen=True)
-class RewardConfig:
+class RewardConfig(Checked):
     """Weights of the reward (values and reasons in scenarios/train.toml).
 
     Attributes:
@@ -36,11 +39,11 @@ class RewardConfig:
             gap a retirement counts as (the car that finished wins by it).
     """
 
-    w_win: float = 1.0
-    w_gap: float = 0.002
-    w_pred: float = 0.1
-    gamma: float = 0.995
-    gap_clip_s: float = 600.0
+    w_win: Annotated[float, non_negative] = 1.0
+    w_gap: Annotated[float, non_negative] = 0.002
+    w_pred: Annotated[float, non_negative] = 0.1
+    gamma: Annotated[float, open_fraction] = 0.995
+    gap_clip_s: Annotated[float, positive] = 600.0
 
 
 def _clip(cfg: RewardConfig, x: float) -> float:

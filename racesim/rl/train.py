@@ -65,7 +65,7 @@ def make_model(cfg: TrainConfig, env: PoolRaceEnv) -> PPO:
     model = PPO(HeadsPolicy, env, learning_rate=p.learning_rate, n_steps=p.n_steps,
                 batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=cfg.reward.gamma,
                 gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
-                policy_kwargs=kwargs, seed=cfg.run.seed, device="cpu", verbose=0)
+                policy_kwargs=kwargs, seed=cfg.train.seed, device="cpu", verbose=0)
     if p.log_std_init_by_action:
         with torch.no_grad():
             model.policy.log_std.copy_(torch.tensor(p.log_std_init_by_action, dtype=model.policy.log_std.dtype))
@@ -136,7 +136,7 @@ class _Trainer:
         self.pool = OpponentPool.initial(cfg.pool.floor, names)
         self.state = ckpt.RunState()
         self.curves: list[dict] = []
-        seq = np.random.SeedSequence([cfg.run.seed, 0xE7A1])
+        seq = np.random.SeedSequence([cfg.train.seed, 0xE7A1])
         self.eval_seeds = [int(s) for s in seq.generate_state(cfg.pool.eval_seeds)]
         self.stopped = "budget"
 
@@ -218,7 +218,7 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
     if on_progress is not None:
         on_progress(int(model.num_timesteps))
         callbacks.append(ProgressCallback(on_progress))
-    left = cfg.run.total_timesteps - int(model.num_timesteps)
+    left = cfg.train.total_timesteps - int(model.num_timesteps)
     if left > 0 and trainer.stopped != "patience":
         model.learn(total_timesteps=left, callback=CallbackList(callbacks), reset_num_timesteps=False)
     if trainer.state.last_eval != model.num_timesteps and trainer.stopped != "patience":
