@@ -41,13 +41,21 @@ makes them functions of the gap to the other car.
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
+from lapmodel.config import (
+    Checked,
+    build,
+    fraction,
+    non_negative,
+    not_empty,
+    open_fraction,
+    positive,
+    read_toml,
+)
 from lapmodel.errors import InputError
 
 if TYPE_CHECKING:
@@ -59,36 +67,6 @@ G = 9.81
 ABS_SMOOTHING_N = 200.0
 """Smoothing force of ``|F| ~ sqrt(F^2 + eps^2) - eps``: keeps the loss model twice
 differentiable at F = 0; its error is below beta * eps * v, under 0.6 kW at 80 m/s."""
-
-# (section, key) -> (field, factor to SI, must be positive, upper bound or None)
-_FIELDS: dict[tuple[str, str], tuple[str, float, bool, float | None]] = {
-    ("car", "mass_kg"): ("mass", 1.0, True, None),
-    ("car", "wheelbase_m"): ("wheelbase", 1.0, True, None),
-    ("car", "front_weight_fraction"): ("front_weight_fraction", 1.0, True, 1.0),
-    ("car", "cg_height_m"): ("cg_height", 1.0, True, None),
-    ("car", "width_m"): ("width", 1.0, True, None),
-    ("aero", "air_density_kg_m3"): ("air_density", 1.0, True, None),
-    ("aero", "cda_m2"): ("cda", 1.0, True, None),
-    ("aero", "cla_m2"): ("cla", 1.0, False, None),
-    ("aero", "downforce_front_fraction"): ("downforce_front_fraction", 1.0, False, 1.0),
-    ("tyres", "mu0"): ("mu0", 1.0, True, None),
-    ("tyres", "load_sensitivity"): ("load_sensitivity", 1.0, False, 1.0),
-    ("tyres", "nominal_wheel_load_n"): ("nominal_wheel_load", 1.0, True, None),
-    ("tyres", "rolling_resistance"): ("rolling_resistance", 1.0, False, 1.0),
-    ("powertrain", "motor_power_max_kw"): ("motor_power_max", 1e3, True, None),
-    ("powertrain", "motor_torque_max_nm"): ("motor_torque_max", 1.0, True, None),
-    ("powertrain", "gear_ratio"): ("gear_ratio", 1.0, True, None),
-    ("powertrain", "wheel_radius_m"): ("wheel_radius", 1.0, True, None),
-    ("powertrain", "regen_force_fraction"): ("regen_force_fraction", 1.0, False, 1.0),
-    ("powertrain", "regen_power_max_kw"): ("regen_power_max", 1e3, False, None),
-    ("powertrain", "loss_alpha_w_per_n2"): ("loss_alpha", 1.0, False, None),
-    ("powertrain", "loss_beta"): ("loss_beta", 1.0, False, 1.0),
-    ("powertrain", "loss_gamma_w_s2_per_m2"): ("loss_gamma", 1.0, False, None),
-    ("battery", "capacity_kwh"): ("battery_capacity_kwh", 1.0, True, None),
-    ("battery", "loss_r_over_v2_per_w"): ("battery_loss_coeff", 1.0, False, None),
-}
-_OPTIONAL_TABLES = ("aero_interaction",)
-
 
 @dataclass(frozen=True)
 class VehicleParams:
@@ -168,6 +146,92 @@ class VehicleParams:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class CarTable(Checked):
+    """``[car]`` of a vehicle file."""
+
+    name: Annotated[str, not_empty]
+    mass_kg: Annotated[float, positive]
+    wheelbase_m: Annotated[float, positive]
+    front_weight_fraction: Annotated[float, open_fraction]
+    cg_height_m: Annotated[float, positive]
+    width_m: Annotated[float, positive]
+
+
+@dataclass(frozen=True)
+class AeroTable(Checked):
+    """``[aero]`` of a vehicle file."""
+
+    air_density_kg_m3: Annotated[float, positive]
+    cda_m2: Annotated[float, positive]
+    cla_m2: Annotated[float, non_negative]
+    downforce_front_fraction: Annotated[float, fraction]
+
+
+@dataclass(frozen=True)
+class TyresTable(Checked):
+    """``[tyres]`` of a vehicle file."""
+
+    mu0: Annotated[float, positive]
+    load_sensitivity: Annotated[float, fraction]
+    nominal_wheel_load_n: Annotated[float, positive]
+    rolling_resistance: Annotated[float, fraction]
+
+
+@dataclass(frozen=True)
+class PowertrainTable(Checked):
+    """``[powertrain]`` of a vehicle file."""
+
+    motor_power_max_kw: Annotated[float, positive]
+    motor_torque_max_nm: Annotated[float, positive]
+    gear_ratio: Annotated[float, positive]
+    wheel_radius_m: Annotated[float, positive]
+    regen_force_fraction: Annotated[float, fraction]
+    regen_power_max_kw: Annotated[float, non_negative]
+    loss_alpha_w_per_n2: Annotated[float, non_negative]
+    loss_beta: Annotated[float, fraction]
+    loss_gamma_w_s2_per_m2: Annotated[float, non_negative]
+
+
+@dataclass(frozen=True)
+class BatteryTable(Checked):
+    """``[battery]`` of a vehicle file."""
+
+    capacity_kwh: Annotated[float, positive]
+    loss_r_over_v2_per_w: Annotated[float, non_negative]
+
+
+@dataclass(frozen=True)
+class VehicleFile(Checked):
+    """A vehicle TOML as written (units in the key names; ``lapmodel/data/vehicles/``)."""
+
+    car: CarTable
+    aero: AeroTable
+    tyres: TyresTable
+    powertrain: PowertrainTable
+    battery: BatteryTable
+    aero_interaction: dict[str, Any] = field(default_factory=dict)
+    """The slipstream's table, read by :func:`lapmodel.aero.interaction_params`."""
+
+    def params(self) -> VehicleParams:
+        """The car in SI units (W, N, m, kg; the battery in kWh)."""
+        c, a, t, p, b = self.car, self.aero, self.tyres, self.powertrain, self.battery
+        return VehicleParams(
+            name=c.name, mass=c.mass_kg, wheelbase=c.wheelbase_m,
+            front_weight_fraction=c.front_weight_fraction, cg_height=c.cg_height_m, width=c.width_m,
+            air_density=a.air_density_kg_m3, cda=a.cda_m2, cla=a.cla_m2,
+            downforce_front_fraction=a.downforce_front_fraction,
+            mu0=t.mu0, load_sensitivity=t.load_sensitivity, nominal_wheel_load=t.nominal_wheel_load_n,
+            rolling_resistance=t.rolling_resistance,
+            motor_power_max=p.motor_power_max_kw * 1e3, motor_torque_max=p.motor_torque_max_nm,
+            gear_ratio=p.gear_ratio, wheel_radius=p.wheel_radius_m,
+            regen_force_fraction=p.regen_force_fraction, regen_power_max=p.regen_power_max_kw * 1e3,
+            loss_alpha=p.loss_alpha_w_per_n2, loss_beta=p.loss_beta, loss_gamma=p.loss_gamma_w_s2_per_m2,
+            battery_capacity_kwh=b.capacity_kwh, battery_loss_coeff=b.loss_r_over_v2_per_w,
+            aero_interaction=dict(self.aero_interaction),
+        )
+
+
 def load_vehicle(name: str = "inmotion") -> VehicleParams:
     """Load a shipped car, ``lapmodel/data/vehicles/<name>.toml``.
 
@@ -190,52 +254,14 @@ def load_vehicle(name: str = "inmotion") -> VehicleParams:
         known = sorted(p.name.removesuffix(".toml") for p in (resources.files("lapmodel") / "data" / "vehicles").iterdir()
                        if p.name.endswith(".toml"))
         raise InputError(f"vehicle: unknown car {name!r}; shipped cars: {', '.join(known)}")
-    return _parse(ref.read_text(encoding="utf-8"), f"vehicles/{name}.toml")
+    source = f"vehicles/{name}.toml"
+    return build(VehicleFile, read_toml(ref, source, "vehicle file"), source).params()
 
 
 def load_vehicle_file(path: str | Path) -> VehicleParams:
     """Load a car from a TOML file anywhere on disk (same schema as the shipped ones)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read vehicle file ({exc.strerror})") from None
-    return _parse(text, str(p))
-
-
-def _parse(text: str, where: str) -> VehicleParams:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{where}: not valid TOML ({exc})") from None
-    sections = {sec for sec, _ in _FIELDS}
-    for sec, table in data.items():
-        if sec in _OPTIONAL_TABLES:
-            continue
-        if sec not in sections or not isinstance(table, dict):
-            raise InputError(f"{where}: unknown table [{sec}]")
-        for key in table:
-            if (sec, key) not in _FIELDS and (sec, key) != ("car", "name"):
-                raise InputError(f"{where}: {sec}.{key}: unknown key")
-    name = data.get("car", {}).get("name")
-    if not isinstance(name, str) or not name:
-        raise InputError(f"{where}: car.name: missing or not a string, got {name!r}")
-    values: dict[str, Any] = {"name": name}
-    for (sec, key), (fname, factor, positive, upper) in _FIELDS.items():
-        raw = data.get(sec, {}).get(key)
-        if raw is None:
-            raise InputError(f"{where}: {sec}.{key}: missing")
-        if isinstance(raw, bool) or not isinstance(raw, int | float) or not math.isfinite(raw):
-            raise InputError(f"{where}: {sec}.{key}: must be a finite number, got {raw!r}")
-        if raw < 0 or (positive and raw == 0) or (upper is not None and raw > upper):
-            bound = f"in {'(0' if positive else '[0'}, {upper}]" if upper is not None else ("> 0" if positive else ">= 0")
-            raise InputError(f"{where}: {sec}.{key}: must be {bound}, got {raw!r}")
-        values[fname] = float(raw) * factor
-    interaction = data.get("aero_interaction", {})
-    if not isinstance(interaction, dict):
-        raise InputError(f"{where}: [aero_interaction] must be a table")
-    values["aero_interaction"] = dict(interaction)
-    return VehicleParams(**values)
+    return build(VehicleFile, read_toml(p, str(p), "vehicle file"), str(p)).params()
 
 
 @dataclass(frozen=True)

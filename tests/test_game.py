@@ -69,7 +69,7 @@ def test_cournot_with_capacity(method: str) -> None:
 
 @pytest.mark.parametrize("method", ["ibr", "kkt", "proximal"])
 def test_cournot_free(method: str) -> None:
-    opts = NashOptions(proximal=1.0, tol=1e-7, max_rounds=200) if method == "proximal" else None
+    opts = NashOptions(proximal=1.0, tol=1e-7, max_rounds=200, stall_rounds=0) if method == "proximal" else None
     sol = NashSolver(cournot(10.0), opts).solve("ibr" if method == "proximal" else method)
     assert (sol.x[0][0], sol.x[1][0]) == pytest.approx((3.0, 3.0), abs=1e-4)
 
@@ -141,7 +141,7 @@ def test_verification_rejects_a_point_that_breaks_its_constraints() -> None:
            PlayerPoint(eq[2:], None, None, 0.0))
     check = verify(game, solver.responders, pts, solver.options)
     assert check.infeasibility == pytest.approx(1.0, abs=1e-9)
-    assert check.nash_gap <= solver.options.nash_tol  # no feasible answer is better...
+    assert check.nash_gap <= solver.options.nash_tol_s  # no feasible answer is better...
     assert not check.verified                          # ...yet it is no equilibrium
 
 
@@ -151,7 +151,7 @@ def test_ibr_stops_early_once_the_objectives_stall_and_the_point_verifies() -> N
     sol = NashSolver(cournot(10.0), opts).solve("ibr")
     assert sol.status == "solved" and sol.rounds < 40
     assert (sol.x[0][0], sol.x[1][0]) == pytest.approx((3.0, 3.0), abs=0.05)
-    assert sol.nash_gap <= opts.nash_tol and sol.verification.infeasibility <= opts.feas_tol
+    assert sol.nash_gap <= opts.nash_tol_s and sol.verification.infeasibility <= opts.feas_tol
     with pytest.raises(SolveError):  # without the stall check the same solve runs out of rounds
         NashSolver(cournot(10.0), NashOptions(damping=0.5, tol=1e-14, max_rounds=40,
                                               stall_rounds=0)).solve("ibr")

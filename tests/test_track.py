@@ -265,7 +265,7 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
 
 @pytest.mark.parametrize(("old", "new", "message"), [
     ("s_entry = 60.0", "", "zandvoort.toml: pit.s_entry: missing"),
-    ("s_entry = 60.0", 's_entry = "sixty"', "zandvoort.toml: pit.s_entry: must be a finite number, got 'sixty'"),
+    ("s_entry = 60.0", 's_entry = "sixty"', "zandvoort.toml: pit.s_entry: must be a number, got 'sixty'"),
     ("s_exit = 800.0", "s_exit = 9000.0", "zandvoort.toml: pit.s_exit: must lie in [0,"),
     ("[pit]", "[pitlane]", "zandvoort.toml: pit: missing"),
     ('csv = "zandvoort.csv"', 'csv = "nowhere.csv"', "zandvoort.toml: track.csv: file not found"),
@@ -288,7 +288,7 @@ def test_bad_toml_names_the_field(tmp_path, old, new, message):
 
 
 def test_missing_files_and_unknown_names(tmp_path):
-    with pytest.raises(InputError, match="file not found"):
+    with pytest.raises(InputError, match="nowhere.toml: cannot read track file"):
         load_track_file(tmp_path / "nowhere.toml")
     with pytest.raises(InputError, match="unknown track 'nowhere'; known: zandvoort"):
         load_track("nowhere")

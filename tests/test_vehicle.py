@@ -40,7 +40,7 @@ def test_aero_interaction_table_is_kept_raw(tmp_path):
         (lambda t: t.replace("mass_kg = 1430.0", 'mass_kg = "heavy"'), "car.mass_kg"),
         (lambda t: t.replace("cda_m2 = 0.90\n", ""), "aero.cda_m2: missing"),
         (lambda t: t.replace("[tyres]", "[tyres]\ngrip_bonus = 2.0"), "tyres.grip_bonus: unknown key"),
-        (lambda t: t + "\n[engine]\nhp = 3\n", "unknown table [engine]"),
+        (lambda t: t + "\n[engine]\nhp = 3\n", "engine: unknown section"),
         (lambda t: t.replace("mu0 = 1.55", "mu0 = "), "not valid TOML"),
         (lambda t: t.replace('name = "inmotion"', "name = 3"), "car.name"),
         (lambda t: t.replace("front_weight_fraction = 0.45", "front_weight_fraction = 1.5"), "front_weight_fraction"),

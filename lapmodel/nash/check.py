@@ -148,6 +148,6 @@ def verify(game: Game, responders: tuple[BestResponder, BestResponder],
                 residual = max(residual, responder.kkt_residual(at_eq, rival_x))
         every_player_checked &= ok_any
     nash_gap = gap if every_player_checked else float("nan")
-    verified = every_player_checked and nash_gap <= options.nash_tol and infeasible <= options.feas_tol
+    verified = every_player_checked and nash_gap <= options.nash_tol_s and infeasible <= options.feas_tol
     return Verification(residual, nash_gap, tuple(restarts), verified,
                         time.perf_counter() - start_time, infeasible)

@@ -178,7 +178,7 @@ class NashSolver:
             if self._stalled(objectives) and checks < opts.max_checks:
                 # Along flat directions of a player's problem its nodes keep wandering while
                 # no objective moves any more: ask the verification directly whether the
-                # point is already an equilibrium to within nash_tol. The candidate is the
+                # point is already an equilibrium to within nash_tol_s. The candidate is the
                 # pair of the players' last answers moved to the nearest point where each
                 # satisfies its own constraints against the other (each answer saw an older
                 # rival, so the pair need not be mutually feasible).
@@ -233,7 +233,7 @@ class NashSolver:
                 PlayerPoint(xb, None, None, self.responders[1].objective(xb, xa)))
 
     def _stalled(self, objectives: list[tuple[float, float]]) -> bool:
-        """Whether both players' objectives moved less than ``nash_tol`` in the last
+        """Whether both players' objectives moved less than ``nash_tol_s`` in the last
         ``stall_rounds`` rounds."""
         k = self.options.stall_rounds
         if k < 1 or len(objectives) < k + 1:
@@ -242,7 +242,7 @@ class NashSolver:
         if not np.all(np.isfinite(last)):
             return False
         scale = np.array([pl.objective_scale for pl in self.game.players])
-        return bool(np.all(np.abs(np.diff(last, axis=0)) * scale <= self.options.nash_tol))
+        return bool(np.all(np.abs(np.diff(last, axis=0)) * scale <= self.options.nash_tol_s))
 
     def solve_kkt(self, init: tuple[PlayerPoint, PlayerPoint] | None = None) -> GameSolution:
         """Stacked-KKT NLP along the Scholtes homotopy.

@@ -21,19 +21,19 @@ built :class:`LapGame` serves any gap and budgets.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any
+from typing import Annotated, Any
 
 import casadi as ca
 import numpy as np
 
 from lapmodel.aero import InteractionParams, downforce_factor, drag_factor, interaction_params
+from lapmodel.config import build, interval, non_negative, one_of, parse_toml, positive, read_toml
 from lapmodel.errors import InputError, SolveError
 from lapmodel.lapsolution import LapSolution
 from lapmodel.nash.game import NashSolver
-from lapmodel.nash.types import Game, GameSolution, NashOptions, Player, PlayerPoint
+from lapmodel.nash.types import Game, GameSolution, NashOptions, Player, PlayerPoint, SolverSettings
 from lapmodel.ocp import CarNLP, LapOCP, OCPConfig, build_car_nlp, solution_from_vector
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
@@ -44,77 +44,51 @@ ELLIPSE_STEPS = (0.25, 0.5, 0.75, 0.9)
 
 
 @dataclass(frozen=True)
-class GameParams:
-    """Constants of the lap game (``lapmodel/data/game.toml``, which says why each value)."""
+class GameParams(SolverSettings):
+    """Constants of the lap game and its solver's settings (``lapmodel/data/game.toml``,
+    which says why each value)."""
 
-    k_pos: float = 10.0
-    w_pos: float = 10.0
-    t_min_s: float = 0.15
-    y_min_m: float = 2.5
-    theta: float = 0.2
+    k_pos: Annotated[float, positive] = 10.0
+    w_pos: Annotated[float, positive] = 10.0
+    t_min_s: Annotated[float, positive] = 0.15
+    y_min_m: Annotated[float, positive] = 2.5
+    theta: Annotated[float, interval(0.0, 0.5, lo_open=True, hi_open=True)] = 0.2
+    """theta >= 0.5 would shrink the leader's ellipse to nothing (1 - 2 theta <= 0)."""
     follower_offset_m: float = 0.8
-    tol_speed_mps: float = 0.05
-    tol_lateral_m: float = 0.02
-    tol_heading_rad: float = 0.005
-    tol_time_s: float = 0.002
-    tol_energy: float = 2e-5
-    max_rounds: int = 30
-    damping: float = 1.0
-    proximal: float = 0.0
-    multistart: bool = True
-    max_iter: int = 1000
-    stall_rounds: int = 2
-    repulsion_s: float = 0.0
-    repulsion_width: float = 0.5
-    ellipse_order: str = "held"
-    nash_tol_s: float = 0.01
-    perturbation: float = 0.02
-
-    def __post_init__(self) -> None:
-        for name in ("k_pos", "w_pos", "t_min_s", "y_min_m", "nash_tol_s", "tol_speed_mps",
-                     "tol_lateral_m", "tol_heading_rad", "tol_time_s", "tol_energy"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"game.toml: {name}: must be > 0, got {getattr(self, name)!r}")
-        if not 0.0 < self.theta < 0.5:
-            # theta >= 0.5 would shrink the leader's ellipse to nothing (1 - 2 theta <= 0)
-            raise InputError(f"game.toml: theta: must be in (0, 0.5), got {self.theta!r}")
-        if self.ellipse_order not in ("held", "instant", "max"):
-            raise InputError(f"game.toml: ellipse_order: must be 'held', 'instant' or 'max', "
-                             f"got {self.ellipse_order!r}")
-        if not (self.repulsion_s >= 0.0 and self.repulsion_width > 0.0):
-            raise InputError(f"game.toml: repulsion_s must be >= 0 and repulsion_width > 0, "
-                             f"got {self.repulsion_s!r}, {self.repulsion_width!r}")
+    tol_speed_mps: Annotated[float, positive] = 0.05
+    tol_lateral_m: Annotated[float, positive] = 0.02
+    tol_heading_rad: Annotated[float, positive] = 0.005
+    tol_time_s: Annotated[float, positive] = 0.002
+    tol_energy: Annotated[float, positive] = 2e-5
+    repulsion_s: Annotated[float, non_negative] = 0.0
+    repulsion_width: Annotated[float, positive] = 0.5
+    ellipse_order: Annotated[str, one_of("held", "instant", "max")] = "held"
 
     def nash_options(self, **overrides: Any) -> NashOptions:
-        """Solver options for this game: ``tol`` 1 in units of :func:`change_scale`."""
-        base: dict[str, Any] = {"tol": 1.0, "max_rounds": self.max_rounds, "damping": self.damping,
-                "proximal": self.proximal, "multistart": self.multistart,
-                "max_iter": self.max_iter, "stall_rounds": self.stall_rounds,
-                "nash_tol": self.nash_tol_s, "perturbation": self.perturbation}
-        base.update(overrides)
-        return NashOptions(**base)
+        """Solver options for this game: its settings, and ``tol`` 1 in units of :func:`change_scale`."""
+        settings = {f.name: getattr(self, f.name) for f in dataclasses.fields(SolverSettings)}
+        return NashOptions(**{"tol": 1.0, **settings, **overrides})
 
 
 def load_game_params(text: str | None = None) -> GameParams:
     """Read the game constants (the shipped ``game.toml`` unless ``text`` is given).
 
+    The file's tables only group the keys for its readers; every key is one field.
+
     >>> load_game_params().theta
     0.2
     """
+    source = "game.toml"
     if text is None:
-        text = (resources.files("lapmodel") / "data" / "game.toml").read_text(encoding="utf-8")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"game.toml: not valid TOML ({exc})") from None
-    known = {f for f in GameParams.__dataclass_fields__}
-    values: dict[str, Any] = {}
-    for table in data.values():
-        for key, value in table.items():
-            if key not in known:
-                raise InputError(f"game.toml: {key}: unknown key")
-            values[key] = value
-    return GameParams(**values)
+        data = read_toml(resources.files("lapmodel") / "data" / "game.toml", source)
+    else:
+        data = parse_toml(text, source)
+    flat: dict[str, Any] = {}
+    for name, table in data.items():
+        if not isinstance(table, dict):
+            raise InputError(f"{source}: {name}: must be a table, got {table!r}")
+        flat.update(table)
+    return build(GameParams, flat, source)
 
 
 @dataclass(frozen=True, eq=False)

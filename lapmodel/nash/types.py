@@ -8,10 +8,12 @@ import them from here, so none of the three imports another for its types.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated, Any
 
 import casadi as ca
 import numpy as np
 
+from lapmodel.config import Checked, non_negative, open_fraction, positive
 from lapmodel.errors import InputError
 
 
@@ -76,62 +78,71 @@ class Game:
 
 
 @dataclass(frozen=True)
-class NashOptions:
-    """How the equilibrium is sought and checked.
+class SolverSettings(Checked):
+    """How best response runs and how an equilibrium is verified: the one set of these
+    settings and their defaults. The lap game reads its values from ``game.toml``
+    (:class:`lapmodel.nash.lap_game.GameParams`), which says why each.
 
     Attributes:
         max_rounds: best-response rounds before ``ibr`` gives up.
-        tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
         damping: step toward each best response (1 = plain Gauss-Seidel).
         proximal: weight rho of ``0.5 rho |x_i - x_i_previous|^2`` added to each
             best response of ``ibr`` (0 = none); it keeps rounds on one branch of
             equilibria and vanishes at the fixed point. Checks never use it.
         multistart: every ``ibr`` best response also starts cold from x0; the better
             of the two answers is kept.
+        max_iter: IPOPT iteration limit of one solve.
+        stall_rounds: ``ibr`` runs the verification early once neither player's objective
+            has moved by more than ``nash_tol_s`` for this many rounds (0: never), and stops
+            with a verified equilibrium if it passes.
+        nash_tol_s: largest Nash gap (objective_scale units: seconds of lap time in the
+            racing game) a verified equilibrium may have.
+        perturbation: standard deviation of the perturbed verification start (absolute).
+    """
+
+    max_rounds: Annotated[int, positive] = 30
+    damping: Annotated[float, open_fraction] = 1.0
+    proximal: Annotated[float, non_negative] = 0.0
+    multistart: bool = True
+    max_iter: Annotated[int, positive] = 1000
+    stall_rounds: Annotated[int, non_negative] = 2
+    nash_tol_s: Annotated[float, positive] = 0.01
+    perturbation: Annotated[float, non_negative] = 0.02
+
+
+def _taus(v: Any) -> str | None:
+    return None if v and all(t > 0 for t in v) else "must be positive"
+
+
+@dataclass(frozen=True)
+class NashOptions(SolverSettings):
+    """How the equilibrium is sought and checked: the :class:`SolverSettings` and those of
+    the generic machinery.
+
+    Attributes:
+        tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
         max_failures: consecutive failed best responses of one player before ``ibr``
             gives up (a failed player keeps its point for that round).
-        stall_rounds: ``ibr`` runs the verification early once neither player's objective
-            has moved by more than ``nash_tol`` for this many rounds (0: never), and stops
-            with a verified equilibrium if it passes.
-        max_checks: at most this many such early verifications per solve.
+        max_checks: at most this many early verifications (``stall_rounds``) per solve.
         kkt_selection: weight of the sum of both players' objectives (objective_scale
             units) as the stacked KKT NLP's objective, which chooses among equilibria
             (0: a pure feasibility problem, any relaxed equilibrium).
         feas_tol: largest violation of a player's own constraints a verified point may have.
         taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
         ipopt_tol: IPOPT ``tol`` of every solve.
-        max_iter: IPOPT iteration limit of one solve.
-        nash_tol: largest Nash gap (objective_scale units) a verified equilibrium may have.
-        perturbation: standard deviation of the perturbed verification start (absolute).
-        seed: seed of that perturbation.
+        seed: seed of the perturbed verification start.
         print_level: IPOPT print level (0 silent).
     """
 
-    max_rounds: int = 30
-    tol: float = 1e-4
-    damping: float = 1.0
-    proximal: float = 0.0
-    multistart: bool = False
-    max_failures: int = 3
-    stall_rounds: int = 0
+    tol: Annotated[float, positive] = 1e-4
+    max_failures: Annotated[int, positive] = 3
     kkt_selection: float = 0.0
-    feas_tol: float = 1e-6
-    max_checks: int = 4
-    taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4)
-    ipopt_tol: float = 1e-8
-    max_iter: int = 3000
-    nash_tol: float = 1e-2
-    perturbation: float = 0.05
+    feas_tol: Annotated[float, positive] = 1e-6
+    max_checks: Annotated[int, non_negative] = 4
+    taus: Annotated[tuple[float, ...], _taus] = (1e-2, 1e-3, 1e-4)
+    ipopt_tol: Annotated[float, positive] = 1e-8
     seed: int = 0
     print_level: int = 0
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.damping <= 1.0:
-            raise InputError(f"nash options: damping: must be in (0, 1], got {self.damping!r}")
-        if self.max_rounds < 1:
-            raise InputError(f"nash options: max_rounds: must be >= 1, got {self.max_rounds!r}")
-        if not self.taus or any(t <= 0 for t in self.taus):
-            raise InputError(f"nash options: taus: must be positive, got {self.taus!r}")
 
 
 @dataclass(frozen=True, eq=False)

@@ -219,7 +219,7 @@ def load_track_file(toml_path: str | Path, ds: float = 5.0) -> Track:
     digest = hashlib.sha256()
     for part in (spec.csv_path.read_bytes(), spec.toml_path.read_bytes(), repr(float(ds)).encode()):
         digest.update(part)
-    corners = tuple(Corner(c.id, c.name, c.s, c.direction) for c in spec.corners)
+    corners = tuple(Corner(c.id, c.name, c.s_m, c.direction) for c in spec.corners)
     arrays = {key: _frozen(value) for key, value in geo.items()}
     return Track(
         name=spec.name, ds=length / (geo["s"].size - 1), length=length,
@@ -286,9 +286,9 @@ def _check_positions(spec: TrackSpec, length: float) -> None:
     for i, s in enumerate(spec.elevation_s):
         in_lap(spec, f"elevation.s_m[{i}]", s, length)
     for i, c in enumerate(spec.corners):
-        in_lap(spec, f"corner[{i}].s_m", c.s, length)
+        in_lap(spec, f"corner[{i}].s_m", c.s_m, length)
     for i, b in enumerate(spec.banking):
-        in_lap(spec, f"banking[{i}].s_to_m", b.s_to, length)
+        in_lap(spec, f"banking[{i}].s_to_m", b.s_to_m, length)
 
 
 def _ramp(t: np.ndarray) -> np.ndarray:
@@ -311,7 +311,7 @@ def _banking(spec: TrackSpec, s: np.ndarray, length: float) -> np.ndarray:
     """Banking φ(s) (rad) from the TOML's banked stretches."""
     phi = np.zeros_like(s)
     for b in spec.banking:
-        phi += np.radians(b.angle_deg) * _plateau(s, b.s_from, b.s_to, b.ramp_m, length)
+        phi += np.radians(b.angle_deg) * _plateau(s, b.s_from_m, b.s_to_m, b.ramp_m, length)
     return phi
 
 

@@ -10,61 +10,150 @@ the lap length later, by :func:`lapmodel.track.circuit.load_track_file`, once th
 
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
+from lapmodel.config import (
+    Checked,
+    FieldError,
+    build,
+    increasing,
+    min_length,
+    non_negative,
+    not_empty,
+    one_of,
+    positive,
+    read_toml,
+)
 from lapmodel.errors import InputError
 
 DIRECTIONS = ("left", "right")
+_KPH = 1.0 / 3.6
+
+
+def _bank_angle(v: Any) -> str | None:
+    # a steeper bank is a wall: the car model's load transfer assumes small angles
+    return None if abs(v) < 45.0 else "must be within (-45, 45) deg"
 
 
 @dataclass(frozen=True)
-class BankedCorner:
-    """One banked stretch: full angle between ``s_from`` and ``s_to``, smooth ramps outside.
+class BankedCorner(Checked):
+    """One ``[[banking]]`` stretch: full angle between ``s_from_m`` and ``s_to_m``, smooth ramps outside.
 
     Attributes:
         corner: corner id it belongs to (for docs), e.g. ``"T3"``.
-        s_from: lap s where the full angle starts (m).
-        s_to: lap s where it ends (m), > s_from.
+        s_from_m: lap s where the full angle starts (m).
+        s_to_m: lap s where it ends (m), > s_from_m.
         ramp_m: length of each ramp in and out (m).
         angle_deg: signed angle (deg), > 0 helps a left turn (see ``Track.banking``).
     """
 
-    corner: str
-    s_from: float
-    s_to: float
-    ramp_m: float
-    angle_deg: float
+    corner: Annotated[str, not_empty]
+    s_from_m: Annotated[float, non_negative]
+    s_to_m: Annotated[float, positive]
+    ramp_m: Annotated[float, positive]
+    angle_deg: Annotated[float, _bank_angle]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.s_to_m <= self.s_from_m:
+            raise FieldError("s_to_m", f"must be > s_from_m ({self.s_from_m})", self.s_to_m)
 
 
 @dataclass(frozen=True)
-class CornerSpec:
-    """A named corner: id (``"T1"``), name, lap s of its apex (m) and direction."""
+class CornerSpec(Checked):
+    """A ``[[corner]]``: id (``"T1"``), name, lap s of its apex (m) and direction."""
 
-    id: str
-    name: str
-    s: float
-    direction: str
+    id: Annotated[str, not_empty]
+    name: Annotated[str, not_empty]
+    s_m: Annotated[float, non_negative]
+    direction: Annotated[str, one_of(*DIRECTIONS)]
 
 
 @dataclass(frozen=True)
-class PitSpec:
-    """The pit lane's numbers as written in the TOML (units converted to SI)."""
+class PitSpec(Checked):
+    """``[pit]``: the pit lane's numbers as written in the TOML (speeds in km/h)."""
 
-    s_entry: float
-    s_exit: float
-    limited_length_m: float
-    speed_limit_mps: float
-    road_length_m: float
-    transit_speed_mps: float
-    extra_loss_s: float
-    lateral_offset_m: float
-    ramp_m: float
+    s_entry: Annotated[float, non_negative]
+    s_exit: Annotated[float, non_negative]
+    limited_length_m: Annotated[float, positive]
+    speed_limit_kph: Annotated[float, positive]
+    road_length_m: Annotated[float, positive]
+    transit_speed_kph: Annotated[float, positive]
+    extra_loss_s: Annotated[float, non_negative]
+    lateral_offset_m: Annotated[float, positive]
+    ramp_m: Annotated[float, positive]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.limited_length_m > self.road_length_m:
+            raise FieldError("limited_length_m", f"must not exceed pit.road_length_m ({self.road_length_m})",
+                             self.limited_length_m)
+
+    @property
+    def speed_limit_mps(self) -> float:
+        """The pit-lane speed limit, m/s."""
+        return self.speed_limit_kph * _KPH
+
+    @property
+    def transit_speed_mps(self) -> float:
+        """Speed on the rest of the pit road, m/s."""
+        return self.transit_speed_kph * _KPH
+
+
+@dataclass(frozen=True)
+class _TrackTable(Checked):
+    name: Annotated[str, not_empty]
+    csv: Annotated[str, not_empty]
+    source: Annotated[str, not_empty]
+    licence: Annotated[str, not_empty]
+    reference_length_m: Annotated[float, positive]
+
+
+@dataclass(frozen=True)
+class _Smoothing(Checked):
+    sigma_m: Annotated[float, non_negative]
+
+
+@dataclass(frozen=True)
+class _LapStart(Checked):
+    xy_m: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class _Elevation(Checked):
+    s_m: Annotated[tuple[float, ...], min_length(3), increasing]
+    h_m: Annotated[tuple[float, ...], min_length(3)]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.h_m) != len(self.s_m):
+            raise FieldError("h_m", f"must have as many entries as elevation.s_m ({len(self.s_m)})",
+                             len(self.h_m))
+        if self.s_m[0] != 0.0:
+            raise FieldError("s_m", "must start at 0 (the lap start)", self.s_m[0])
+
+
+@dataclass(frozen=True)
+class _Points(Checked):
+    s_m: Annotated[tuple[float, ...], not_empty, increasing]
+
+
+@dataclass(frozen=True)
+class _TrackFile(Checked):
+    """A circuit's TOML as written: one field per table."""
+
+    track: _TrackTable
+    smoothing: _Smoothing
+    lap_start: _LapStart
+    banking: Annotated[tuple[BankedCorner, ...], not_empty]
+    elevation: _Elevation
+    pit: PitSpec
+    measurement_points: _Points
+    corner: Annotated[tuple[CornerSpec, ...], not_empty]
 
 
 @dataclass(frozen=True)
@@ -104,65 +193,6 @@ class TrackSpec:
     corners: tuple[CornerSpec, ...]
 
 
-class _Fields:
-    """Reads typed fields out of nested TOML tables, naming file and field on failure."""
-
-    def __init__(self, file_name: str) -> None:
-        self.file_name = file_name
-
-    def fail(self, field: str, problem: str) -> InputError:
-        return InputError(f"{self.file_name}: {field}: {problem}")
-
-    def get(self, table: dict[str, Any], field: str) -> Any:
-        key = field.rsplit(".", 1)[-1]
-        if key not in table:
-            raise self.fail(field, "missing")
-        return table[key]
-
-    def table(self, table: dict[str, Any], field: str) -> dict[str, Any]:
-        value = self.get(table, field)
-        if not isinstance(value, dict):
-            raise self.fail(field, f"must be a table, got {value!r}")
-        return value
-
-    def string(self, table: dict[str, Any], field: str) -> str:
-        value = self.get(table, field)
-        if not isinstance(value, str) or not value:
-            raise self.fail(field, f"must be a non-empty string, got {value!r}")
-        return value
-
-    def number(self, table: dict[str, Any], field: str, *, positive: bool = False,
-               nonnegative: bool = False) -> float:
-        value = self.get(table, field)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise self.fail(field, f"must be a finite number, got {value!r}")
-        if positive and value <= 0:
-            raise self.fail(field, f"must be > 0, got {value!r}")
-        if nonnegative and value < 0:
-            raise self.fail(field, f"must be >= 0, got {value!r}")
-        return float(value)
-
-    def numbers(self, table: dict[str, Any], field: str, *, min_len: int = 1) -> tuple[float, ...]:
-        value = self.get(table, field)
-        if not isinstance(value, list) or len(value) < min_len:
-            raise self.fail(field, f"must be a list of at least {min_len} numbers, got {value!r}")
-        for item in value:
-            if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
-                raise self.fail(field, f"must hold finite numbers only, got {item!r}")
-        return tuple(float(v) for v in value)
-
-    def increasing(self, values: tuple[float, ...], field: str) -> tuple[float, ...]:
-        if any(b <= a for a, b in zip(values, values[1:], strict=False)):
-            raise self.fail(field, f"must be strictly increasing, got {list(values)!r}")
-        return values
-
-    def rows(self, table: dict[str, Any], field: str) -> list[dict[str, Any]]:
-        value = self.get(table, field)
-        if not isinstance(value, list) or not value or not all(isinstance(r, dict) for r in value):
-            raise self.fail(field, f"must be a non-empty array of tables ([[{field}]]), got {value!r}")
-        return value
-
-
 def read_track_spec(toml_path: Path) -> TrackSpec:
     """Read and validate a circuit's TOML.
 
@@ -173,92 +203,21 @@ def read_track_spec(toml_path: Path) -> TrackSpec:
         The validated :class:`TrackSpec`.
 
     Raises:
-        InputError: the file is missing or malformed, or a field is missing or bad; the
-            message names the file and the field.
+        InputError: the file is missing or malformed, or a field is missing, unknown or
+            bad; the message names the file and the field.
     """
-    f = _Fields(toml_path.name)
-    try:
-        raw = tomllib.loads(toml_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{toml_path}: file not found") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{toml_path.name}: not valid TOML: {exc}") from None
-
-    track = f.table(raw, "track")
-    csv_path = toml_path.parent / f.string(track, "track.csv")
+    source = toml_path.name
+    f = build(_TrackFile, read_toml(toml_path, str(toml_path), "track file"), source)
+    csv_path = toml_path.parent / f.track.csv
     if not csv_path.is_file():
-        raise f.fail("track.csv", f"file not found: {csv_path}")
-    start = f.numbers(f.table(raw, "lap_start"), "lap_start.xy_m", min_len=2)
-    if len(start) != 2:
-        raise f.fail("lap_start.xy_m", f"must be [x, y], got {list(start)!r}")
-    elevation = f.table(raw, "elevation")
-    elev_s = f.increasing(f.numbers(elevation, "elevation.s_m", min_len=3), "elevation.s_m")
-    elev_h = f.numbers(elevation, "elevation.h_m", min_len=3)
-    if len(elev_h) != len(elev_s):
-        raise f.fail("elevation.h_m", f"must have as many entries as elevation.s_m ({len(elev_s)}), got {len(elev_h)}")
-    if elev_s[0] != 0.0:
-        raise f.fail("elevation.s_m", f"must start at 0 (the lap start), got {elev_s[0]!r}")
-    points = f.table(raw, "measurement_points")
+        raise InputError(f"{source}: track.csv: file not found: {csv_path}")
     return TrackSpec(
-        name=f.string(track, "track.name"),
-        toml_path=toml_path,
-        csv_path=csv_path,
-        source=f.string(track, "track.source"),
-        licence=f.string(track, "track.licence"),
-        reference_length_m=f.number(track, "track.reference_length_m", positive=True),
-        smoothing_sigma_m=f.number(f.table(raw, "smoothing"), "smoothing.sigma_m", nonnegative=True),
-        lap_start_xy=(start[0], start[1]),
-        banking=tuple(_banked(f, row, i) for i, row in enumerate(f.rows(raw, "banking"))),
-        elevation_s=elev_s,
-        elevation_h=elev_h,
-        pit=_pit(f, f.table(raw, "pit")),
-        measurement_points=f.increasing(f.numbers(points, "measurement_points.s_m"), "measurement_points.s_m"),
-        corners=tuple(_corner(f, row, i) for i, row in enumerate(f.rows(raw, "corner"))),
+        name=f.track.name, toml_path=toml_path, csv_path=csv_path, source=f.track.source,
+        licence=f.track.licence, reference_length_m=f.track.reference_length_m,
+        smoothing_sigma_m=f.smoothing.sigma_m, lap_start_xy=f.lap_start.xy_m, banking=f.banking,
+        elevation_s=f.elevation.s_m, elevation_h=f.elevation.h_m, pit=f.pit,
+        measurement_points=f.measurement_points.s_m, corners=f.corner,
     )
-
-
-def _banked(f: _Fields, row: dict[str, Any], i: int) -> BankedCorner:
-    at = f"banking[{i}]"
-    bank = BankedCorner(
-        corner=f.string(row, f"{at}.corner"),
-        s_from=f.number(row, f"{at}.s_from_m", nonnegative=True),
-        s_to=f.number(row, f"{at}.s_to_m", positive=True),
-        ramp_m=f.number(row, f"{at}.ramp_m", positive=True),
-        angle_deg=f.number(row, f"{at}.angle_deg"),
-    )
-    if bank.s_to <= bank.s_from:
-        raise f.fail(f"{at}.s_to_m", f"must be > s_from_m ({bank.s_from}), got {bank.s_to}")
-    if abs(bank.angle_deg) >= 45.0:
-        raise f.fail(f"{at}.angle_deg", f"must be within (-45, 45) deg, got {bank.angle_deg}")
-    return bank
-
-
-def _corner(f: _Fields, row: dict[str, Any], i: int) -> CornerSpec:
-    at = f"corner[{i}]"
-    direction = f.string(row, f"{at}.direction")
-    if direction not in DIRECTIONS:
-        raise f.fail(f"{at}.direction", f"must be one of {DIRECTIONS}, got {direction!r}")
-    return CornerSpec(id=f.string(row, f"{at}.id"), name=f.string(row, f"{at}.name"),
-                      s=f.number(row, f"{at}.s_m", nonnegative=True), direction=direction)
-
-
-def _pit(f: _Fields, pit: dict[str, Any]) -> PitSpec:
-    kph = 1.0 / 3.6
-    spec = PitSpec(
-        s_entry=f.number(pit, "pit.s_entry", nonnegative=True),
-        s_exit=f.number(pit, "pit.s_exit", nonnegative=True),
-        limited_length_m=f.number(pit, "pit.limited_length_m", positive=True),
-        speed_limit_mps=f.number(pit, "pit.speed_limit_kph", positive=True) * kph,
-        road_length_m=f.number(pit, "pit.road_length_m", positive=True),
-        transit_speed_mps=f.number(pit, "pit.transit_speed_kph", positive=True) * kph,
-        extra_loss_s=f.number(pit, "pit.extra_loss_s", nonnegative=True),
-        lateral_offset_m=f.number(pit, "pit.lateral_offset_m", positive=True),
-        ramp_m=f.number(pit, "pit.ramp_m", positive=True),
-    )
-    if spec.limited_length_m > spec.road_length_m:
-        raise f.fail("pit.limited_length_m",
-                     f"must not exceed pit.road_length_m ({spec.road_length_m}), got {spec.limited_length_m}")
-    return spec
 
 
 def read_centreline(csv_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
