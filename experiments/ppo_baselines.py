@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ppo_baselines: error: {exc}", file=sys.stderr)
         return 2
     env = PoolRaceEnv(RaceParallelEnv(setup, cfg.reward, policy.codec), lambda rng: ("zeta", make_strategy("zeta")))
-    untrained = learner_strategy(make_model(cfg, env), policy.codec, setup.frontier.physics_hash)
+    untrained = learner_strategy(make_model(cfg, env), policy.codec, setup.info.frontier.physics_hash)
     candidates = {"trained": lambda: PolicyStrategy(policy), "untrained": untrained,
                   "random": lambda: RandomActionStrategy(policy.codec)}
     seeds = list(range(1000, 1000 + args.seeds))

@@ -125,8 +125,8 @@ class Race:
         self._horizon = sc.constants.interaction_horizon_s
         self._reserve = sc.constants.battery_reserve
         self._lo, self._hi = sc.constants.energy_min, sc.constants.energy_max
-        self._pit_loss = setup.frontier.pit_loss_s
-        self._model = setup.lap_model
+        self._pit_loss = setup.info.pit_loss_s
+        self._model = setup.info.lap_model
         seq = np.random.SeedSequence(sc.race.seed if seed is None else int(seed))
         children = seq.spawn(1 + 2 * n)
         sigma = sc.noise.lap_time_sigma_s
@@ -161,7 +161,7 @@ class Race:
             self._starts, grid = list(restart.start_s), list(restart.grid_behind)
         self.board = TimingBoard(n, self.laps, [c.laps for c in self.cars], [c.soc for c in self.cars],
                                  setup.inverse, setup.curves, self._pit_loss,
-                                 setup.reference, sc.constants.k_pos, grid)
+                                 setup.reference, setup.k_pos, grid)
         if restart is not None:
             self.board.pit_stops = list(restart.pit_stops)
         for car in self.cars:

@@ -16,7 +16,7 @@ from lapmodel.charger import ChargeCurve
 from lapmodel.errors import InputError, RacesimError
 from lapmodel.frontier import Frontier
 from lapmodel.interrupts import user_interrupted
-from lapmodel.transition import LapModel
+from lapmodel.nash.params import load_game_params
 from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
@@ -44,23 +44,22 @@ class RaceSetup:
 
     Attributes:
         scenario: the validated scenario.
-        info: what strategies are told about the race.
-        lap_model: the model of one lap.
-        frontier: the free-air frontier (pit loss, energy inference).
+        info: what strategies are told about the race (its lap model, frontier, charge curve).
         curves: each car's charge curve (its battery capacity, the bank's charger).
         capacities_kwh: each car's battery capacity.
         reference: ζ's reference, (soc, laps remaining) -> ZetaRef.
         inverse: the frontier read backwards, for the pit wall's energy estimates.
+        k_pos: sharpness of the observation's Δp = tanh(k_pos t_gap), 1/s: the lap game's
+            (``game.toml``), so a strategy sees position as the lap model scores it.
     """
 
     scenario: Scenario
     info: RaceInfo
-    lap_model: LapModel
-    frontier: Frontier
     curves: tuple[ChargeCurve, ...]
     capacities_kwh: tuple[float, ...]
     reference: ReferenceFn
     inverse: FrontierInverse
+    k_pos: float
 
 
 def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kwh: float | None = None,
@@ -89,9 +88,7 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
         from lapmodel.vehicle import load_vehicle
 
         capacity_kwh = load_vehicle(race.vehicle).battery_capacity_kwh
-    ch = scenario.chargers
-    curve = ChargeCurve(capacity_kwh=capacity_kwh, p_max_kw=ch.power_kw, taper_soc=ch.taper_soc,
-                        p_min_frac=ch.p_min_frac, efficiency=ch.efficiency, overhead_s=ch.overhead_s)
+    curve = ChargeCurve(capacity_kwh=capacity_kwh, charger=scenario.chargers)
     lap_model = make_lap_model(scenario, frontier)  # racesim/lap_models.py: free, surrogate, nash
     info = RaceInfo(laps=race.laps, n_cars=len(scenario.cars), energy_bounds=(c.energy_min, c.energy_max),
                     battery_reserve=c.battery_reserve, pit_loss_s=frontier.pit_loss_s,
@@ -100,8 +97,8 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
     if reference is None:
         reference = zeta_reference(info)
     n = len(scenario.cars)
-    return RaceSetup(scenario, info, lap_model, frontier, (curve,) * n, (capacity_kwh,) * n, reference,
-                     FrontierInverse(frontier))
+    return RaceSetup(scenario, info, (curve,) * n, (capacity_kwh,) * n, reference, FrontierInverse(frontier),
+                     load_game_params().k_pos)
 
 
 def make_strategies(scenario: Scenario) -> list[Strategy]:

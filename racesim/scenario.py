@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, TextIO
 
+from lapmodel.charger import Charger
 from lapmodel.config import (
     Checked,
     FieldError,
@@ -93,16 +94,13 @@ class NoiseSpec(Checked):
 
 
 @dataclass(frozen=True)
-class ChargerSpec(Checked):
-    """``[chargers]``: the pit lane's charger bank and its curve (physical-parameters.md section 3)."""
+class ChargerSpec(Charger):
+    """``[chargers]``: the pit lane's charger bank; every charger is the same
+    :class:`~lapmodel.charger.Charger` (its fields, defaults and bounds; physical-parameters.md
+    section 3)."""
 
     count: Annotated[int, positive, at_most(MAX_CARS)] = 1
     """More chargers than cars are never used."""
-    power_kw: Annotated[float, positive] = 322.0  # InMotion peak charging power (ecmweb.com, autoweek.nl), S
-    taper_soc: Annotated[float, open_fraction] = 0.80  # InMotion data flat to 80 % SoC, S/D
-    p_min_frac: Annotated[float, open_fraction] = 0.10  # floor of the taper, E: keeps the time to 100 % finite
-    efficiency: Annotated[float, open_fraction] = 0.95  # charger output to cell, E: typical DC fast charging
-    overhead_s: Annotated[float, non_negative] = 10.0  # plug-in and ramp-up per stop, E: 3:48 predicted vs 3:56 measured
 
 
 @dataclass(frozen=True)
@@ -120,9 +118,6 @@ class ConstantsSpec(Checked):
     """A leader's smallest budget per lap, ΔE_b,min = 3 % (de Vries et al., Sec. V-B)."""
     energy_max: Annotated[float, open_fraction] = 0.09
     """A leader's largest budget per lap, ΔE_b,max = 9 % (de Vries et al., Sec. V-B)."""
-    k_pos: Annotated[float, positive] = 10.0
-    """Sharpness of Δp = tanh(k_pos t_gap) in the observation (eq. 5), 1/s. The paper gives
-    no value; 10 /s makes |Δp| > 0.99 beyond a quarter second, i.e. two car lengths."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -204,7 +199,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if not isinstance(data, Mapping):
         raise InputError(f"{source}: must be a table of sections, got {data!r}")
     table = {k: v for k, v in data.items() if k != "state"}
-    scenario = build(Scenario, table, source, given={"source": source, "state": None})
+    scenario = build(Scenario, table, source, given={"source": source})
     if "state" in data:  # a race from a mid-race moment (racesim/state.py)
         state = parse_state(data["state"], [car.name for car in scenario.cars], scenario.race.laps,
                             scenario.constants.battery_reserve, source)

@@ -205,7 +205,7 @@ class ZetaTable:
             raise InputError(f"zeta: even from a full battery a lap of {budgets[0]:.4f} would go "
                              f"below race.battery_reserve={reserve!r}")
         # F[i]: charge time from empty to soc_i without the per-stop overhead.
-        overhead = charge_curve.overhead_s
+        overhead = charge_curve.charger.overhead_s
         f_charge = np.array([0.0] + [charge_curve.time_to_charge(0.0, s) - overhead for s in soc[1:]])
 
         value = np.empty((laps + 1, n_grid + 1))

@@ -2,18 +2,18 @@
 
 import pytest
 
-from lapmodel.charger import ChargeCurve
+from lapmodel.charger import ChargeCurve, Charger
 from lapmodel.errors import InputError
 
 
 def test_ideal_curve_times_match_the_parameters():
-    c = ChargeCurve(efficiency=1.0, overhead_s=0.0)
+    c = ChargeCurve(charger=Charger(efficiency=1.0, overhead_s=0.0))
     assert c.time_to_charge(0.10, 0.80) == pytest.approx(228.0, abs=2.0)  # 3:48
     assert c.time_to_charge(0.80, 1.00) == pytest.approx(216.0, abs=2.0)  # about 3:36
 
 
 def test_defaults_add_efficiency_and_overhead():
-    ideal = ChargeCurve(efficiency=1.0, overhead_s=0.0)
+    ideal = ChargeCurve(charger=Charger(efficiency=1.0, overhead_s=0.0))
     real = ChargeCurve()
     t_ideal = ideal.time_to_charge(0.1, 0.8)
     assert real.time_to_charge(0.1, 0.8) == pytest.approx(10.0 + t_ideal / 0.95)
@@ -33,7 +33,9 @@ def test_power_is_flat_then_tapers_with_a_floor():
 
 
 def test_bad_values_are_refused():
-    with pytest.raises(InputError):
-        ChargeCurve(p_max_kw=0)
+    with pytest.raises(InputError, match="power_kw: must be > 0, got 0"):
+        Charger(power_kw=0)
+    with pytest.raises(InputError, match="capacity_kwh: must be > 0"):
+        ChargeCurve(capacity_kwh=-1.0)
     with pytest.raises(InputError):
         ChargeCurve().time_to_charge(0.5, 1.2)

@@ -226,7 +226,8 @@ def test_resuming_with_other_physics_is_refused(tiny_run):
     from lapmodel.errors import ArtifactError
 
     setup, out, _ = tiny_run
-    other = dataclasses.replace(setup, frontier=dataclasses.replace(setup.frontier, physics_hash="other"))
+    frontier = dataclasses.replace(setup.info.frontier, physics_hash="other")
+    other = dataclasses.replace(setup, info=dataclasses.replace(setup.info, frontier=frontier))
     with pytest.raises(ArtifactError, match="physics_hash: this run was trained on other physics"):
         train(_tiny(4000), out, setup=other)
 

@@ -111,7 +111,7 @@ def test_charging_through_the_race_matches_the_curve():
     curve = setup.curves[0]
     assert first["pitted"] and first["energy_charged"] == pytest.approx(0.5)
     assert first["charge_time_s"] == pytest.approx(curve.time_to_charge(0.35, 0.85))
-    expected = setup.lap_model.free_lap(0.06)[0] + 17.0 + first["charge_time_s"]
+    expected = setup.info.lap_model.free_lap(0.06)[0] + 17.0 + first["charge_time_s"]
     assert first["lap_time_s"] == pytest.approx(expected)
     starts = _events(log, "charger_start")
     ends = _events(log, "charger_end")
@@ -273,10 +273,11 @@ def test_an_interacting_lap_model_moves_the_trains_head_and_resolves_front_to_ba
     import dataclasses
 
     setup = setup_for(scenario_dict(n_cars=3, laps=1, gaps=[0.0, 1.0, 1.0]), fixed_reference(pit_threshold=0.0))
-    setup = dataclasses.replace(setup, lap_model=_Slipstream(setup.lap_model))
+    info = dataclasses.replace(setup.info, lap_model=_Slipstream(setup.info.lap_model))
+    setup = dataclasses.replace(setup, info=info)
     log = Race(setup, [Constant(0.06), Constant(0.06), Constant(0.06)]).run()
     rows = {r["car"]: r for r in _laps(log)}
-    free = setup.lap_model.free_lap(0.06)[0]
+    free = setup.info.lap_model.free_lap(0.06)[0]
     assert not rows["C0"]["interacting"] and rows["C1"]["leader"] == "C0" and rows["C2"]["leader"] == "C1"
     # the head's crossing was moved by its pair (an interrupt), once: not again by C2
     assert rows["C0"]["lap_time_s"] == pytest.approx(free - 0.2)

@@ -39,7 +39,7 @@ def test_nash_and_surrogate_races_finish_within_0_3_s():
     except ArtifactError as exc:  # not reached yet: see docs/surrogate.md, "Status here"
         pytest.skip(f"no usable shipped surrogate: {exc}")
     nash_sc = dataclasses.replace(sc, race=dataclasses.replace(sc.race, lap_model="nash"))
-    nash = make_lap_model(nash_sc, sur_setup.frontier, nash_fallback=True)
+    nash = make_lap_model(nash_sc, sur_setup.info.frontier, nash_fallback=True)
     sur_log = run_race(sur_setup)
     nash_log = run_race(_with_model(sur_setup, nash))
     interacting = sum(1 for v in nash_log.laps["interacting"] if v)

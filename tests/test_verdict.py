@@ -24,7 +24,7 @@ def test_parts_add_up_to_each_car_race_time(seed):
     setup, log = _race(seed)
     rows = log.lap_table().to_pylist()
     for car in log.summary()["cars"]:
-        t = car_totals(rows, car["name"], setup.frontier.pit_loss_s)
+        t = car_totals(rows, car["name"], setup.info.frontier.pit_loss_s)
         assert t.race_time_s == pytest.approx(car["race_time_s"], abs=1e-6)
         assert t.stops == car["pit_stops"]
 
@@ -32,7 +32,7 @@ def test_parts_add_up_to_each_car_race_time(seed):
 def test_explain_names_winner_and_margin():
     setup, log = _race(3)
     summary = log.summary()
-    lines = explain(summary, log.lap_table().to_pylist(), setup.frontier.pit_loss_s)
+    lines = explain(summary, log.lap_table().to_pylist(), setup.info.frontier.pit_loss_s)
     first, second = sorted(summary["cars"], key=lambda c: c["position"])[:2]
     margin = second["race_time_s"] - first["race_time_s"]
     assert lines[0].startswith(f"{first['name']} beat {second['name']} by {margin:.2f} s")

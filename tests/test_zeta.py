@@ -93,14 +93,14 @@ def test_plan_matches_an_independent_simulation(table):
 def _charge_time_table(curve: ChargeCurve, h: float) -> np.ndarray:
     """Exact charge time from empty to each grid SoC, without the per-stop overhead."""
     soc = np.arange(round(1 / h) + 1) * h
-    return np.array([0.0] + [curve.time_to_charge(0.0, s) - curve.overhead_s for s in soc[1:]])
+    return np.array([0.0] + [curve.time_to_charge(0.0, s) - curve.charger.overhead_s for s in soc[1:]])
 
 
 def test_charge_time_is_additive_so_a_cumulative_table_is_exact():
     curve = ChargeCurve()
     rng = np.random.default_rng(3)
     for a, b in np.sort(rng.uniform(0, 1, size=(50, 2)), axis=1):
-        split = curve.time_to_charge(0.0, b) - curve.time_to_charge(0.0, a) + curve.overhead_s
+        split = curve.time_to_charge(0.0, b) - curve.time_to_charge(0.0, a) + curve.charger.overhead_s
         assert curve.time_to_charge(a, b) == pytest.approx(split, abs=1e-9)
 
 
@@ -116,7 +116,7 @@ def best_constant_pace(frontier: Frontier, laps: int, h: float = 0.0005) -> floa
     curve = ChargeCurve()
     f_ch = _charge_time_table(curve, h)
     n, r = round(1 / h), math.ceil((RESERVE + 1e-9) / h)
-    fixed = PIT_LOSS + curve.overhead_s
+    fixed = PIT_LOSS + curve.charger.overhead_s
     best = np.inf
     for k in range(round(BOUNDS[0] / h), round(BOUNDS[1] / h) + 1, 2):
         laps_time = laps * frontier.lap_time(k * h)

@@ -22,18 +22,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from importlib import resources
-from typing import Annotated, Any
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from lapmodel.aero import InteractionParams, downforce_factor, drag_factor, interaction_params
-from lapmodel.config import build, interval, non_negative, one_of, parse_toml, positive, read_toml
 from lapmodel.errors import InputError, SolveError
 from lapmodel.lapsolution import LapSolution
 from lapmodel.nash.game import NashSolver
-from lapmodel.nash.types import Game, GameSolution, NashOptions, Player, PlayerPoint, SolverSettings
+from lapmodel.nash.params import GameParams, load_game_params
+from lapmodel.nash.types import Game, GameSolution, NashOptions, Player, PlayerPoint
 from lapmodel.ocp import CarNLP, LapOCP, OCPConfig, build_car_nlp, solution_from_vector
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
@@ -41,54 +40,6 @@ from lapmodel.vehicle import VehicleParams
 # Ellipse sizes of the homotopy a failed best response retries along (the issue's "grow the
 # ellipse in steps"): from a quarter of eq. 3's ellipse, where almost any start is outside it.
 ELLIPSE_STEPS = (0.25, 0.5, 0.75, 0.9)
-
-
-@dataclass(frozen=True)
-class GameParams(SolverSettings):
-    """Constants of the lap game and its solver's settings (``lapmodel/data/game.toml``,
-    which says why each value)."""
-
-    k_pos: Annotated[float, positive] = 10.0
-    w_pos: Annotated[float, positive] = 10.0
-    t_min_s: Annotated[float, positive] = 0.15
-    y_min_m: Annotated[float, positive] = 2.5
-    theta: Annotated[float, interval(0.0, 0.5, lo_open=True, hi_open=True)] = 0.2
-    """theta >= 0.5 would shrink the leader's ellipse to nothing (1 - 2 theta <= 0)."""
-    follower_offset_m: float = 0.8
-    tol_speed_mps: Annotated[float, positive] = 0.05
-    tol_lateral_m: Annotated[float, positive] = 0.02
-    tol_heading_rad: Annotated[float, positive] = 0.005
-    tol_time_s: Annotated[float, positive] = 0.002
-    tol_energy: Annotated[float, positive] = 2e-5
-    repulsion_s: Annotated[float, non_negative] = 0.0
-    repulsion_width: Annotated[float, positive] = 0.5
-    ellipse_order: Annotated[str, one_of("held", "instant", "max")] = "held"
-
-    def nash_options(self, **overrides: Any) -> NashOptions:
-        """Solver options for this game: its settings, and ``tol`` 1 in units of :func:`change_scale`."""
-        settings = {f.name: getattr(self, f.name) for f in dataclasses.fields(SolverSettings)}
-        return NashOptions(**{"tol": 1.0, **settings, **overrides})
-
-
-def load_game_params(text: str | None = None) -> GameParams:
-    """Read the game constants (the shipped ``game.toml`` unless ``text`` is given).
-
-    The file's tables only group the keys for its readers; every key is one field.
-
-    >>> load_game_params().theta
-    0.2
-    """
-    source = "game.toml"
-    if text is None:
-        data = read_toml(resources.files("lapmodel") / "data" / "game.toml", source)
-    else:
-        data = parse_toml(text, source)
-    flat: dict[str, Any] = {}
-    for name, table in data.items():
-        if not isinstance(table, dict):
-            raise InputError(f"{source}: {name}: must be a table, got {table!r}")
-        flat.update(table)
-    return build(GameParams, flat, source)
 
 
 @dataclass(frozen=True, eq=False)

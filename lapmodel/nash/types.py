@@ -13,8 +13,9 @@ from typing import Annotated, Any
 import casadi as ca
 import numpy as np
 
-from lapmodel.config import Checked, non_negative, open_fraction, positive
+from lapmodel.config import non_negative, positive
 from lapmodel.errors import InputError
+from lapmodel.nash.params import SolverSettings
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,39 +76,6 @@ class Game:
     def rival(self, i: int) -> Player:
         """The other player of player ``i``."""
         return self.players[1 - i]
-
-
-@dataclass(frozen=True)
-class SolverSettings(Checked):
-    """How best response runs and how an equilibrium is verified: the one set of these
-    settings and their defaults. The lap game reads its values from ``game.toml``
-    (:class:`lapmodel.nash.lap_game.GameParams`), which says why each.
-
-    Attributes:
-        max_rounds: best-response rounds before ``ibr`` gives up.
-        damping: step toward each best response (1 = plain Gauss-Seidel).
-        proximal: weight rho of ``0.5 rho |x_i - x_i_previous|^2`` added to each
-            best response of ``ibr`` (0 = none); it keeps rounds on one branch of
-            equilibria and vanishes at the fixed point. Checks never use it.
-        multistart: every ``ibr`` best response also starts cold from x0; the better
-            of the two answers is kept.
-        max_iter: IPOPT iteration limit of one solve.
-        stall_rounds: ``ibr`` runs the verification early once neither player's objective
-            has moved by more than ``nash_tol_s`` for this many rounds (0: never), and stops
-            with a verified equilibrium if it passes.
-        nash_tol_s: largest Nash gap (objective_scale units: seconds of lap time in the
-            racing game) a verified equilibrium may have.
-        perturbation: standard deviation of the perturbed verification start (absolute).
-    """
-
-    max_rounds: Annotated[int, positive] = 30
-    damping: Annotated[float, open_fraction] = 1.0
-    proximal: Annotated[float, non_negative] = 0.0
-    multistart: bool = True
-    max_iter: Annotated[int, positive] = 1000
-    stall_rounds: Annotated[int, non_negative] = 2
-    nash_tol_s: Annotated[float, positive] = 0.01
-    perturbation: Annotated[float, non_negative] = 0.02
 
 
 def _taus(v: Any) -> str | None:

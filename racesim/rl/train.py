@@ -131,7 +131,7 @@ class _Trainer:
 
     def __init__(self, cfg: TrainConfig, out: Path, setup: RaceSetup, codec: Codec) -> None:
         self.cfg, self.out, self.setup, self.codec = cfg, out, setup, codec
-        self.physics_hash = setup.frontier.physics_hash
+        self.physics_hash = setup.info.frontier.physics_hash
         names = cfg.pool.strategies or None
         self.pool = OpponentPool.initial(cfg.pool.floor, names)
         self.state = ckpt.RunState()
