@@ -280,6 +280,9 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
     ("reference_length_m = 4259.0", "reference_length_m = 5000.0", "zandvoort.toml: track.reference_length_m:"),
     ("limited_length_m = 200.0", "limited_length_m = 900.0", "zandvoort.toml: pit.limited_length_m: must not exceed"),
     ("[track]", "[track", "zandvoort.toml: not valid TOML"),
+    ("sigma_m = 0.5", "sigma_m = 0.5\nsigma_x = 1.0", "zandvoort.toml: smoothing.sigma_x: unknown key"),
+    ("[pit]", "[pits]\nx = 1\n[pit]", "zandvoort.toml: pits: unknown section"),
+    ("ramp_m = 40.0", "ramp_m = [40.0]", "zandvoort.toml: banking[0].ramp_m: must be a number, got [40.0]"),
 ])
 def test_bad_toml_names_the_field(tmp_path, old, new, message):
     with pytest.raises(InputError) as info:

@@ -44,6 +44,8 @@ def test_aero_interaction_table_is_kept_raw(tmp_path):
         (lambda t: t.replace("mu0 = 1.55", "mu0 = "), "not valid TOML"),
         (lambda t: t.replace('name = "inmotion"', "name = 3"), "car.name"),
         (lambda t: t.replace("front_weight_fraction = 0.45", "front_weight_fraction = 1.5"), "front_weight_fraction"),
+        (lambda t: t.replace("mass_kg = 1430.0", "mass_kg = nan"), "car.mass_kg: must be finite, got nan"),
+        (lambda t: "\x00\xff" + t, "not valid TOML"),
     ],
 )
 def test_malformed_vehicle_file_names_file_and_field(tmp_path, edit, needle):

@@ -1,0 +1,121 @@
+"""The one settings reader: records, their checks, and the one-line messages it gives."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Annotated
+
+import pytest
+from racesim_fixtures import scenario_dict, setup_for
+
+from lapmodel.config import Checked, FieldError, at_most, build, parse_toml, positive, read_toml
+from lapmodel.errors import InputError
+from lapmodel.nash.params import GameParams, SolverSettings, load_game_params
+from lapmodel.nash.types import NashOptions
+
+
+@dataclass(frozen=True)
+class _Row(Checked):
+    name: str
+    size: Annotated[float, positive, at_most(10.0)] = 1.0
+
+
+@dataclass(frozen=True)
+class _Part(Checked):
+    count: Annotated[int, positive]
+    low: float = 0.0
+    high: float = 1.0
+    sizes: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.low > self.high:
+            raise FieldError("low", f"must be <= high ({self.high})", self.low)
+
+
+@dataclass(frozen=True)
+class _File(Checked):
+    part: _Part
+    rows: tuple[_Row, ...] = ()
+    extra: _Row | None = None
+    note: str = field(default="")
+
+
+@pytest.mark.parametrize("data, message", [
+    ({}, "f.toml: part: missing section"),
+    ({"part": {}}, "f.toml: part.count: missing"),
+    ({"part": {"count": 1}, "colour": {}}, "f.toml: colour: unknown section, expected one of part, rows, extra, note"),
+    ({"part": {"count": 1, "cuont": 2}}, "f.toml: part.cuont: unknown key, expected one of count, low, high, sizes"),
+    ({"part": {"count": 1.5}}, "f.toml: part.count: must be an integer, got 1.5"),
+    ({"part": {"count": True}}, "f.toml: part.count: must be an integer, got True"),
+    ({"part": {"count": 0}}, "f.toml: part.count: must be > 0, got 0"),
+    ({"part": {"count": 1, "low": float("inf")}}, "f.toml: part.low: must be finite, got inf"),
+    ({"part": {"count": 1, "low": 2.0}}, "f.toml: part.low: must be <= high (1.0), got 2.0"),
+    ({"part": {"count": 1, "sizes": [1, "x"]}}, "f.toml: part.sizes: must be a list of numbers, got [1, 'x']"),
+    ({"part": 3}, "f.toml: part: must be a table, got 3"),
+    ({"part": {"count": 1}, "rows": {"name": "a"}}, "f.toml: rows: must be an array of tables ([[rows]])"),
+    ({"part": {"count": 1}, "rows": [{"name": "a"}, {"name": "b", "size": 11.0}]},
+     "f.toml: rows[1].size: must be <= 10, got 11.0"),
+    ({"part": {"count": 1}, "extra": {"name": "a", "size": -1}}, "f.toml: extra.size: must be > 0, got -1.0"),
+])
+def test_every_problem_is_one_line_naming_file_field_and_value(data, message):
+    with pytest.raises(InputError) as err:
+        build(_File, data, "f.toml")
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_a_good_table_becomes_the_typed_record():
+    f = build(_File, {"part": {"count": 2, "high": 3, "sizes": [1, 2.5]}, "rows": [{"name": "a"}]}, "f.toml")
+    assert f == _File(_Part(2, 0.0, 3.0, (1.0, 2.5)), (_Row("a", 1.0),))
+    assert isinstance(f.part.high, float) and isinstance(f.part.sizes, tuple)
+
+
+def test_checks_run_for_records_made_in_code_too():
+    with pytest.raises(InputError, match="count: must be > 0, got -1"):
+        _Part(-1)
+    with pytest.raises(InputError, match="size: must be <= 10"):
+        dataclasses.replace(_Row("a"), size=20.0)
+
+
+@pytest.mark.parametrize("data", [b"\xff\xfe\x00", bytes(range(256)), b"[part\n"])
+def test_a_file_that_is_not_toml_text_is_one_line(data):
+    with pytest.raises(InputError, match="^f.toml: not valid TOML"):
+        parse_toml(data, "f.toml")
+
+
+def test_a_missing_file_says_what_it_is(tmp_path):
+    with pytest.raises(InputError, match="cannot read scenario"):
+        read_toml(tmp_path / "none.toml", "none.toml", "scenario")
+
+
+def test_the_solver_settings_have_one_set_of_defaults_and_game_toml_gives_them():
+    """The lap game's file states every solver setting, and states the shared defaults."""
+    game = load_game_params()
+    for f in dataclasses.fields(SolverSettings):
+        assert getattr(game, f.name) == f.default == getattr(NashOptions(), f.name), f.name
+    options = game.nash_options(max_iter=7)
+    assert options.max_iter == 7 and options.tol == 1.0 and options.nash_tol_s == game.nash_tol_s
+
+
+def test_game_toml_problems_name_the_key():
+    with pytest.raises(InputError, match="^game.toml: theta: must lie in \\(0, 0.5\\), got 0.7$"):
+        load_game_params("[collision]\ntheta = 0.7\n")
+    with pytest.raises(InputError, match="^game.toml: max_rounds: must be an integer, got 2.5$"):
+        load_game_params("[best_response]\nmax_rounds = 2.5\n")
+    with pytest.raises(InputError, match="^game.toml: position: must be a table"):
+        load_game_params("position = 3\n")
+    assert load_game_params("[position]\nk_pos = 5.0\n") == GameParams(k_pos=5.0)
+
+
+def test_the_race_reads_k_pos_and_the_charger_from_their_one_source():
+    d = scenario_dict()
+    d["chargers"] = {"count": 2, "power_kw": 100.0}
+    setup = setup_for(d)
+    assert setup.k_pos == load_game_params().k_pos
+    curve = setup.info.charge_curve
+    assert curve.charger is setup.scenario.chargers and curve.charger.power_kw == 100.0
+    assert setup.curves == (curve,) * len(setup.scenario.cars)
+    with pytest.raises(InputError, match="constants.k_pos: unknown key"):
+        d["constants"] = {"k_pos": 3.0}
+        setup_for(d)
