@@ -111,7 +111,7 @@ def main() -> None:
           f"ratio {inv_s / inv_f:5.1f}")
     base = prepare(load_scenario(SCENARIO))
     # the same prepared race with the surrogate (these weights) as its lap model
-    with_sur = dataclasses.replace(base, lap_model=sur, info=dataclasses.replace(base.info, lap_model=sur))
+    with_sur = dataclasses.replace(base, info=dataclasses.replace(base.info, lap_model=sur))
     rows = [(kind, *_race_us_per_car_lap(setup, args.races, r, args.strategy))
             for kind, setup in (("free", base), ("surrogate", with_sur))]
     for kind, us, laps, inter in rows:

@@ -142,9 +142,9 @@ def run_record(scenario: Scenario, setup: RaceSetup) -> dict[str, Any]:
     except PackageNotFoundError:  # run from a source tree that was never installed
         racesim_version = "unknown"
     record: dict[str, Any] = {"seed": scenario.race.seed, "racesim_version": racesim_version,
-                              "physics_hash": setup.frontier.physics_hash,
+                              "physics_hash": setup.info.frontier.physics_hash,
                               "lap_model": scenario.race.lap_model}
-    surrogate = getattr(setup.lap_model, "surrogate", None)
+    surrogate = getattr(setup.info.lap_model, "surrogate", None)
     if surrogate is not None:
         record["lap_model_physics_hash"] = surrogate.meta.get("dataset_physics_hash")
     return record

@@ -168,7 +168,7 @@ def test_env_episode_with_fixed_actions_reproduces_racesim_run(tmp_path, agents)
     codec = Codec.for_race(probe.info)
     specs = {}
     for name, act in actions.items():
-        f = constant_policy(tmp_path / f"const-{name}", act, codec, probe.frontier.physics_hash)
+        f = constant_policy(tmp_path / f"const-{name}", act, codec, probe.info.frontier.physics_hash)
         specs[name] = f"ppo:{f}" if name in agents else "zeta"
     path = _write_scenario(tmp_path, [specs["A"], specs["B"]])
     assert main(["run", str(path), "--out", str(tmp_path / "run"), "--json"]) == 0

@@ -26,7 +26,7 @@ def _finish_gap(log) -> float:
 
 
 def _with_model(setup, model):
-    return dataclasses.replace(setup, lap_model=model, info=dataclasses.replace(setup.info, lap_model=model))
+    return dataclasses.replace(setup, info=dataclasses.replace(setup.info, lap_model=model))
 
 
 @pytest.mark.slow

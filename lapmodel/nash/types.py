@@ -157,7 +157,7 @@ class Verification:
         nash_gap: largest improvement any successful restart found (>= 0), in the
             players' objective_scale units; NaN when a player had no successful restart.
         restarts: every restart, successful or not.
-        verified: nash_gap <= nash_tol, every player had a successful restart and both
+        verified: nash_gap <= nash_tol_s, every player had a successful restart and both
             points satisfy their own constraints (infeasibility <= feas_tol).
         time_s: wall time of the checks.
         infeasibility: max over players of the largest violation of its own constraints
@@ -179,7 +179,7 @@ class GameSolution:
     Attributes:
         method: "ibr" or "kkt".
         points: each player's solution with its multipliers and objective.
-        status: "solved" when verified (Nash gap <= ``nash_tol``), else "unverified".
+        status: "solved" when verified (Nash gap <= ``nash_tol_s``), else "unverified".
         iterations: IPOPT iterations of the method (verification not included).
         rounds: best-response rounds (ibr) or homotopy steps (kkt).
         solve_time_s: wall time of the method.

@@ -41,7 +41,7 @@ def why_it_loses(setup: RaceSetup, ego: int, choice: LapChoice, seed: int) -> st
         return "it finishes level with the rival, never ahead"
     rival = ahead[-1]
     laps = log.lap_table().to_pylist()
-    pit_loss = setup.frontier.pit_loss_s
+    pit_loss = setup.info.pit_loss_s
     mine, theirs = car_totals(laps, me.name, pit_loss), car_totals(laps, rival.name, pit_loss)
     margin = (me.race_time_s or 0.0) - (rival.race_time_s or 0.0)
     queue = sum(r["queue_time_s"] for r in laps if r["car"] == me.name)
