@@ -1,7 +1,10 @@
-"""The settings of the lap game: its constants and its solver's, read from ``game.toml``.
+"""The settings of the Nash machinery and of the lap game, read from ``game.toml``.
 
-Nothing here needs CasADi, so a race can read the game's ``k_pos`` (the sharpness of Δp,
-eq. 5, which the observation shares with the lap game) without loading the solver.
+:class:`SolverSettings` is the one set of the solver's settings and their defaults;
+:class:`NashOptions` adds the generic machinery's, :class:`GameParams` the lap game's
+constants. Nothing here needs CasADi, so a race can read the game's ``k_pos`` (the
+sharpness of Δp, eq. 5, which the observation shares with the lap game) without loading
+the solver.
 """
 
 from __future__ import annotations
@@ -9,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from importlib import resources
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 from lapmodel.config import (
     Checked,
@@ -23,9 +26,6 @@ from lapmodel.config import (
     read_toml,
 )
 from lapmodel.errors import InputError
-
-if TYPE_CHECKING:
-    from lapmodel.nash.types import NashOptions
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,41 @@ class SolverSettings(Checked):
     perturbation: Annotated[float, non_negative] = 0.02
 
 
+def _taus(v: Any) -> str | None:
+    return None if v and all(t > 0 for t in v) else "must be positive"
+
+
+@dataclass(frozen=True)
+class NashOptions(SolverSettings):
+    """How the equilibrium is sought and checked: the :class:`SolverSettings` and those of
+    the generic machinery.
+
+    Attributes:
+        tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
+        max_failures: consecutive failed best responses of one player before ``ibr``
+            gives up (a failed player keeps its point for that round).
+        max_checks: at most this many early verifications (``stall_rounds``) per solve.
+        kkt_selection: weight of the sum of both players' objectives (objective_scale
+            units) as the stacked KKT NLP's objective, which chooses among equilibria
+            (0: a pure feasibility problem, any relaxed equilibrium).
+        feas_tol: largest violation of a player's own constraints a verified point may have.
+        taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
+        ipopt_tol: IPOPT ``tol`` of every solve.
+        seed: seed of the perturbed verification start.
+        print_level: IPOPT print level (0 silent).
+    """
+
+    tol: Annotated[float, positive] = 1e-4
+    max_failures: Annotated[int, positive] = 3
+    kkt_selection: float = 0.0
+    feas_tol: Annotated[float, positive] = 1e-6
+    max_checks: Annotated[int, non_negative] = 4
+    taus: Annotated[tuple[float, ...], _taus] = (1e-2, 1e-3, 1e-4)
+    ipopt_tol: Annotated[float, positive] = 1e-8
+    seed: int = 0
+    print_level: int = 0
+
+
 @dataclass(frozen=True)
 class GameParams(SolverSettings):
     """Constants of the lap game and its solver's settings (``lapmodel/data/game.toml``,
@@ -85,8 +120,6 @@ class GameParams(SolverSettings):
     def nash_options(self, **overrides: Any) -> NashOptions:
         """Solver options for this game: its settings, and ``tol`` 1 in units of
         :func:`lapmodel.nash.lap_game.change_scale`."""
-        from lapmodel.nash.types import NashOptions  # noqa: PLC0415 (the solver needs CasADi)
-
         settings = {f.name: getattr(self, f.name) for f in dataclasses.fields(SolverSettings)}
         return NashOptions(**{"tol": 1.0, **settings, **overrides})
 

@@ -8,14 +8,12 @@ import them from here, so none of the three imports another for its types.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated, Any
 
 import casadi as ca
 import numpy as np
 
-from lapmodel.config import non_negative, positive
 from lapmodel.errors import InputError
-from lapmodel.nash.params import SolverSettings
+from lapmodel.nash.params import NashOptions as NashOptions  # the options live with the settings
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,41 +74,6 @@ class Game:
     def rival(self, i: int) -> Player:
         """The other player of player ``i``."""
         return self.players[1 - i]
-
-
-def _taus(v: Any) -> str | None:
-    return None if v and all(t > 0 for t in v) else "must be positive"
-
-
-@dataclass(frozen=True)
-class NashOptions(SolverSettings):
-    """How the equilibrium is sought and checked: the :class:`SolverSettings` and those of
-    the generic machinery.
-
-    Attributes:
-        tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
-        max_failures: consecutive failed best responses of one player before ``ibr``
-            gives up (a failed player keeps its point for that round).
-        max_checks: at most this many early verifications (``stall_rounds``) per solve.
-        kkt_selection: weight of the sum of both players' objectives (objective_scale
-            units) as the stacked KKT NLP's objective, which chooses among equilibria
-            (0: a pure feasibility problem, any relaxed equilibrium).
-        feas_tol: largest violation of a player's own constraints a verified point may have.
-        taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
-        ipopt_tol: IPOPT ``tol`` of every solve.
-        seed: seed of the perturbed verification start.
-        print_level: IPOPT print level (0 silent).
-    """
-
-    tol: Annotated[float, positive] = 1e-4
-    max_failures: Annotated[int, positive] = 3
-    kkt_selection: float = 0.0
-    feas_tol: Annotated[float, positive] = 1e-6
-    max_checks: Annotated[int, non_negative] = 4
-    taus: Annotated[tuple[float, ...], _taus] = (1e-2, 1e-3, 1e-4)
-    ipopt_tol: Annotated[float, positive] = 1e-8
-    seed: int = 0
-    print_level: int = 0
 
 
 @dataclass(frozen=True, eq=False)
