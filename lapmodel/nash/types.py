@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 
 from lapmodel.errors import InputError
+from lapmodel.nash.params import NashOptions as NashOptions  # the options live with the settings
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,65 +76,6 @@ class Game:
         return self.players[1 - i]
 
 
-@dataclass(frozen=True)
-class NashOptions:
-    """How the equilibrium is sought and checked.
-
-    Attributes:
-        max_rounds: best-response rounds before ``ibr`` gives up.
-        tol: ``ibr`` stops when max |dx / x_scale| over both players is below this.
-        damping: step toward each best response (1 = plain Gauss-Seidel).
-        proximal: weight rho of ``0.5 rho |x_i - x_i_previous|^2`` added to each
-            best response of ``ibr`` (0 = none); it keeps rounds on one branch of
-            equilibria and vanishes at the fixed point. Checks never use it.
-        multistart: every ``ibr`` best response also starts cold from x0; the better
-            of the two answers is kept.
-        max_failures: consecutive failed best responses of one player before ``ibr``
-            gives up (a failed player keeps its point for that round).
-        stall_rounds: ``ibr`` runs the verification early once neither player's objective
-            has moved by more than ``nash_tol`` for this many rounds (0: never), and stops
-            with a verified equilibrium if it passes.
-        max_checks: at most this many such early verifications per solve.
-        kkt_selection: weight of the sum of both players' objectives (objective_scale
-            units) as the stacked KKT NLP's objective, which chooses among equilibria
-            (0: a pure feasibility problem, any relaxed equilibrium).
-        feas_tol: largest violation of a player's own constraints a verified point may have.
-        taus: Scholtes relaxations of the ``kkt`` homotopy, decreasing.
-        ipopt_tol: IPOPT ``tol`` of every solve.
-        max_iter: IPOPT iteration limit of one solve.
-        nash_tol: largest Nash gap (objective_scale units) a verified equilibrium may have.
-        perturbation: standard deviation of the perturbed verification start (absolute).
-        seed: seed of that perturbation.
-        print_level: IPOPT print level (0 silent).
-    """
-
-    max_rounds: int = 30
-    tol: float = 1e-4
-    damping: float = 1.0
-    proximal: float = 0.0
-    multistart: bool = False
-    max_failures: int = 3
-    stall_rounds: int = 0
-    kkt_selection: float = 0.0
-    feas_tol: float = 1e-6
-    max_checks: int = 4
-    taus: tuple[float, ...] = (1e-2, 1e-3, 1e-4)
-    ipopt_tol: float = 1e-8
-    max_iter: int = 3000
-    nash_tol: float = 1e-2
-    perturbation: float = 0.05
-    seed: int = 0
-    print_level: int = 0
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.damping <= 1.0:
-            raise InputError(f"nash options: damping: must be in (0, 1], got {self.damping!r}")
-        if self.max_rounds < 1:
-            raise InputError(f"nash options: max_rounds: must be >= 1, got {self.max_rounds!r}")
-        if not self.taus or any(t <= 0 for t in self.taus):
-            raise InputError(f"nash options: taus: must be positive, got {self.taus!r}")
-
-
 @dataclass(frozen=True, eq=False)
 class PlayerPoint:
     """One player's solution: variables, multipliers (CasADi signs) and objective."""
@@ -178,7 +120,7 @@ class Verification:
         nash_gap: largest improvement any successful restart found (>= 0), in the
             players' objective_scale units; NaN when a player had no successful restart.
         restarts: every restart, successful or not.
-        verified: nash_gap <= nash_tol, every player had a successful restart and both
+        verified: nash_gap <= nash_tol_s, every player had a successful restart and both
             points satisfy their own constraints (infeasibility <= feas_tol).
         time_s: wall time of the checks.
         infeasibility: max over players of the largest violation of its own constraints
@@ -200,7 +142,7 @@ class GameSolution:
     Attributes:
         method: "ibr" or "kkt".
         points: each player's solution with its multipliers and objective.
-        status: "solved" when verified (Nash gap <= ``nash_tol``), else "unverified".
+        status: "solved" when verified (Nash gap <= ``nash_tol_s``), else "unverified".
         iterations: IPOPT iterations of the method (verification not included).
         rounds: best-response rounds (ibr) or homotopy steps (kkt).
         solve_time_s: wall time of the method.
