@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from lapmodel.errors import InputError, RacesimError, SolveError
 from lapmodel.interrupts import interrupt_signal, stop_on_signals
@@ -39,6 +40,17 @@ class HelpFormatter(argparse.HelpFormatter):
         return f"{text} (default: %(default)s)"
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A parser whose usage errors are one line naming the option, like every other bad input.
+
+    argparse prints the whole usage before its message; the subcommand's ``--help`` has it.
+    Subparsers inherit the class, so every subcommand answers the same way.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -50,7 +62,7 @@ def _version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The whole command line: every group's subcommands, each with the defaults in its help."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="racesim", formatter_class=HelpFormatter,
         description=(
             "Competitor-aware race management for electric endurance racing: solve a lap, "

@@ -29,3 +29,20 @@ def test_an_unbounded_number_is_one_line_and_exit_2(argv, tmp_path, capsys, monk
     err = capsys.readouterr().err
     assert err.startswith("racesim: error: --") and err.count("\n") == 1, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["DIR"]  # nothing made for a refused run
+
+
+@pytest.mark.parametrize("argv", [
+    ["replay", "out", "--rate", "abc"],
+    ["run"],
+    ["lap", "solve"],
+    ["tournament", "scenarios/tournament.toml", "--out", "x", "--races", "many"],
+    ["no-such-command"],
+])
+def test_a_usage_error_is_one_line_and_exit_2(argv, capsys):
+    from racesim.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2
+    assert len(err.strip().splitlines()) == 1 and "error:" in err and "usage:" not in err

@@ -147,7 +147,7 @@ def test_a_mutated_scenario_runs_or_is_one_line_and_exit_2(doc, tmp_path_factory
 
 
 @SETTINGS
-@given(data=st.text(max_size=200).map(str.encode))
+@given(data=st.one_of(st.text(max_size=200).map(str.encode), st.binary(max_size=200)))
 def test_random_text_as_a_scenario_is_one_line_and_exit_2(data, tmp_path_factory, capsys):
     d = tmp_path_factory.mktemp("fuzz")
     path = d / "s.toml"
