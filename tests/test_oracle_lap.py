@@ -106,10 +106,15 @@ def test_mixture_nlp_with_one_rival_plan_is_the_response(case) -> None:
 
 
 @pytest.mark.slow
-def test_lap_oracle_far_apart_is_pure_and_free_air() -> None:
+def test_lap_oracle_far_apart_is_pure_and_free_air(tmp_path) -> None:
+    from lapmodel.nash.lap_oracle import LapOracleSolution
+    from racesim.commands.oracle_output import write_oracle_outputs
+
     track, vehicle = oval_track(ds=20.0), load_vehicle("inmotion")
     orc = LapOracle(track, vehicle, -4.0, 0.012, 0.012)
     sol = double_oracle(orc, OracleOptions(tol=0.01))
+    written = write_oracle_outputs(LapOracleSolution(orc, sol), track, vehicle, tmp_path)
+    assert written and all(p.is_file() and p.stat().st_size > 0 for p in written)
     assert sol.pure and sol.exploitability <= 0.01
     assert [p.t[0] for p in orc.initial_plans()[1]] == pytest.approx([-4.0, -4.0])  # B starts at the gap
     (ka,), (kb,) = sol.support(0), sol.support(1)

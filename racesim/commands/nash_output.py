@@ -26,6 +26,7 @@ from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 # Overall length of an LMP3-class car (E: Ginetta G58 about 4.6 m); the width is the TOML's.
@@ -106,7 +107,7 @@ def overtake_window(sol: LapGameSolution, half_width_m: float = 250.0) -> tuple[
     return max(0.0, centre - half_width_m), min(float(a.s[-1]), centre + half_width_m)
 
 
-def _car_outline(track: Track, s: float, y: float, psi: float, width: float) -> np.ndarray:
+def car_outline(track: Track, s: float, y: float, psi: float, width: float) -> np.ndarray:
     x0, y0 = track.xy_at(s, y)
     heading = float(np.interp(np.mod(s, track.length), track.s, track.heading)) + psi
     ux, uy = np.cos(heading), np.sin(heading)
@@ -116,17 +117,24 @@ def _car_outline(track: Track, s: float, y: float, psi: float, width: float) -> 
                      for dl, dw in corners])
 
 
-def _overtake_figure(sol: LapGameSolution, track: Track, vehicle: VehicleParams) -> Figure:
+def track_window(track: Track, s_lo: float, s_hi: float) -> tuple[Figure, Axes]:
+    """A figure with the track's edges between ``s_lo`` and ``s_hi`` drawn, for racing lines."""
     from matplotlib.figure import Figure  # noqa: PLC0415
-    from matplotlib.patches import Polygon  # noqa: PLC0415
 
-    s_lo, s_hi = overtake_window(sol)
     fig = Figure(figsize=(10, 9), layout="constrained")
     ax = fig.add_subplot()
     sel = (track.s >= s_lo) & (track.s <= s_hi)
     left, right = track.edges()
     ax.plot(left[sel, 0], left[sel, 1], "k-", lw=0.8)
     ax.plot(right[sel, 0], right[sel, 1], "k-", lw=0.8)
+    return fig, ax
+
+
+def _overtake_figure(sol: LapGameSolution, track: Track, vehicle: VehicleParams) -> Figure:
+    from matplotlib.patches import Polygon  # noqa: PLC0415
+
+    s_lo, s_hi = overtake_window(sol)
+    fig, ax = track_window(track, s_lo, s_hi)
     times = np.linspace(np.interp(s_lo, sol.cars[0].s, sol.cars[0].t),
                         np.interp(s_hi, sol.cars[0].s, sol.cars[0].t), 7)
     for car, label, colour in zip(sol.cars, "AB", _COLOURS, strict=True):
@@ -139,7 +147,7 @@ def _overtake_figure(sol: LapGameSolution, track: Track, vehicle: VehicleParams)
                 continue
             y_off = float(np.interp(s, car.s, car.y))
             psi = float(np.interp(s, car.s, car.psi))
-            ax.add_patch(Polygon(_car_outline(track, s, y_off, psi, vehicle.width), closed=True,
+            ax.add_patch(Polygon(car_outline(track, s, y_off, psi, vehicle.width), closed=True,
                                  facecolor=colour, alpha=0.6, edgecolor="k", lw=0.4))
     ax.set_aspect("equal")
     ax.legend(loc="best")

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from lapmodel.files import write_via
-from racesim.commands.nash_output import _car_outline
+from racesim.commands.nash_output import car_outline, track_window
 
 _COLOURS = ({0: "tab:blue", 1: "tab:cyan", 2: "navy", 3: "tab:purple"},
             {0: "tab:red", 1: "tab:orange", 2: "darkred", 3: "tab:pink"})
@@ -94,24 +94,18 @@ def _window(track: Any) -> tuple[float, float]:
 
 
 def _lines(sol: Any, track: Any, vehicle: Any) -> Any:
-    from matplotlib.figure import Figure  # noqa: PLC0415
     from matplotlib.patches import Polygon  # noqa: PLC0415
 
     mix = sol.solution
     s_lo, s_hi = _window(track)
-    fig = Figure(figsize=(10, 9), layout="constrained")
-    ax = fig.add_subplot()
-    sel = (track.s >= s_lo) & (track.s <= s_hi)
-    left, right = track.edges()
-    ax.plot(left[sel, 0], left[sel, 1], "k-", lw=0.8)
-    ax.plot(right[sel, 0], right[sel, 1], "k-", lw=0.8)
+    fig, ax = track_window(track, s_lo, s_hi)
     ia, ib, _, _ = max(sol.outcomes(), key=lambda o: o[2])
     ref = mix.plans[0][ia]
     times = np.linspace(np.interp(s_lo, track.s, ref.t), np.interp(s_hi, track.s, ref.t), 6)
     for car, k, rank, prob in _support(sol):
         plan = mix.plans[car][k]
         y = np.append(plan.y, plan.y[0])
-        keep = sel
+        keep = (track.s >= s_lo) & (track.s <= s_hi)
         x_, y_ = track.xy_at(track.s[keep], y[keep])
         ax.plot(x_, y_, color=_colour(car, rank), lw=1.2, label=f"{'AB'[car]}{k} (p = {prob:.2f})")
         if k not in (ia, ib) or (car == 0 and k != ia) or (car == 1 and k != ib):
@@ -120,7 +114,7 @@ def _lines(sol: Any, track: Any, vehicle: Any) -> Any:
         for t in times:
             s_at = float(np.interp(t, plan.t, track.s))
             if s_lo <= s_at <= s_hi:
-                outline = _car_outline(track, s_at, float(np.interp(s_at, track.s, y)),
+                outline = car_outline(track, s_at, float(np.interp(s_at, track.s, y)),
                                        float(np.interp(s_at, track.s, psi)), vehicle.width)
                 ax.add_patch(Polygon(outline, closed=True, facecolor=_colour(car, rank), alpha=0.6,
                                      edgecolor="k", lw=0.4))
