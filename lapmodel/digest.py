@@ -96,3 +96,30 @@ def rows_digest(columns: Mapping[str, list[Any]]) -> str:
     blob = json.dumps({k: list(v) for k, v in columns.items()}, sort_keys=True, separators=(",", ":"),
                       allow_nan=True, ensure_ascii=True)
     return hashlib.sha256(blob.encode("ascii")).hexdigest()
+
+
+def load_stamped_arrays(weights: Path, sidecar: Mapping[str, Any], sidecar_name: str, *,
+                        unreadable: str, remedy: str) -> dict[str, np.ndarray]:
+    """The safetensors arrays of ``weights``, refused unless they are the ones ``sidecar`` names.
+
+    Args:
+        weights: the ``.safetensors`` file.
+        sidecar: its JSON document, already checked, carrying ``weights_sha256``.
+        sidecar_name: the sidecar's file name, for the message.
+        unreadable: the message of an unreadable file, with ``{exc}`` for the reason.
+        remedy: what to do about arrays that do not match.
+
+    Raises:
+        ArtifactError: the file cannot be read, or its arrays are not the sidecar's.
+    """
+    from safetensors import SafetensorError  # noqa: PLC0415 (only artifact loading needs it)
+    from safetensors.numpy import load_file  # noqa: PLC0415
+
+    try:
+        arrays = load_file(str(weights))
+    except (OSError, SafetensorError, ValueError) as exc:
+        raise ArtifactError(f"{weights}: {unreadable.format(exc=exc)}") from None
+    if sidecar.get("weights_sha256") != arrays_digest(arrays):
+        raise ArtifactError(f"{weights}: weights_sha256: the arrays are not the ones {sidecar_name} was "
+                            f"written with; {remedy}")
+    return arrays

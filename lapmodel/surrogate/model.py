@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from lapmodel.digest import DIGEST_KEY, arrays_digest, stamp
+from lapmodel.digest import DIGEST_KEY, arrays_digest, load_stamped_arrays, stamp
 from lapmodel.digest import check as check_digest
 from lapmodel.errors import ArtifactError
 from lapmodel.files import write_bytes, write_text
@@ -169,16 +169,9 @@ def load_surrogate(stem: str | Path | None = None) -> Surrogate:
         got = meta.get("schema") if isinstance(meta, dict) else meta
         raise ArtifactError(f"{json_path}: schema: expected {SCHEMA_NAME!r}, got {got!r}")
     check_digest(meta, str(json_path))
-    try:
-        from safetensors import SafetensorError
-        from safetensors.numpy import load_file
-
-        tensors = load_file(str(weights_path))
-    except (OSError, SafetensorError, ValueError) as exc:
-        raise ArtifactError(f"{weights_path}: cannot read the surrogate weights ({exc})") from None
-    if meta.get("weights_sha256") != arrays_digest(tensors):
-        raise ArtifactError(f"{weights_path}: weights_sha256: the weights are not the ones {json_path.name} "
-                            "was written with; restore the pair or retrain")
+    tensors = load_stamped_arrays(weights_path, meta, json_path.name,
+                                  unreadable="cannot read the surrogate weights ({exc})",
+                                  remedy="restore the pair or retrain")
     try:
         n_layers = len(meta["architecture"]["layers"]) - 1
         weights = tuple((tensors[f"layer{i}.weight"].astype(float), tensors[f"layer{i}.bias"].astype(float))

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from lapmodel.digest import arrays_digest, stamp
+from lapmodel.digest import arrays_digest, load_stamped_arrays, stamp
 from lapmodel.digest import check as check_digest
 from lapmodel.errors import ArtifactError
 from lapmodel.files import jsonable, write_text, write_via
@@ -226,9 +226,6 @@ def load_policy(path: str | Path) -> PolicyFile:
 
 
 def _read(path: str | Path, weights: Path, sidecar: Path) -> PolicyFile:
-    from safetensors import SafetensorError
-    from safetensors.numpy import load_file
-
     for f in (weights, sidecar):
         if not f.is_file():
             raise ArtifactError(f"{f}: not a policy: file missing (a policy is NAME.safetensors + NAME.json)")
@@ -240,13 +237,8 @@ def _read(path: str | Path, weights: Path, sidecar: Path) -> PolicyFile:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise ArtifactError(f"{sidecar}: schema: expected {SCHEMA!r}, got {got!r}")
     check_digest(doc, str(sidecar))
-    try:
-        arrays = load_file(str(weights))
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise ArtifactError(f"{weights}: not a safetensors file: {exc}") from None
-    if doc.get("weights_sha256") != arrays_digest(arrays):
-        raise ArtifactError(f"{weights}: weights_sha256: the arrays are not the ones {sidecar.name} was "
-                            "written with; restore the pair or train again")
+    arrays = load_stamped_arrays(weights, doc, sidecar.name, unreadable="not a safetensors file: {exc}",
+                                 remedy="restore the pair or train again")
     actor = actor_from_arrays(arrays, doc.get("architecture"), str(weights))
     codec = Codec.from_dict(doc.get("codec") or {}, str(sidecar))
     physics = doc.get("physics_hash")
