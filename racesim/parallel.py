@@ -110,6 +110,9 @@ class ProcessPoolExecutor(Executor):
             proc.terminate()
         for proc in processes:
             proc.join(timeout=5)
+            if proc.is_alive():  # still starting up, or its handler caught SIGTERM: no more asking
+                proc.kill()
+                proc.join(timeout=5)
 
 
 class RayExecutor(Executor):
