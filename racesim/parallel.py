@@ -108,11 +108,29 @@ class ProcessPoolExecutor(Executor):
         self._pool.shutdown(wait=False, cancel_futures=True)
         for proc in processes:
             proc.terminate()
+        # The pool's own thread reaps the workers too, so Process.is_alive may never learn
+        # that a worker it lost the race for has gone: ask the system about the pid instead.
         for proc in processes:
             proc.join(timeout=5)
-            if proc.is_alive():  # still starting up, or its handler caught SIGTERM: no more asking
+            if proc.pid is not None and _running(proc.pid):  # still starting up, or it caught SIGTERM
                 proc.kill()
                 proc.join(timeout=5)
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and has not yet exited (a zombie has)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process took the pid: ours has gone
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rpartition(")")[2].split()[0]
+    except (FileNotFoundError, IndexError):
+        return not os.path.isdir("/proc/self")  # no procfs: trust os.kill
+    return state not in ("Z", "X")
 
 
 class RayExecutor(Executor):

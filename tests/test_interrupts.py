@@ -105,10 +105,25 @@ def _sleep(seconds: float) -> float:
 
 
 def test_an_interrupt_ends_the_pools_workers_instead_of_waiting_for_them():
-    from racesim.parallel import make_executor
+    from racesim.parallel import _running, make_executor
 
     with pytest.raises(KeyboardInterrupt), make_executor(2) as ex:
         ex.map(_sleep, [600.0, 600.0])
-        workers = list(ex._pool._processes.values())
+        pids = list(ex._pool._processes)
         raise KeyboardInterrupt
-    assert workers and not any(p.is_alive() for p in workers)
+    assert len(pids) == 2 and not any(_running(pid) for pid in pids)
+
+
+def test_a_worker_that_has_exited_is_not_running():
+    from racesim.parallel import _running
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    assert _running(os.getpid())
+    proc.wait()
+    assert not _running(proc.pid)
+    zombie = subprocess.Popen([sys.executable, "-c", "pass"])
+    deadline = time.monotonic() + 30
+    while _running(zombie.pid) and time.monotonic() < deadline:  # exits, not yet reaped
+        time.sleep(0.05)
+    assert not _running(zombie.pid)
+    zombie.wait()
