@@ -146,6 +146,7 @@ class MixtureResponder:
         self.x = ca.vertcat(ca.vec(S), *[ca.vec(U) for U in Us], over, intr, delay)
         self.p = ca.vertcat(t0, budget, dtde, q, *yr, *tr)
         self.g = ca.vertcat(*g)
+        self._pieces = g
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.f = expected + extra
         self.lbx, self.ubx = self._bounds()
@@ -153,6 +154,7 @@ class MixtureResponder:
         self._nlp = {"x": self.x, "p": self.p, "f": self.f, "g": self.g}
         self._max_iter, self._tol = max_iter, tol
         self._solvers: dict[str, ca.Function] = {}
+        self._derivs: dict[str, ca.Function] | None = None
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         n, vp, cfg, track = self.n, self.pm.vehicle, self.config, self.pm.track
@@ -210,6 +212,28 @@ class MixtureResponder:
         return Plan(self.car, label, shared[0].copy(), shared[1].copy(), shared[2].copy(), t,
                     shared[4].copy(), shared[5].copy())
 
+    def derivatives(self) -> dict[str, ca.Function]:
+        """The NLP's gradient, constraint Jacobian and Lagrangian Hessian, built once and
+        shared by the solvers of every mode.
+
+        The Jacobian is taken one constraint block at a time: over the whole of ``g`` the
+        dense rows (energy, delay) and the measurement-point margins make CasADi's colouring
+        several times slower than the blocks' sum.
+        """
+        if self._derivs is None:
+            x, p = self.x, self.p
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.g.shape[0])
+            jac = ca.vertcat(*[ca.jacobian(piece, x) for piece in self._pieces])
+            hess, _ = ca.hessian(lam_f * self.f + ca.dot(lam_g, self.g), x)
+            self._derivs = {
+                "grad_f": ca.Function("nlp_grad_f", [x, p], [self.f, ca.gradient(self.f, x)],
+                                      ["x", "p"], ["f", "grad_f_x"]),
+                "jac_g": ca.Function("nlp_jac_g", [x, p], [self.g, jac], ["x", "p"], ["g", "jac_g_x"]),
+                "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess)],
+                                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
+            }
+        return self._derivs
+
     def _solver(self, mode: str) -> ca.Function:
         if mode not in self._solvers:
             ipopt: dict[str, Any] = {"tol": self._tol, "max_iter": self._max_iter, "print_level": 0,
@@ -221,7 +245,8 @@ class MixtureResponder:
                 # a small barrier and bound push keep IPOPT near a start that is nearly optimal
                 ipopt.update({"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8})
             self._solvers[mode] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt",
-                                            self._nlp, {"ipopt": dict(ipopt), "print_time": False})
+                                            self._nlp, {"ipopt": dict(ipopt), "print_time": False,
+                                                        **self.derivatives()})
         return self._solvers[mode]
 
     def solve(self, rivals: list[Plan], probs: np.ndarray, x0: np.ndarray, label: str,
