@@ -94,6 +94,34 @@ def test_caps_raise_with_the_exploitability() -> None:
     with pytest.raises(OracleError, match="exploitability reached") as info:
         double_oracle(game, OracleOptions(tol=1e-6, max_rounds=2))
     assert info.value.exploitability > 1e-6 and len(info.value.history) == 2
+    last = info.value.last  # the last restricted game, for diagnosis
+    assert last is not None and last.rounds == 2
+    for player in (0, 1):
+        assert len(last.plans[player]) == last.probs[player].size == last.costs[0].shape[player]
+        assert last.probs[player].sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_cli_past_a_cap_exits_1_with_the_rounds_and_no_equilibrium(monkeypatch, capsys) -> None:
+    import json
+
+    import lapmodel.nash.lap_oracle as lap_oracle
+    from racesim.cli import main
+
+    game = SmoothGame(lambda x, y: ca.sumsqr(x - y), lambda y, x: -ca.sumsqr(x - y),
+                      ([-1.0], [1.0]), ([-1.0], [1.0]), ([0.5],), ([0.2],))
+
+    def capped(*args, progress=None, **kwargs):
+        return double_oracle(game, OracleOptions(tol=1e-6, max_rounds=2), progress)
+
+    monkeypatch.setattr(lap_oracle, "solve_lap_oracle", capped)
+    args = ["lap", "nash", "--method", "oracle", "--ds", "20", "--gap", "-0.2", "--energy-a", "0.05",
+            "--energy-b", "0.05", "--json"]
+    assert main(args) == 1
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert doc["status"] == "not_converged" and doc["rounds"] == 2 and len(doc["history"]) == 2
+    assert doc["exploitability_s"] > 1e-6 and "support" not in doc and "outcomes" not in doc
+    assert err.count("\n") == 1 and "exploitability reached" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("shape", [(6, 3), (3, 6), (7, 5), (9, 9)])

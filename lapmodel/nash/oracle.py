@@ -150,12 +150,18 @@ class OracleSolution:
 
 
 class OracleError(SolveError):
-    """The loop hit a cap before the certificate; ``exploitability`` is where it got."""
+    """The loop hit a cap before the certificate; ``exploitability`` is where it got.
 
-    def __init__(self, message: str, exploitability: float, history: tuple[RoundRecord, ...]) -> None:
+    ``last`` is the last round's restricted game (its sets, equilibrium and costs) as an
+    uncertified :class:`OracleSolution`, for diagnosis; it is no result.
+    """
+
+    def __init__(self, message: str, exploitability: float, history: tuple[RoundRecord, ...],
+                 last: OracleSolution | None = None) -> None:
         super().__init__(message, "max_rounds")
         self.exploitability = exploitability
         self.history = history
+        self.last = last
 
 
 def _regrets(ca: np.ndarray, cb: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -348,11 +354,22 @@ def double_oracle(game: OracleGame, options: OracleOptions | None = None,
                 continue
             if len(sets[i]) >= opts.max_plans:
                 raise OracleError(f"oracle: player {i}'s set reached {opts.max_plans} plans in round {rnd}; "
-                                  f"exploitability reached {best_expl:.4g} (last {expl:.4g})", best_expl, tuple(history))
+                                  f"exploitability reached {best_expl:.4g} (last {expl:.4g})", best_expl, tuple(history),
+                                  _uncertified(sets, probs, mats, expl, history, start_time, start_cpu, kind))
             sets[i].append(answers[i])
         previous = probs
     raise OracleError(f"oracle: no certificate in {opts.max_rounds} rounds; exploitability reached "
-                      f"{best_expl:.4g} (last {history[-1].exploitability:.4g})", best_expl, tuple(history))
+                      f"{best_expl:.4g} (last {history[-1].exploitability:.4g})", best_expl, tuple(history),
+                      _uncertified(sets, probs, mats, history[-1].exploitability, history, start_time, start_cpu, kind))
+
+
+def _uncertified(sets: list[list[Any]], probs: tuple[np.ndarray, np.ndarray], mats: tuple[np.ndarray, ...],
+                 expl: float, history: list[RoundRecord], start_time: float, start_cpu: float,
+                 kind: str) -> OracleSolution:
+    """The last restricted game as a solution object (its sets copied: the loop may grow them)."""
+    return OracleSolution((list(sets[0][:probs[0].size]), list(sets[1][:probs[1].size])), probs, (mats[0], mats[1]),
+                          expl, len(history), tuple(history), time.perf_counter() - start_time, kind,
+                          time.process_time() - start_cpu)
 
 
 def _respond(game: OracleGame, i: int, sets: list[list[Any]], probs: tuple[np.ndarray, np.ndarray],

@@ -2,7 +2,8 @@
 
 Each round's set and support sizes, exploitability and time go to stderr as the loop runs
 (unless ``--json``); ``--verbose`` also logs every best-response start. A run that reaches a
-cap exits 1 with the exploitability it reached and no result; a certified mixture whose
+cap exits 1 with the exploitability it reached and no equilibrium (under ``--json`` its
+rounds are printed, with status "not_converged"); a certified mixture whose
 support pairings violate a limit by more than 1e-4 is printed as "unverified" (exit 1).
 """
 
@@ -41,8 +42,19 @@ def run_oracle(args: argparse.Namespace, gap: float, energy_a: float, energy_b: 
             for car, notes in zip("AB", r.responses, strict=True):
                 err.print(f"    {car}: " + "; ".join(notes))
 
-    sol = solve_lap_oracle(track, vehicle, gap, energy_a, energy_b, slipstream=not args.no_slipstream,
-                           progress=progress)
+    from lapmodel.nash.lap_oracle import history_entry  # noqa: PLC0415
+    from lapmodel.nash.oracle import OracleError  # noqa: PLC0415
+
+    try:
+        sol = solve_lap_oracle(track, vehicle, gap, energy_a, energy_b, slipstream=not args.no_slipstream,
+                               progress=progress)
+    except OracleError as exc:
+        if args.json:  # what the rounds reached, and no equilibrium: there is none to report
+            print(json.dumps({"status": "not_converged", "method": "oracle", "gap_start_s": gap,
+                              "energy_budget": [energy_a, energy_b], "track": track.name, "ds": track.ds,
+                              "rounds": len(exc.history), "exploitability_s": exc.exploitability,
+                              "history": [history_entry(r) for r in exc.history]}))
+        raise
     summary = sol.summary()
     summary.update({"track": track.name, "vehicle": vehicle.name, "ds": track.ds})
     if args.out:
