@@ -126,7 +126,7 @@ def test_cli_past_a_cap_exits_1_with_the_rounds_and_no_equilibrium(monkeypatch, 
 
 @pytest.mark.parametrize("shape", [(6, 3), (3, 6), (7, 5), (9, 9)])
 def test_restricted_equilibrium_of_random_games(shape) -> None:
-    """Non-square and larger games (where nashpy's column probabilities need recovering)."""
+    """Non-square and larger games."""
     rng = np.random.default_rng(sum(shape))
     ca_, cb_ = rng.normal(size=shape), rng.normal(size=shape)
     x, y, _ = restricted_equilibrium(ca_, cb_)

@@ -6,7 +6,7 @@ oracle (McMahan, Gordon & Blum, ICML 2003; for continuous games Adam, Horcik, Ka
 AAAI 2021) keeps a finite set of strategies ("plans") per player and repeats:
 
 1. solve the restricted bimatrix game over the current sets for a mixed equilibrium
-   (:func:`restricted_equilibrium`, with nashpy's Lemke-Howson);
+   (:func:`restricted_equilibrium`, with QuantEcon's Lemke-Howson);
 2. ask each player's best-response oracle for its best answer to the rival's mixture;
 3. add the answers that improve on the restricted equilibrium's value.
 
@@ -170,64 +170,39 @@ def _regrets(ca: np.ndarray, cb: np.ndarray, x: np.ndarray, y: np.ndarray) -> tu
 
 
 def _as_payoff(cost: np.ndarray) -> np.ndarray:
-    # nashpy maximises; positive payoffs of order one keep its integer pivoting well scaled
+    # Lemke-Howson maximises; positive payoffs of order one keep its pivoting well scaled
     span = float(np.max(cost) - np.min(cost))
     return 1.0 + (np.max(cost) - cost) / (span if span > 0 else 1.0)
 
 
-def _column_given_row(ca: np.ndarray, cb: np.ndarray, x: np.ndarray, tol: float) -> np.ndarray | None:
-    """Player 1's equilibrium probabilities that go with player 0's ``x``, by a linear program:
-    on player 1's best answers to ``x`` only, making player 0 indifferent over the support of
-    ``x`` and no better off elsewhere; None when there is none (``x`` is no equilibrium part)."""
-    from scipy.optimize import linprog  # noqa: PLC0415
-
-    m, n = ca.shape
-    answers = (x @ cb) <= np.min(x @ cb) + tol
-    in_x = x > PROB_FLOOR
-    # variables y (n) and player 0's value v: rows in supp(x) equal v, the others >= v
-    a_eq = np.vstack([np.append(ca[in_x], -np.ones((int(in_x.sum()), 1)), axis=1), np.append(np.ones(n), 0.0)])
-    b_eq = np.append(np.zeros(int(in_x.sum())), 1.0)
-    a_ub = np.append(-ca[~in_x], np.ones((int((~in_x).sum()), 1)), axis=1)
-    bounds = [(0.0, None) if answers[j] else (0.0, 0.0) for j in range(n)] + [(None, None)]
-    res = linprog(np.zeros(n + 1), A_ub=a_ub if a_ub.size else None, b_ub=np.zeros(a_ub.shape[0]) if a_ub.size else None,
-                  A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status != 0:
-        return None
-    y = np.maximum(res.x[:n], 0.0)
-    return y / y.sum()
+LH_MAX_PIVOTS = 10_000
+"""Pivots of one Lemke-Howson path before it is abandoned (a path of a 20 x 20 game has tens)."""
 
 
 def _lemke_howson(ca: np.ndarray, cb: np.ndarray, tol: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Every distinct equilibrium nashpy's Lemke-Howson finds from its m + n starting labels
-    that passes the regret check on (ca, cb).
+    """Every distinct equilibrium that QuantEcon's Lemke-Howson finds from its m + n initial
+    pivots and that passes the regret check on (ca, cb).
 
-    nashpy (0.0.43) reads the column player's probabilities off a Python set of labels, whose
-    order is not the label order once the labels outgrow the set's hash table (a 6 x 3 game
-    returns them rotated); the row player's come out right. So player 1's probabilities are
-    recovered from player 0's by :func:`_column_given_row` whenever nashpy's fail the check.
+    Each path is capped at :data:`LH_MAX_PIVOTS` pivots: floating-point pivoting on a
+    degenerate game can go round a cycle, and a path that does not end is skipped.
     """
-    import nashpy  # noqa: PLC0415
+    from quantecon.game_theory import NormalFormGame, Player, lemke_howson  # noqa: PLC0415
 
-    game = nashpy.Game(_as_payoff(ca), _as_payoff(cb))
+    game = NormalFormGame((Player(_as_payoff(ca)), Player(_as_payoff(cb).T)))
     found: list[tuple[np.ndarray, np.ndarray]] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for label in range(sum(ca.shape)):
-            try:
-                x, y = game.lemke_howson(initial_dropped_label=label)
-            except (ValueError, IndexError, ZeroDivisionError, np.linalg.LinAlgError):
+        for pivot in range(sum(ca.shape)):
+            (x, y), res = lemke_howson(game, init_pivot=pivot, max_iter=LH_MAX_PIVOTS, full_output=True)
+            if not res.converged:
                 continue
             x, y = np.asarray(x, float), np.asarray(y, float)
-            if x.shape != (ca.shape[0],) or not np.all(np.isfinite(x)) or x.min() < -1e-9 or x.sum() <= 0:
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and min(x.min(), y.min()) >= -1e-9
+                    and x.sum() > 0 and y.sum() > 0):
                 continue
-            x = np.maximum(x, 0.0) / np.maximum(x, 0.0).sum()
-            ok_y = y.shape == (ca.shape[1],) and np.all(np.isfinite(y)) and y.min() >= -1e-9 and y.sum() > 0
-            if ok_y:
-                y = np.maximum(y, 0.0) / np.maximum(y, 0.0).sum()
-            if not ok_y or max(_regrets(ca, cb, x, y)) > tol:
-                y = _column_given_row(ca, cb, x, tol)
-                if y is None or max(_regrets(ca, cb, x, y)) > tol:
-                    continue
+            x, y = np.maximum(x, 0.0) / np.maximum(x, 0.0).sum(), np.maximum(y, 0.0) / np.maximum(y, 0.0).sum()
+            if max(_regrets(ca, cb, x, y)) > tol:
+                continue
             if not any(np.allclose(x, u, atol=1e-9) and np.allclose(y, w, atol=1e-9) for u, w in found):
                 found.append((x, y))
     return found
@@ -250,8 +225,8 @@ def restricted_equilibrium(cost_a: np.ndarray, cost_b: np.ndarray,
                            tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, str]:
     """A mixed equilibrium of the bimatrix game with costs ``cost_a``, ``cost_b`` (minimised).
 
-    The selection rule: pure equilibria first; otherwise nashpy's Lemke-Howson from every
-    starting label; among several, the one with the most probability on the previous round's
+    The selection rule: pure equilibria first; otherwise QuantEcon's Lemke-Howson from every
+    initial pivot; among several, the one with the most probability on the previous round's
     support (then the lowest summed cost). Ties in the costs make the game degenerate, where
     Lemke-Howson can end off an equilibrium: every candidate is checked (regret <= ``tol``
     scaled by the costs' size), and if none passes the costs are perturbed by a tiny

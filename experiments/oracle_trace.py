@@ -1,0 +1,113 @@
+"""What the double oracle's restricted lap game holds when it stops: every pairing's payoff
+and what priced it.
+
+Runs ``solve_lap_oracle`` on one lap case with the given caps and writes, whether it
+converged or reached a cap, one JSON file with each round's record and the last restricted
+game: both cost matrices, the equilibrium probabilities, and for every pairing (A's plan i,
+B's plan j) the end gap, both lap times, energies and arrival delays, and each car's
+violations by kind (energy overrun, force excess, eq. 3 intrusion). ``--summary`` prints,
+from that file, which kind of violation carries the delays in the support's rows and columns.
+
+    python -m experiments.oracle_trace --gap -0.2 --energy-a 0.053 --energy-b 0.048 --max-plans 8 \\
+        --out experiments/results/oracle_trace_paper_ds20.json
+    python -m experiments.oracle_trace --summary experiments/results/oracle_trace_paper_ds20.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.common import run
+
+
+def _trace(args: argparse.Namespace) -> dict[str, Any]:
+    from lapmodel.files import write_text
+    from lapmodel.nash.lap_oracle import LapOracle, history_entry
+    from lapmodel.nash.oracle import OracleError, OracleOptions, double_oracle
+    from lapmodel.track.circuit import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    track, vehicle = load_track("zandvoort", args.ds), load_vehicle("inmotion")
+    orc = LapOracle(track, vehicle, args.gap, args.energy_a, args.energy_b, slipstream=not args.no_slipstream)
+    opts = OracleOptions(tol=orc.params.nash_tol_s, max_rounds=args.max_rounds, max_plans=args.max_plans)
+
+    def progress(r: Any) -> None:
+        print(f"round {r.round}: sets {r.set_sizes}, support {r.support_sizes}, exploitability "
+              f"{r.exploitability:.4f} s, {r.time_s:.0f} s", flush=True)
+
+    try:
+        sol, status = double_oracle(orc, opts, progress), "solved"
+    except OracleError as exc:
+        if exc.last is None:
+            raise
+        sol, status = exc.last, "not_converged"
+    pairs = []
+    for ia, a in enumerate(sol.plans[0]):
+        for ib, b in enumerate(sol.plans[1]):
+            pair = orc.pairing(a, b)
+            pairs.append({"a": ia, "b": ib, "gap_end_s": pair.gap_end_s,
+                          "cost_s": [c.cost_s for c in pair.cars],
+                          "lap_time_s": [c.lap_time_s for c in pair.cars],
+                          "delay_s": [c.delay_s for c in pair.cars],
+                          "energy_used": [c.energy_used for c in pair.cars],
+                          "overrun": [c.overrun for c in pair.cars],
+                          "force_excess": [c.force_excess for c in pair.cars],
+                          "intrusion": [c.intrusion for c in pair.cars]})
+    doc = {"status": status, "gap_start_s": args.gap, "energy_budget": [args.energy_a, args.energy_b],
+           "ds": track.ds, "slipstream": not args.no_slipstream, "setup_time_s": orc.setup_time_s,
+           "exploitability_s": sol.exploitability, "rounds": sol.rounds,
+           "history": [history_entry(r) for r in sol.history],
+           "labels": [[p.label for p in sol.plans[k]] for k in (0, 1)],
+           "plan_lap_time_s": [[p.lap_time_s for p in sol.plans[k]] for k in (0, 1)],
+           "probs": [sol.probs[0].tolist(), sol.probs[1].tolist()],
+           "costs_s": [sol.costs[0].tolist(), sol.costs[1].tolist()], "pairings": pairs}
+    write_text(json.dumps(doc, indent=1), Path(args.out))
+    return doc
+
+
+def _summary(path: Path) -> None:
+    doc = json.loads(path.read_text())
+    x, y = (np.asarray(p) for p in doc["probs"])
+    print(f"{path}: {doc['status']}, {doc['rounds']} rounds, exploitability {doc['exploitability_s']:.3f} s, "
+          f"sets {x.size}/{y.size}")
+    print("support A:", {i: round(float(x[i]), 3) for i in np.flatnonzero(x > 1e-9)},
+          " support B:", {j: round(float(y[j]), 3) for j in np.flatnonzero(y > 1e-9)})
+    print(f"{'pair':>6} {'gap_end':>8} {'lap A':>8} {'lap B':>8} {'delay A':>8} {'delay B':>8} "
+          f"{'overrun A/B (%)':>16} {'excess A/B':>12} {'intrusion A/B':>14}")
+    for p in doc["pairings"]:
+        if x[p["a"]] > 1e-9 or y[p["b"]] > 1e-9:
+            print(f"{'A' + str(p['a']) + ' B' + str(p['b']):>6} {p['gap_end_s']:+8.3f} {p['lap_time_s'][0]:8.3f} "
+                  f"{p['lap_time_s'][1]:8.3f} {p['delay_s'][0]:8.3f} {p['delay_s'][1]:8.3f} "
+                  f"{100 * p['overrun'][0]:7.3f}/{100 * p['overrun'][1]:<7.3f} "
+                  f"{p['force_excess'][0]:5.3f}/{p['force_excess'][1]:<6.3f} "
+                  f"{p['intrusion'][0]:6.3f}/{p['intrusion'][1]:<6.3f}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m experiments.oracle_trace", description=__doc__.splitlines()[0])
+    parser.add_argument("--gap", type=float, default=-0.2, help="t_B - t_A at the line, s (default -0.2)")
+    parser.add_argument("--energy-a", type=float, default=0.053)
+    parser.add_argument("--energy-b", type=float, default=0.048)
+    parser.add_argument("--ds", type=float, default=20.0)
+    parser.add_argument("--no-slipstream", action="store_true")
+    parser.add_argument("--max-rounds", type=int, default=30)
+    parser.add_argument("--max-plans", type=int, default=20)
+    parser.add_argument("--out", default="experiments/results/oracle_trace.json")
+    parser.add_argument("--summary", metavar="FILE", help="print the summary of a trace file instead of solving")
+    args = parser.parse_args(argv)
+    if args.summary:
+        _summary(Path(args.summary))
+        return 0
+    _trace(args)
+    _summary(Path(args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    run("oracle_trace", main)
