@@ -124,6 +124,19 @@ def test_cli_past_a_cap_exits_1_with_the_rounds_and_no_equilibrium(monkeypatch, 
     assert err.count("\n") == 1 and "exploitability reached" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("size", [12, 20])
+def test_restricted_equilibrium_of_lap_like_games(size) -> None:
+    """Position swings of +-10 s on lap times, with delays in a third of the pairings: the
+    payoffs the lap game's rounds produce (Lemke-Howson paths there must end)."""
+    rng = np.random.default_rng(size)
+    cost_a = (100 + 10 * np.tanh(10 * rng.normal(0, 0.3, (size, size)))
+              + 15 * rng.normal(0, 1, (size, size)) * (rng.random((size, size)) < 0.3))
+    cost_b = 200 - cost_a + rng.normal(0, 0.5, (size, size))
+    x, y, kind = restricted_equilibrium(cost_a, cost_b)
+    assert kind == "mixed" and x.sum() == pytest.approx(1.0, abs=1e-12) and y.sum() == pytest.approx(1.0, abs=1e-12)
+    assert _regret(cost_a, cost_b, x, y) < 1e-6
+
+
 @pytest.mark.parametrize("shape", [(6, 3), (3, 6), (7, 5), (9, 9)])
 def test_restricted_equilibrium_of_random_games(shape) -> None:
     """Non-square and larger games."""
