@@ -1,4 +1,4 @@
-"""advise speed: wall time and rollouts per second of `racesim advise` on the issue's case.
+"""advise speed: wall time and rollouts per second of `racesim advise` on the reference case.
 
 The case: a two-car race with 20 laps left, up to 10 candidates and 200 rollouts
 each — scenarios/state-example.toml (the paper's race at lap 26, B 0.6 s behind A), the

@@ -38,7 +38,7 @@ def shipped_frontier() -> Frontier | None:
     return frontier_from_json(path.read_text(encoding="utf-8"), str(path))
 
 
-# 112 s: the example (saving energy always pays: one stop at the minimum budget);
+# 112 s: the documented example (saving energy always pays: one stop at the minimum budget);
 # 130 s: a steeper one, where ζ mixes budgets and stops several times; and the real shape.
 FRONTIERS = {"gentle": synthetic_frontier(112.0), "steep": synthetic_frontier(130.0)}
 if (_shipped := shipped_frontier()) is not None:

@@ -37,7 +37,7 @@ from lapmodel.ocp import CarNLP, LapOCP, OCPConfig, build_car_nlp, solution_from
 from lapmodel.track.circuit import Track
 from lapmodel.vehicle import VehicleParams
 
-# Ellipse sizes of the homotopy a failed best response retries along (the issue's "grow the
+# Ellipse sizes of the homotopy a failed best response retries along ("grow the
 # ellipse in steps"): from a quarter of eq. 3's ellipse, where almost any start is outside it.
 ELLIPSE_STEPS = (0.25, 0.5, 0.75, 0.9)
 

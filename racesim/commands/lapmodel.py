@@ -2,7 +2,7 @@
 
 ``build-dataset`` samples boundary conditions and solves each as a Nash game (resumable: run
 it again to continue); ``train-surrogate`` fits the MLP to a dataset; ``validate`` prints
-the surrogate's held-out figures (``--json`` for the keys the issue checks).
+the surrogate's held-out figures (``--json`` for machine-readable keys).
 """
 
 from __future__ import annotations
