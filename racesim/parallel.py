@@ -118,19 +118,18 @@ class ProcessPoolExecutor(Executor):
 
 
 def _running(pid: int) -> bool:
-    """Whether process ``pid`` exists and has not yet exited (a zombie has)."""
+    """Whether this process's child ``pid`` exists and has not yet exited (a zombie has)."""
     try:
         os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process took the pid: ours has gone
+    except (ProcessLookupError, PermissionError):  # gone, or the pid now belongs to another user
         return False
     try:
         with open(f"/proc/{pid}/stat") as f:
-            state = f.read().rpartition(")")[2].split()[0]
-    except (FileNotFoundError, IndexError):
+            state, ppid = f.read().rpartition(")")[2].split()[:2]
+    except (FileNotFoundError, ValueError):
         return not os.path.isdir("/proc/self")  # no procfs: trust os.kill
-    return state not in ("Z", "X")
+    # a pid taken over by a process that is not our child: ours has gone
+    return state not in ("Z", "X") and int(ppid) == os.getpid()
 
 
 class RayExecutor(Executor):

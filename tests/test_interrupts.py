@@ -117,13 +117,13 @@ def test_an_interrupt_ends_the_pools_workers_instead_of_waiting_for_them():
 def test_a_worker_that_has_exited_is_not_running():
     from racesim.parallel import _running
 
-    proc = subprocess.Popen([sys.executable, "-c", "pass"])
-    assert _running(os.getpid())
-    proc.wait()
-    assert not _running(proc.pid)
-    zombie = subprocess.Popen([sys.executable, "-c", "pass"])
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    assert _running(child.pid)
+    assert not _running(os.getppid())  # alive, but not a child of this process
+    child.kill()
     deadline = time.monotonic() + 30
-    while _running(zombie.pid) and time.monotonic() < deadline:  # exits, not yet reaped
+    while _running(child.pid) and time.monotonic() < deadline:  # killed, not yet reaped: a zombie
         time.sleep(0.05)
-    assert not _running(zombie.pid)
-    zombie.wait()
+    assert not _running(child.pid)
+    child.wait()
+    assert not _running(child.pid)  # reaped
