@@ -176,7 +176,8 @@ def _as_payoff(cost: np.ndarray) -> np.ndarray:
 
 
 LH_MAX_PIVOTS = 10_000
-"""Pivots of one Lemke-Howson path before it is abandoned (a path of a 20 x 20 game has tens)."""
+"""Pivots of one Lemke-Howson path before it is abandoned (the paths of a 20 x 20 lap-like
+game take at most 60, those of the paper case's 8 x 8 restricted game at most 27)."""
 
 
 def _lemke_howson(ca: np.ndarray, cb: np.ndarray, tol: float) -> list[tuple[np.ndarray, np.ndarray]]:
