@@ -8,7 +8,7 @@ at t = 0), car B the follower (``gap`` behind). Each sample is solved with
 sizes, exploitability and times are appended as one JSON line to ``--out``; a sample already
 in that file is skipped, so an interrupted run resumes where it stopped.
 
-    python -m experiments.oracle_region --samples 30 --out experiments/results/oracle_region.jsonl
+    python -m experiments.oracle_region --samples 30 --workers 2 --out experiments/results/oracle_region.jsonl
     python -m experiments.oracle_region --samples 30 --out experiments/results/oracle_region.jsonl --table
 
 ``--table`` prints the markdown table of the file and the share solved (with a 95 % Wilson
@@ -18,6 +18,7 @@ interval) instead of solving.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -109,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ds", type=float, default=20.0, help="grid step, m")
     ap.add_argument("--out", required=True, help="JSON-lines file of the rows (appended; resumes)")
     ap.add_argument("--table", action="store_true", help="print the table of --out instead of solving")
+    ap.add_argument("--workers", type=int, default=1, help="samples solved at once, one process each")
     args = ap.parse_args(argv)
     from lapmodel.errors import InputError
 
@@ -125,14 +127,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.table:
         print(_table([done[i[0]] for i in items if i[0] in done]))
         return 0
+    from racesim.parallel import make_executor
+
     out.parent.mkdir(parents=True, exist_ok=True)
-    for item in items:
-        if item[0] in done:
-            continue
-        row = _solve(item, args.ds)
-        with out.open("a", encoding="utf-8") as fh:  # one whole line per sample: a crash loses none
-            fh.write(json.dumps(row) + "\n")
-        print(json.dumps(row), file=sys.stderr, flush=True)
+    todo = [item for item in items if item[0] not in done]
+    with make_executor(args.workers) as ex:
+        for row in ex.map(functools.partial(_solve, ds=args.ds), todo):
+            with out.open("a", encoding="utf-8") as fh:  # one whole line per sample: a crash loses none
+                fh.write(json.dumps(row) + "\n")
+            print(json.dumps(row), file=sys.stderr, flush=True)
     return 0
 
 
