@@ -21,7 +21,8 @@ def run_oracle(args: argparse.Namespace, gap: float, energy_a: float, energy_b: 
     """Solve one lap case by double oracle and report it; 0 when solved, 1 when unverified."""
     from rich.console import Console  # noqa: PLC0415
 
-    from lapmodel.nash.lap_oracle import solve_lap_oracle  # noqa: PLC0415 (casadi import is slow)
+    from lapmodel.nash.lap_oracle import history_entry, solve_lap_oracle  # noqa: PLC0415 (casadi import is slow)
+    from lapmodel.nash.oracle import OracleError  # noqa: PLC0415
     from racesim.commands.lap_inputs import resolve_track, resolve_vehicle  # noqa: PLC0415
 
     err = Console(stderr=True)
@@ -41,9 +42,6 @@ def run_oracle(args: argparse.Namespace, gap: float, energy_a: float, energy_b: 
         if args.verbose:
             for car, notes in zip("AB", r.responses, strict=True):
                 err.print(f"    {car}: " + "; ".join(notes))
-
-    from lapmodel.nash.lap_oracle import history_entry  # noqa: PLC0415
-    from lapmodel.nash.oracle import OracleError  # noqa: PLC0415
 
     try:
         sol = solve_lap_oracle(track, vehicle, gap, energy_a, energy_b, slipstream=not args.no_slipstream,
