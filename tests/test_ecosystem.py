@@ -23,15 +23,19 @@ def envs():
     return make_race_env(render_mode="ansi"), parallel_env(render_mode="ansi")
 
 
-def test_gymnasium_make_finds_the_race_after_import_racesim_in_either_order():
-    for code in ("import gymnasium, racesim", "import racesim, gymnasium"):
-        probe = (f"{code}\nenv = gymnasium.make('racesim/Race-v0')\n"
-                 "gymnasium.utils.env_checker.check_env(env.unwrapped)\n"
-                 "print(type(env.unwrapped).__name__, env.unwrapped.parallel.possible_agents)")
-        done = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True,
-                              timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
-        assert done.returncode == 0, done.stderr
-        assert done.stdout.split("\n")[0] == "PoolRaceEnv ['A', 'B']"
+@pytest.mark.parametrize("code, env_id", [("import gymnasium, racesim", "racesim/Race-v0"),
+                                          ("import racesim, gymnasium", "racesim/Race-v0"),
+                                          ("import gymnasium", "racesim:racesim/Race-v0")])
+def test_gymnasium_make_finds_the_race(code, env_id):
+    """After ``import racesim`` in either order, or with no import at all through Gymnasium's
+    ``module:id`` form, which imports the module first."""
+    probe = (f"{code}\nenv = gymnasium.make('{env_id}')\n"
+             "gymnasium.utils.env_checker.check_env(env.unwrapped)\n"
+             "print(type(env.unwrapped).__name__, env.unwrapped.parallel.possible_agents)")
+    done = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[0] == "PoolRaceEnv ['A', 'B']"
 
 
 def test_all_three_checkers_pass(envs):
