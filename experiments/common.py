@@ -24,8 +24,15 @@ if TYPE_CHECKING:
 def run(prog: str, main: Callable[[Sequence[str] | None], int]) -> NoReturn:
     """Exit with ``main()``'s status, turning racesim's errors into one line on stderr."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one solve per core; set before casadi loads
+    from lapmodel.interrupts import interrupt_signal, stop_on_signals
+
     try:
-        status = main(None)
+        with stop_on_signals():  # SIGTERM too ends the script's worker pools, as Ctrl-C does
+            try:
+                status = main(None)
+            except KeyboardInterrupt:
+                print(f"{prog}: interrupted", file=sys.stderr)
+                status = 128 + int(interrupt_signal() or 2)  # 130 for Ctrl-C, 143 for SIGTERM
     except InputError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         status = 2
@@ -35,7 +42,7 @@ def run(prog: str, main: Callable[[Sequence[str] | None], int]) -> NoReturn:
     except RacesimError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         status = 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # one that came while signals were not yet (or no longer) watched
         print(f"{prog}: interrupted", file=sys.stderr)
         status = 130
     sys.exit(status)
