@@ -24,8 +24,7 @@ from lapmodel.ocp import LapOCP
 from lapmodel.track.circuit import load_track
 from lapmodel.vehicle import load_vehicle
 
-MODES = {"warm": {"warm_start_init_point": "yes", "mu_init": 1e-6},
-         "local": {"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8}, "cold": {}}
+MODES = ("warm", "local", "cold")
 
 
 def main() -> None:
@@ -43,10 +42,9 @@ def main() -> None:
     print(f"{'k':>3} {'baseline s':>11} {'shared s':>9} {'ratio':>6}   cold solve from one start: objectives")
     for size in args.sizes:
         mr = MixtureResponder(pm, 1, size)
-        base = {"print_level": 0, "sb": "yes", "linear_solver": "mumps"}
         start = time.perf_counter()
-        for mode, extra in MODES.items():
-            ca.nlpsol(f"base_{mode}", "ipopt", mr._nlp, {"ipopt": {**base, **extra}, "print_time": False})
+        for mode in MODES:  # the responder's own options, CasADi's own derivatives
+            ca.nlpsol(f"base_{mode}", "ipopt", mr._nlp, {"ipopt": mr.ipopt_options(mode), "print_time": False})
         baseline = time.perf_counter() - start
         start = time.perf_counter()
         for mode in MODES:
@@ -55,8 +53,7 @@ def main() -> None:
         rivals, q = [a] * size, np.full(size, 1.0 / size)
         x0 = mr.start_from(b, rivals)
         ours = mr.solve(rivals, q, x0, "cold")
-        theirs = ca.nlpsol("check", "ipopt", mr._nlp, {"ipopt": {**base, "max_iter": 1000, "tol": 1e-8},
-                                                        "print_time": False})
+        theirs = ca.nlpsol("check", "ipopt", mr._nlp, {"ipopt": mr.ipopt_options("cold"), "print_time": False})
         ref = theirs(x0=x0, p=mr.p_value(rivals, q), lbx=mr.lbx, ubx=mr.ubx, lbg=mr.lbg, ubg=mr.ubg)
         print(f"{size:3d} {baseline:11.1f} {shared:9.1f} {baseline / shared:6.1f}   "
               f"shared {ours.objective:.6f} ({ours.iterations} it), CasADi's {float(ref['f']):.6f} "

@@ -234,19 +234,23 @@ class MixtureResponder:
             }
         return self._derivs
 
+    def ipopt_options(self, mode: str) -> dict[str, Any]:
+        """IPOPT's options in ``mode``: "warm" (from multipliers), "local" (refine) or "cold"."""
+        ipopt: dict[str, Any] = {"tol": self._tol, "max_iter": self._max_iter, "print_level": 0,
+                                 "linear_solver": "mumps", "sb": "yes"}
+        if mode == "warm":
+            ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
+                          "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-6})
+        elif mode == "local":
+            # a small barrier and bound push keep IPOPT near a start that is nearly optimal
+            ipopt.update({"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8})
+        return ipopt
+
     def _solver(self, mode: str) -> ca.Function:
         if mode not in self._solvers:
-            ipopt: dict[str, Any] = {"tol": self._tol, "max_iter": self._max_iter, "print_level": 0,
-                     "linear_solver": "mumps", "sb": "yes"}
-            if mode == "warm":
-                ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
-                              "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-6})
-            elif mode == "local":
-                # a small barrier and bound push keep IPOPT near a start that is nearly optimal
-                ipopt.update({"mu_init": 1e-4, "bound_push": 1e-8, "bound_frac": 1e-8})
-            self._solvers[mode] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt",
-                                            self._nlp, {"ipopt": dict(ipopt), "print_time": False,
-                                                        **self.derivatives()})
+            self._solvers[mode] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt", self._nlp,
+                                            {"ipopt": self.ipopt_options(mode), "print_time": False,
+                                             **self.derivatives()})
         return self._solvers[mode]
 
     def solve(self, rivals: list[Plan], probs: np.ndarray, x0: np.ndarray, label: str,
