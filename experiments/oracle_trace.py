@@ -28,14 +28,18 @@ from experiments.common import run
 
 def _trace(args: argparse.Namespace) -> dict[str, Any]:
     from lapmodel.files import write_text
+    from lapmodel.nash.lap_game import load_game_params
     from lapmodel.nash.lap_oracle import LapOracle, history_entry
     from lapmodel.nash.oracle import OracleError, OracleOptions, double_oracle
     from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
+    params = load_game_params()
+    # the caps are checked before the minute of single-car laps and starting responses
+    opts = OracleOptions(tol=params.nash_tol_s, max_rounds=args.max_rounds, max_plans=args.max_plans)
     track, vehicle = load_track("zandvoort", args.ds), load_vehicle("inmotion")
-    orc = LapOracle(track, vehicle, args.gap, args.energy_a, args.energy_b, slipstream=not args.no_slipstream)
-    opts = OracleOptions(tol=orc.params.nash_tol_s, max_rounds=args.max_rounds, max_plans=args.max_plans)
+    orc = LapOracle(track, vehicle, args.gap, args.energy_a, args.energy_b, params=params,
+                    slipstream=not args.no_slipstream)
 
     def progress(r: Any) -> None:
         print(f"round {r.round}: sets {r.set_sizes}, support {r.support_sizes}, exploitability "
