@@ -47,33 +47,51 @@ class NumpyActor:
     log_std: np.ndarray
 
     def __post_init__(self) -> None:
-        # The transposed views mean() takes at every call, taken once: the same operands
-        # (same memory, same strides), so the same BLAS calls and the same bits.
-        object.__setattr__(self, "_trunk_t", tuple((w.T, b) for w, b in self.trunk))
-        object.__setattr__(self, "_heads_t", tuple((w0.T, b0, w1.T, b1) for (w0, b0), (w1, b1) in self.heads))
+        # Taken once, for the race's one decision per car-lap. The weights stay transposed
+        # views of the (out, in) arrays (the same BLAS calls as ``h @ w.T``); the heads' first
+        # layers are stacked into one product, their last layers are dot products with the
+        # weight row, and the batch-1 path works in preallocated buffers (numpy's ``out=``).
+        w0 = np.ascontiguousarray(np.vstack([w0 for (w0, _), _ in self.heads]))
+        b0 = np.concatenate([b0 for (_, b0), _ in self.heads])
+        last, start = [], 0
+        for (w, _), (w1, b1) in self.heads:
+            stop = start + w.shape[0]
+            last.append((slice(start, stop), np.ascontiguousarray(w1[0]), float(b1[0])))
+            start = stop
+        trunk_t = tuple((w.T, b) for w, b in self.trunk)
+        object.__setattr__(self, "_trunk_t", trunk_t)
+        object.__setattr__(self, "_first", (w0.T, b0))
+        object.__setattr__(self, "_last", tuple(last))
+        object.__setattr__(self, "_bufs", tuple(np.empty(w.shape[1]) for w, _ in trunk_t) + (np.empty(b0.shape),))
 
     def mean(self, x: np.ndarray) -> np.ndarray:
         """Mean action of one observation vector (or a batch, rows)."""
         h = np.asarray(x, dtype=np.float64)
-        for w, b in self.trunk:
-            h = np.tanh(h @ w.T + b)
-        return np.concatenate([np.tanh(h @ w0.T + b0) @ w1.T + b1 for (w0, b0), (w1, b1) in self.heads],
-                              axis=-1)
+        for wt, b in self._trunk_t:  # type: ignore[attr-defined]
+            h = np.tanh(h @ wt + b)
+        w0t, b0 = self._first  # type: ignore[attr-defined]
+        g = np.tanh(h @ w0t + b0)
+        return np.stack([g[..., part] @ w1 + b1 for part, w1, b1 in self._last], axis=-1)  # type: ignore[attr-defined]
 
     def mean_one(self, x: np.ndarray) -> tuple[float, ...]:
         """Mean action of one observation vector as floats: :meth:`mean`'s values, bit for bit.
 
-        The race's path (one decision per car-lap): the same array operations as
-        :meth:`mean` without the concatenation and the array of the result. (Stacking the
-        heads' first layers into one product would save calls but not keep the bits: BLAS
-        sums a row differently when the row count is not a multiple of its block.)
+        The race's path (one decision per car-lap): the same products as :meth:`mean`,
+        written into preallocated buffers, so it is not for concurrent threads.
         """
-        tanh = np.tanh
+        dot, add, tanh = np.dot, np.add, np.tanh
         h = np.asarray(x, dtype=np.float64)
-        for wt, b in self._trunk_t:  # type: ignore[attr-defined]
-            h = tanh(h @ wt + b)
-        return tuple(float((tanh(h @ w0t + b0) @ w1t + b1)[0])
-                     for w0t, b0, w1t, b1 in self._heads_t)  # type: ignore[attr-defined]
+        bufs = self._bufs  # type: ignore[attr-defined]
+        for (wt, b), out in zip(self._trunk_t, bufs, strict=False):  # type: ignore[attr-defined]
+            dot(h, wt, out=out)
+            add(out, b, out=out)
+            h = tanh(out, out=out)
+        w0t, b0 = self._first  # type: ignore[attr-defined]
+        g = bufs[-1]
+        dot(h, w0t, out=g)
+        add(g, b0, out=g)
+        tanh(g, out=g)
+        return tuple(float(dot(g[part], w1)) + b1 for part, w1, b1 in self._last)  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
