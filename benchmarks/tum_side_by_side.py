@@ -1,0 +1,250 @@
+"""Side by side: microseconds per car-lap of racesim's races and of TUM's race simulation.
+
+TUM's simulator is Heilmeier et al.'s open race simulation (github.com/TUMFTM/race-simulation,
+LGPL-3.0): a lap-wise discretised Formula 1 race, all cars advanced one lap per step with
+NumPy arrays (lap times from tyre degradation and fuel mass, DRS, overtaking, pit stops). It
+is not part of this repository and is never copied into it: the benchmark imports it from
+the checkout given with ``--tum`` (``git clone https://github.com/TUMFTM/race-simulation``).
+
+What is timed, both sides in the same process, one core, CPU time (time.process_time), best
+of several batches, the batches of the two simulators alternating so that a disturbance of
+the machine falls on both:
+
+* racesim: the three races of benchmarks/race_throughput.py (Zandvoort, 45 laps), run as
+  there: ``Race(setup, make_strategies(scenario), seed=i).run()`` with the setup prepared
+  once. Car-laps are the rows of the race's lap log.
+* TUM: one parameter file of theirs (default pars_Spielberg_2019.ini, the one their
+  main_racesim.py runs; 71 laps, 20 drivers, no FCY phases or retirements in the file),
+  deterministic as in their main_racesim.py defaults: no probabilistic influences, no
+  random events, no VSE (each driver drives the strategy written in the file). Two races:
+  the two drivers at the front of the grid only (the 2-car rows), and the full field (the
+  20-car row). The file is parsed once with their import_pars; for every race their Race
+  object is built from the parsed parameters (as their race_handle does), and then only
+  ``Race.simulate_race()`` is timed: that is their race logic, including the plausibility
+  checks it ends with. A second TUM column adds the construction of the Race object, which
+  is what the racesim column contains too (its Race and fresh strategies every race).
+  Car-laps are the laps actually driven: the finite lap times (lapped cars do not drive the
+  last lap(s)). Nothing is printed, plotted or written by TUM's code on this path.
+
+How TUM's code is made to run on Python 3.11 / NumPy 2 without editing its files (all done
+at import time, in memory, and reported in the output):
+
+1. Its package is also called ``racesim``. Our ``racesim`` is imported first; while TUM's
+   modules are imported, our entries in sys.modules are set aside, and afterwards TUM's
+   are taken out of sys.modules again and ours put back. TUM's modules keep references to
+   each other, so they keep working; nothing of theirs stays importable by name.
+2. The package __init__ files of ``racesim``, ``racesim.src``, ``racesim_basic`` and
+   ``racesim_basic.src`` are not run (empty namespace modules stand in for them): they import
+   every module, among them TensorFlow (the VSE) and cvxpy (the basic strategy optimiser),
+   which the race does not use.
+3. ``racesim.src.vse_supervised`` and ``racesim.src.vse_reinforcement`` (``import tensorflow``)
+   are replaced by stub modules whose class names are None; the VSE is off (vse_paths=None),
+   so the race never reaches them.
+
+No NumPy alias shims (np.float, np.int, ...) are needed: the only uses of removed aliases in
+their code are in the result-table printing and the VSE, which this path does not call. The
+race runs with NumPy's warnings turned into errors once, in the warm-up, to show it is clean.
+Their other imports (NumPy, SciPy, pandas, matplotlib) are the ones in this venv.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tum_side_by_side.py --tum /path/to/race-simulation
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import importlib
+import subprocess
+import sys
+import time
+import types
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from race_throughput import SCENARIO, configurations
+
+from racesim.race import Race, make_strategies, prepare
+from racesim.scenario import Scenario, load_scenario
+
+CLONE_HINT = "git clone https://github.com/TUMFTM/race-simulation"
+# racesim configuration -> the TUM race beside it
+TUM_FOR = {"zeta-free": "two", "shipped": "two", "twenty": "full"}
+SHIMS = ("TUM's `racesim` loaded under a sys.modules swap (name clash with ours)",
+         "package __init__ files of racesim, racesim.src, racesim_basic(.src) not run",
+         "racesim.src.vse_supervised / vse_reinforcement stubbed (TensorFlow; VSE off)",
+         "no NumPy alias shims needed on this path")
+
+
+@dataclass(frozen=True)
+class Tum:
+    """TUM's race class and parameter reader, imported from a checkout."""
+
+    race_cls: type
+    import_pars: Any
+    path: Path
+
+
+def _namespace(name: str, path: Path) -> types.ModuleType:
+    """A package module that finds its submodules in ``path`` without running its __init__."""
+    module = types.ModuleType(name)
+    module.__path__ = [str(path)]
+    return module
+
+
+def load_tum(tum: Path) -> Tum:
+    """Import TUM's Race and import_pars from the checkout ``tum``, leaving sys.modules as it was."""
+    ours = {k: sys.modules.pop(k) for k in list(sys.modules) if k == "racesim" or k.startswith("racesim.")}
+    before = set(sys.modules)
+    stubs: set[str] = set()
+    for name, sub in (("racesim", "racesim"), ("racesim.src", "racesim/src"),
+                      ("racesim_basic", "racesim_basic"), ("racesim_basic.src", "racesim_basic/src")):
+        sys.modules[name] = _namespace(name, tum / sub)
+        stubs.add(name)
+    for mod, cls in (("vse_supervised", "VSE_SUPERVISED"), ("vse_reinforcement", "VSE_REINFORCEMENT")):
+        stub = types.ModuleType(f"racesim.src.{mod}")
+        setattr(stub, cls, None)
+        sys.modules[stub.__name__] = stub
+        stubs.add(stub.__name__)
+    sys.path.insert(0, str(tum))
+    try:
+        race_mod = importlib.import_module("racesim.src.race")
+        pars_mod = importlib.import_module("racesim.src.import_pars")
+    finally:
+        sys.path.remove(str(tum))
+        for k in set(sys.modules) - before:  # TUM's modules and the stubs leave sys.modules
+            file = getattr(sys.modules[k], "__file__", None)
+            if k in stubs or (file and Path(file).resolve().is_relative_to(tum)):
+                del sys.modules[k]
+        sys.modules.update(ours)
+    return Tum(race_cls=race_mod.Race, import_pars=pars_mod.import_pars, path=tum)
+
+
+def tum_commit(tum: Path, given: str | None) -> str:
+    """The commit of the checkout: ``given``, else git's HEAD if ``tum`` is a clone's top level."""
+    if given:
+        return f"{given} (given with --tum-commit)"
+    try:
+        top = subprocess.run(["git", "-C", str(tum), "rev-parse", "--show-toplevel", "HEAD"],
+                             capture_output=True, text=True, check=True).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git clone; pass --tum-commit)"
+    if len(top) != 2 or Path(top[0]).resolve() != tum.resolve():
+        return "unknown (not a git clone; pass --tum-commit)"
+    return top[1]
+
+
+def tum_races(tum: Tum, pars_file: str) -> dict[str, tuple[str, dict[str, Any]]]:
+    """TUM's two races, by key: (what it is, in words; parsed parameters)."""
+    full, _ = tum.import_pars(use_print=False, use_vse=False, race_pars_file=pars_file,
+                              mcs_pars_file="pars_mcs.ini")
+    events = full["event_pars"]
+    if events["fcy_data"]["phases"] or events["retire_data"]["retirements"]:
+        raise SystemExit(f"{pars_file} has FCY phases or retirements; choose a file without events")
+    two = copy.deepcopy(full)
+    grid = sorted(two["race_pars"]["participants"], key=lambda d: two["driver_pars"][d]["p_grid"])
+    two["race_pars"]["participants"] = grid[:2]
+    name = f"{full['track_pars']['name']} {full['race_pars']['season']}"
+    n = len(full["race_pars"]["participants"])
+    return {"two": (f"{name}, 2 drivers ({', '.join(grid[:2])})", two),
+            "full": (f"{name}, {n} drivers", full)}
+
+
+def tum_race(tum: Tum, pars: dict[str, Any]) -> Any:
+    """Their Race from parsed parameters, deterministic, no VSE (as their race_handle builds it)."""
+    return tum.race_cls(race_pars=pars["race_pars"], driver_pars=pars["driver_pars"],
+                        car_pars=pars["car_pars"], tireset_pars=pars["tireset_pars"],
+                        track_pars=pars["track_pars"], vse_pars=pars["vse_pars"], vse_paths=None,
+                        use_prob_infl=False, create_rand_events=False,
+                        monte_carlo_pars=pars["monte_carlo_pars"], event_pars=pars["event_pars"])
+
+
+def tum_warm_up(tum: Tum, pars: dict[str, Any]) -> int:
+    """Two races, checked valid and identical (NumPy warnings as errors); car-laps per race."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        first, second = tum_race(tum, pars), tum_race(tum, pars)
+        first.simulate_race()
+        second.simulate_race()
+    if first.result_status != 0:
+        raise SystemExit(f"TUM's race is not valid (result_status {first.result_status})")
+    if not np.array_equal(first.racetimes, second.racetimes, equal_nan=True):
+        raise SystemExit("TUM's race is not deterministic with these settings")
+    return int(np.isfinite(first.laptimes[1:]).sum())
+
+
+def _tum_batch(tum: Tum, pars: dict[str, Any], races: int) -> tuple[float, float]:
+    """CPU s per race of one batch: (simulate_race only, Race construction + simulate_race)."""
+    t0 = time.process_time()
+    built = [tum_race(tum, pars) for _ in range(races)]
+    t1 = time.process_time()
+    for race in built:
+        race.simulate_race()
+    t2 = time.process_time()
+    return (t2 - t1) / races, (t2 - t0) / races
+
+
+def _ours_batch(scenario: Scenario, setup: Any, races: int) -> float:
+    """CPU s per race of one batch of racesim races, as benchmarks/race_throughput.py runs them."""
+    t0 = time.process_time()
+    for i in range(races):
+        Race(setup, make_strategies(scenario), seed=i).run()
+    return (time.process_time() - t0) / races
+
+
+def measure(scenario: Scenario, tum: Tum, pars: dict[str, Any], races: int,
+            repeats: int) -> tuple[float, float, float]:
+    """µs per car-lap, best of ``repeats`` alternating batches: (racesim, TUM sim, TUM with build)."""
+    setup = prepare(scenario)
+    ours_laps = len(Race(setup, make_strategies(scenario)).run().laps["car"])  # warm-up
+    tum_laps = tum_warm_up(tum, pars)
+    best_ours = best_sim = best_built = float("inf")
+    for _ in range(repeats):
+        best_ours = min(best_ours, _ours_batch(scenario, setup, races))
+        sim, built = _tum_batch(tum, pars, races)
+        best_sim, best_built = min(best_sim, sim), min(best_built, built)
+    return 1e6 * best_ours / ours_laps, 1e6 * best_sim / tum_laps, 1e6 * best_built / tum_laps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tum", type=Path, default=Path("/work/tum"),
+                    help=f"a checkout of TUM's race simulation ({CLONE_HINT})")
+    ap.add_argument("--tum-commit", default=None,
+                    help="the checkout's commit, to print when --tum is not a git clone")
+    ap.add_argument("--tum-pars", default="pars_Spielberg_2019.ini",
+                    help="TUM parameter file (racesim/input/parameters/), one without FCY phases or retirements")
+    ap.add_argument("--races", type=int, default=50,
+                    help="races per timed batch, each simulator (20-car races: a fifth)")
+    ap.add_argument("--repeats", type=int, default=5, help="timed batches of each (best is reported)")
+    args = ap.parse_args()
+
+    if not (args.tum / "racesim" / "src" / "race.py").is_file():
+        print(f"TUM's race simulation not found at {args.tum}; get it with: {CLONE_HINT}", file=sys.stderr)
+        raise SystemExit(2)
+    tum = load_tum(args.tum.resolve())
+    tum_by_key = tum_races(tum, args.tum_pars)
+    shipped = load_scenario(SCENARIO)
+
+    print(f"TUM: {tum.path}, commit {tum_commit(args.tum, args.tum_commit)}")
+    print(f"TUM compatibility: {'; '.join(SHIMS)}")
+    print(f"racesim: {SCENARIO.name}, {shipped.race.laps} laps; TUM: {args.tum_pars}, "
+          f"{tum_by_key['full'][1]['race_pars']['tot_no_laps']} laps; NumPy {np.__version__}, "
+          f"Python {sys.version.split()[0]}")
+    print(f"CPU time, best of {args.repeats} alternating batches of {args.races} races "
+          f"(20-car: {max(1, args.races // 5)}) each")
+    ours_by_key = configurations(shipped)
+    width = max(len(what) for what, _ in ours_by_key.values())
+    print(f"{'configuration':<{width}} {'racesim':>8} {'TUM':>8} {'TUM/ours':>8} {'TUM+Race()':>10}  TUM race")
+    for key, (what, scenario) in ours_by_key.items():
+        tum_what, pars = tum_by_key[TUM_FOR[key]]
+        races = max(1, args.races // 5) if len(scenario.cars) > 2 else args.races
+        ours, tum_sim, tum_built = measure(scenario, tum, pars, races, args.repeats)
+        print(f"{what:<{width}} {ours:8.2f} {tum_sim:8.2f} {tum_sim / ours:8.1f} {tum_built:10.2f}  {tum_what}")
+    print("us per car-lap; TUM = simulate_race() only; TUM+Race() = with the Race object's construction")
+
+
+if __name__ == "__main__":
+    main()
