@@ -85,6 +85,12 @@ class RaceLog:
         """One row of laps.parquet."""
         self.lap_rows.append(record)
 
+    def lap_dicts(self) -> list[dict[str, Any]]:
+        """laps.parquet as rows, one dict per car-lap keyed by column (what the table's
+        ``to_pylist()`` gives, without building the table: pyarrow's conversion of Python
+        lists imports pandas, a third of a second)."""
+        return [dict(zip(_LAP_KEYS, r, strict=True)) for r in self.lap_rows]
+
     @property
     def laps(self) -> dict[str, list]:
         """laps.parquet as columns (built on demand)."""

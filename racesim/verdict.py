@@ -31,7 +31,7 @@ class CarTotals:
 
 
 def car_totals(laps: Iterable[Mapping[str, Any]], car: str, pit_loss_s: float) -> CarTotals:
-    """Add up ``car``'s rows of a laps table (``RaceLog.lap_table().to_pylist()``)."""
+    """Add up ``car``'s rows of a laps table (``RaceLog.lap_dicts()``)."""
     rows = sorted((r for r in laps if r["car"] == car), key=lambda r: r["lap"])
     if not rows:
         return CarTotals(car, 0.0, 0.0, 0.0, 0, 0.0, 0.0)

@@ -37,6 +37,13 @@ def test_files_have_the_documented_schemas(tmp_path):
         assert f"`{name}`" in doc, f"{name} is not documented in docs/scenarios.md"
 
 
+def test_lap_rows_as_dicts_are_the_tables_rows():
+    log = _race()
+    rows = log.lap_dicts()
+    assert rows == log.lap_table().to_pylist()
+    assert [type(v) for v in rows[-1].values()] == [type(v) for v in log.lap_table().to_pylist()[-1].values()]
+
+
 def test_same_seed_gives_byte_identical_files(tmp_path):
     _race(seed=3).write(tmp_path / "a")
     _race(seed=3).write(tmp_path / "b")

@@ -40,7 +40,7 @@ def why_it_loses(setup: RaceSetup, ego: int, choice: LapChoice, seed: int) -> st
     if not ahead:  # beaten by nobody: a tie on time counts as not ahead
         return "it finishes level with the rival, never ahead"
     rival = ahead[-1]
-    laps = log.lap_table().to_pylist()
+    laps = log.lap_dicts()
     pit_loss = setup.info.pit_loss_s
     mine, theirs = car_totals(laps, me.name, pit_loss), car_totals(laps, rival.name, pit_loss)
     margin = (me.race_time_s or 0.0) - (rival.race_time_s or 0.0)

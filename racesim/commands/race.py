@@ -96,7 +96,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     remove_stale(out, RUN_OUTPUTS, files)
     summary = {**log.summary(), "scenario": str(args.scenario), **run,
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
-    summary["why"] = explain(summary, log.lap_table().to_pylist(), setup.info.frontier.pit_loss_s)
+    summary["why"] = explain(summary, log.lap_dicts(), setup.info.frontier.pit_loss_s)
     if args.json:
         from lapmodel.files import jsonable
 
