@@ -40,6 +40,36 @@ def test_a_signal_during_a_solve_is_not_a_failed_solve_but_an_interrupt(signum):
     assert not user_interrupted()  # the record lives only as long as the block
 
 
+def test_a_signal_during_a_best_response_to_a_mixture_is_an_interrupt():
+    """The double oracle's best-response NLP (as every other solve) lets SIGTERM through."""
+    import numpy as np
+
+    from lapmodel.nash.lap_game import load_game_params
+    from lapmodel.nash.mixture import MixtureResponder
+    from lapmodel.nash.plans import PairingModel, plan_from_solution
+    from lapmodel.ocp import LapOCP
+    from lapmodel.track.circuit import load_track
+    from lapmodel.vehicle import load_vehicle
+
+    track, vehicle = load_track("zandvoort", 20.0), load_vehicle("inmotion")
+    ocp = LapOCP(track, vehicle)
+    lap_a, lap_b = ocp.solve(0.053), ocp.solve(0.048)
+    pm = PairingModel(track, vehicle, load_game_params(), True, -0.2, (0.053, 0.048), (700.0, 700.0))
+    a = plan_from_solution(lap_a, 0, track, vehicle, "A", t0=0.0)
+    b = plan_from_solution(lap_b, 1, track, vehicle, "B", t0=-0.2)
+    responder = MixtureResponder(pm, 1, 1)
+    responder._solver("cold")  # built before the signal: the signal lands inside IPOPT
+    x0 = responder.start_from(b, [a])
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM))
+    with stop_on_signals():
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            responder.solve([a], np.ones(1), x0, "cold")
+            time.sleep(5)  # a solve faster than the timer: the handler interrupts the sleep
+        assert interrupt_signal() == signal.SIGTERM
+    timer.join()
+
+
 def test_a_keyboard_interrupt_raised_by_code_is_not_the_users():
     with stop_on_signals():
         try:

@@ -33,6 +33,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.plans import (
     ENERGY_SLACK,
     FORCE_SLACK,
@@ -265,6 +266,7 @@ class MixtureResponder:
         solver = self._solver("warm" if lam is not None else "local" if local else "cold")
         start = time.perf_counter()
         sol = solver(**args)
+        raise_if_interrupted()  # CasADi turned a Ctrl-C or SIGTERM into a failed solve
         stats = solver.stats()
         x = np.asarray(sol["x"]).ravel()
         return MixtureAnswer(self.plan_of(x, float(p[0]), label), bool(stats["success"]),

@@ -21,6 +21,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.oracle import Candidate
 
 Cost = Callable[[ca.SX, ca.SX], ca.SX]
@@ -88,6 +89,7 @@ class SmoothGame:
         out = []
         for label, x0 in starts:
             sol = solver(x0=np.clip(x0, lo, hi), p=p, lbx=lo, ubx=hi)
+            raise_if_interrupted()  # CasADi turned a Ctrl-C or SIGTERM into a failed solve
             stats = solver.stats()
             out.append(Candidate(np.asarray(sol["x"]).ravel(), label, bool(stats["success"]),
                                  str(stats["return_status"])))
