@@ -13,8 +13,8 @@ Who races whom: at its lap start a car interacts with the nearest car ahead of i
 race that is on track this lap (not pitting), if that car crossed the same line at most the
 interaction horizon earlier; otherwise it drives in free air. A pair is resolved when its
 follower crosses the line — the leader has decided by then — with the lap model:
-``gap_after`` fixes the follower's next crossing relative to its leader's, so a train is
-resolved front to back. A leader at the head of a train takes its lap time from the pair;
+``gap_after`` fixes the follower's next crossing relative to the lap the pair assumed for its
+leader, so a train is resolved front to back. A leader at the head of a train takes its lap time from the pair;
 if that differs from the free-air lap it was driving, its process is interrupted with the
 new time (never with the free-air model, whose pair laps are free laps). Cars a lap apart
 do not interact (a limitation; lapping is rare in these races).
@@ -362,20 +362,32 @@ class Race:
         return None
 
     def _resolve_pair(self, lead: _Car, car: _Car, outcome: LapOutcome, now: float) -> None:
-        """Fix the follower's crossing from the pair's lap (and the leader's, at a train's head)."""
+        """Fix the follower's crossing from the pair's lap (and the leader's, at a train's head).
+
+        ``gap_after`` is relative to the leader's lap as the pair drove it. At a train's head
+        that is the leader's crossing. Further back the leader's crossing was fixed by its own
+        leader, and the follower is timed from the lap the pair assumed for it: timed from the
+        leader's actual crossing, every car of a train would add its tow gain to the one ahead's,
+        and the tenth car of a train would lap seconds faster than flat out. A follower the pair
+        keeps behind stays behind its leader's actual crossing; one the pair lets pass passes
+        only if it still gets there first.
+        """
+        pair_end = lead.lap_start + self._lap_noise(lead, outcome.lap_time[0])
         if lead.head:
-            end = lead.lap_start + self._lap_noise(lead, outcome.lap_time[0])
             lead.used = outcome.energy_used[0]
             lead.head = False  # resolved: a car further back cannot move it again
-            if end != lead.lap_end:
-                lead.lap_end = end
+            if pair_end != lead.lap_end:
+                lead.lap_end = pair_end
                 lead.process.interrupt("pair lap")
         gap = outcome.gap_after + car.noise[car.laps]
         if outcome.gap_after >= 0.0:
             gap = max(gap, MIN_FOLLOW_GAP_S)
         else:
             gap = min(gap, -MIN_FOLLOW_GAP_S)
-        car.lap_end = lead.lap_end + gap
+        end = pair_end + gap
+        if gap > 0.0 or end > lead.lap_end - MIN_FOLLOW_GAP_S:  # behind it at the line
+            end = max(end, lead.lap_end + MIN_FOLLOW_GAP_S)
+        car.lap_end = end
 
     def _retire(self, car: _Car, reason: str) -> bool:
         car.status, car.reason = "retired", reason

@@ -281,10 +281,30 @@ def test_an_interacting_lap_model_moves_the_trains_head_and_resolves_front_to_ba
     assert not rows["C0"]["interacting"] and rows["C1"]["leader"] == "C0" and rows["C2"]["leader"] == "C1"
     # the head's crossing was moved by its pair (an interrupt), once: not again by C2
     assert rows["C0"]["lap_time_s"] == pytest.approx(free - 0.2)
-    # each follower's crossing follows from its leader's: gap_after = 1.0 - 0.3 = 0.7
+    # C1 follows the head as the pair drove it: gap_after = 1.0 - 0.3 = 0.7
     assert rows["C1"]["end_s"] == pytest.approx(rows["C0"]["end_s"] + 0.7)
-    assert rows["C2"]["end_s"] == pytest.approx(rows["C1"]["end_s"] + 0.7)
-    assert rows["C2"]["gap_ahead_s"] == pytest.approx(0.7)
+    # C2 is timed from the lap its pair assumed for C1 (C1's 0.2 s as a leader), not from
+    # C1's crossing, which C1's own tow had moved: each follower gains its own 0.5 s, and
+    # the gains do not add up along the train
+    assert rows["C1"]["lap_time_s"] == pytest.approx(free - 0.5)
+    assert rows["C2"]["lap_time_s"] == pytest.approx(free - 0.5)
+    assert rows["C2"]["gap_ahead_s"] == pytest.approx(1.0)
+
+
+def test_a_long_train_laps_no_faster_than_its_own_tow():
+    import dataclasses
+
+    n = 12
+    setup = setup_for(scenario_dict(n_cars=n, laps=3, gaps=[0.0] + [0.5] * (n - 1)),
+                      fixed_reference(pit_threshold=0.0))
+    info = dataclasses.replace(setup.info, lap_model=_Slipstream(setup.info.lap_model))
+    setup = dataclasses.replace(setup, info=info)
+    log = Race(setup, [Constant(0.06) for _ in range(n)]).run()
+    free = setup.info.lap_model.free_lap(0.06)[0]
+    rows = _laps(log)
+    assert len(rows) == 3 * n
+    # the toy's follower gains 0.5 s on its free lap, whatever the cars ahead of its leader do
+    assert min(r["lap_time_s"] for r in rows) == pytest.approx(free - 0.5)
 
 
 def test_free_air_table_matches_the_shipped_frontier():
