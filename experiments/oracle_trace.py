@@ -6,11 +6,14 @@ converged or reached a cap, one JSON file with each round's record and the last 
 game: both cost matrices, the equilibrium probabilities, and for every pairing (A's plan i,
 B's plan j) the end gap, both lap times, energies and arrival delays, and each car's
 violations by kind (energy overrun, force excess, eq. 3 intrusion). ``--summary`` prints,
-from that file, which kind of violation carries the delays in the support's rows and columns.
+from that file, which kind of violation carries the delays in the support's rows and columns;
+with ``--plot PNG`` it also draws both cars' regret over the restricted game: for each rival
+plan, how many seconds each of the car's own plans loses against the car's best one.
 
     python -m experiments.oracle_trace --gap -0.2 --energy-a 0.053 --energy-b 0.048 --max-plans 8 \\
         --out experiments/results/oracle_trace_paper_ds20.json
-    python -m experiments.oracle_trace --summary experiments/results/oracle_trace_paper_ds20.json
+    python -m experiments.oracle_trace --summary experiments/results/oracle_trace_paper_ds20.json \\
+        --plot docs/images/oracle-trace-paper.png
 """
 
 from __future__ import annotations
@@ -93,6 +96,53 @@ def _summary(path: Path) -> None:
                   f"{p['intrusion'][0]:6.3f}/{p['intrusion'][1]:<6.3f}")
 
 
+def _plot(path: Path, png: Path) -> None:
+    """Both cars' regret in the restricted game of a trace, side by side, as heatmaps."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from lapmodel.files import write_via
+
+    doc = json.loads(path.read_text())
+    cost_a, cost_b = (np.asarray(c, dtype=float) for c in doc["costs_s"])
+    x, y = (np.asarray(p) for p in doc["probs"])
+    # A picks the row against B's column, B the column against A's row; both minimise cost
+    regrets = (cost_a - cost_a.min(axis=0, keepdims=True), cost_b - cost_b.min(axis=1, keepdims=True))
+    labels = doc["labels"]
+    n_a, n_b = cost_a.shape
+    fig = Figure(figsize=(4.2 + 0.9 * n_b, 1.6 + 0.45 * n_a), dpi=120, layout="constrained")
+    axes = fig.subplots(1, 2)
+    top = max(float(r.max()) for r in regrets)
+    for k, (ax, regret) in enumerate(zip(axes, regrets, strict=True)):
+        im = ax.imshow(regret, cmap="magma_r", vmin=0.0, vmax=top, aspect="auto")
+        for i in range(n_a):
+            for j in range(n_b):
+                best = regret[i, j] <= 1e-9
+                ax.text(j, i, "best" if best else f"{regret[i, j]:.1f}", ha="center", va="center",
+                        fontsize=6.5, color="white" if regret[i, j] > 0.5 * top else "black",
+                        fontweight="bold" if best else "normal")
+        for i in np.flatnonzero(x > 1e-9):
+            for j in np.flatnonzero(y > 1e-9):
+                ax.add_patch(_box(i, j))
+        ax.set_xticks(range(n_b), [f"B{j} {labels[1][j]}" for j in range(n_b)], rotation=40, ha="right", fontsize=7)
+        ax.set_yticks(range(n_a), [f"A{i} {labels[0][i]}" for i in range(n_a)], fontsize=7)
+        ax.set_xlabel("B's plan")
+        ax.set_ylabel("A's plan")
+        ax.set_title(("A's regret: against each B plan (column), s lost to A's best row" if k == 0 else
+                      "B's regret: against each A plan (row), s lost to B's best column"), fontsize=8)
+    fig.colorbar(im, ax=list(axes), label="regret, s of lap-time equivalent", shrink=0.9)
+    fig.suptitle(f"the restricted lap game after {doc['rounds']} rounds ({doc['status'].replace('_', ' ')}, exploitability "
+                 f"{doc['exploitability_s']:.1f} s); boxed: the restricted equilibrium", fontsize=9)
+    write_via(png, lambda tmp: FigureCanvasAgg(fig).print_png(tmp))
+    print(f"plot: {png}")
+
+
+def _box(i: int, j: int) -> Any:
+    from matplotlib.patches import Rectangle
+
+    return Rectangle((j - 0.5, i - 0.5), 1.0, 1.0, fill=False, edgecolor="#1f77b4", linewidth=2.0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.oracle_trace", description=__doc__.splitlines()[0])
     parser.add_argument("--gap", type=float, default=-0.2, help="t_B - t_A at the line, s (default -0.2)")
@@ -104,9 +154,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--max-plans", type=int, default=20)
     parser.add_argument("--out", default="experiments/results/oracle_trace.json")
     parser.add_argument("--summary", metavar="FILE", help="print the summary of a trace file instead of solving")
+    parser.add_argument("--plot", metavar="PNG", help="with --summary: also draw both cars' regret to PNG")
     args = parser.parse_args(argv)
+    if args.plot and not args.summary:
+        parser.error("--plot draws a trace file: give it with --summary FILE")
     if args.summary:
         _summary(Path(args.summary))
+        if args.plot:
+            _plot(Path(args.summary), Path(args.plot))
         return 0
     _trace(args)
     _summary(Path(args.out))

@@ -80,3 +80,16 @@ def test_case_arguments_bad_input(script, args, field):
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+def test_oracle_trace_draws_the_regret_of_a_trace_file(tmp_path, capsys):
+    from experiments import oracle_trace
+
+    trace = Path(__file__).resolve().parents[1] / "experiments" / "results" / "oracle_trace_paper_ds20_8plans.json"
+    png = tmp_path / "regret.png"
+    assert oracle_trace.main(["--summary", str(trace), "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert f"plot: {png}" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        oracle_trace.main(["--plot", str(png)])
+    assert exc.value.code == 2
