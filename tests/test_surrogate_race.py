@@ -48,3 +48,29 @@ def test_nash_and_surrogate_races_finish_within_0_3_s():
           f"surrogate {_finish_gap(sur_log):.3f} s")
     assert interacting >= 8
     assert abs(_finish_gap(nash_log) - _finish_gap(sur_log)) <= 0.3
+
+
+def test_every_follower_of_a_train_drives_its_own_pairs_lap():
+    """However long the train, a follower's lap is the one its pair with the car ahead gives
+    it (slower only where the pair keeps it behind a leader that was slower than assumed):
+    the tow gains of the cars ahead do not add up."""
+    from racesim.scenario import CarSpec
+
+    shipped = load_scenario(SCENARIO.parent / "zandvoort-45.toml")
+    cars = tuple(CarSpec(name=f"C{i:02d}", strategy="zeta", start_gap_s=0.0 if i == 0 else 0.5) for i in range(12))
+    scenario = dataclasses.replace(
+        shipped, cars=cars, chargers=dataclasses.replace(shipped.chargers, count=6),
+        noise=dataclasses.replace(shipped.noise, lap_time_sigma_s=0.0, start_gap_jitter_s=0.0),
+        race=dataclasses.replace(shipped.race, laps=10, lap_model="surrogate"))
+    setup = prepare(scenario)
+    laps = run_race(setup).lap_dicts()
+    row = {(r["car"], r["lap"]): r for r in laps}
+    checked = 0
+    for r in laps:
+        if not r["interacting"]:
+            continue
+        lead = row[(r["leader"], r["lap"])]
+        pair = setup.info.lap_model.lap(r["start_s"] - lead["start_s"], lead["budget"], r["budget"])
+        assert r["lap_time_s"] >= pair.lap_time[1] - 1e-9, (r["car"], r["lap"])
+        checked += 1
+    assert checked >= 50
