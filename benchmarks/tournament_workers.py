@@ -6,6 +6,9 @@ the wall clock from start to exit. The baseline, measured in the same run, is th
 command with one worker; the figure is its wall time over that of ``--workers N``
 (target: >= 1.6 with 2 workers on 2 cores). The two are run alternately, best of
 ``--repeats`` each, and the results must be the same file (races.parquet, byte for byte).
+Each is also run with one race per pair: that time (start-up, physics, outputs, the
+heatmap) does not grow with the races, and the rest is the races' own time, whose speed-up
+is printed too (Amdahl: the command's speed-up cannot exceed what the fixed part allows).
 
 Each command runs in a session of its own; when it has exited, no process of that
 session may be left (a worker that outlived the command would be listed here and fail
@@ -69,6 +72,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="runs of each (best is reported)")
     args = ap.parse_args()
     best = {1: float("inf"), args.workers: float("inf")}
+    fixed = dict(best)
     digests, left = set(), []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
@@ -77,12 +81,20 @@ def main() -> None:
                 best[w] = min(best[w], wall)
                 digests.add(digest)
                 left += stray
+                # the same command with one race per pair: what does not grow with the races
+                wall, _, stray = run(w, 1, Path(tmp) / f"w{w}_{r}_one")
+                fixed[w] = min(fixed[w], wall)
+                left += stray
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     ratio = best[1] / best[args.workers]
     print(f"tournament: {SCENARIO.name}, {args.races} races per pair x 15 pairs; load average {load} "
           f"on {os.cpu_count()} cores; wall time, best of {args.repeats}")
     print(f"--workers 1: {best[1]:.2f} s   --workers {args.workers}: {best[args.workers]:.2f} s   "
           f"speed-up {ratio:.2f} (target >= {TARGET:g}: {'met' if ratio >= TARGET else 'NOT met'})")
+    racing = {w: best[w] - fixed[w] for w in best}
+    print(f"with one race per pair (15 races): --workers 1 {fixed[1]:.2f} s, --workers {args.workers} "
+          f"{fixed[args.workers]:.2f} s; the rest, the races' own time: {racing[1]:.2f} s against "
+          f"{racing[args.workers]:.2f} s, speed-up {racing[1] / racing[args.workers]:.2f}")
     print(f"races.parquet the same for every run: {'yes' if len(digests) == 1 else 'NO'}; "
           f"processes left behind: {len(left)}")
 
