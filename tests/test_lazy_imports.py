@@ -44,3 +44,14 @@ def test_loading_the_shipped_frontier_needs_no_casadi() -> None:
             "assert f.flat_out_lap_time > 0")
     found = loaded(code, ("casadi", "lapmodel.ocp", "scipy.signal", "torch"))
     assert not any(found.values()), found
+
+
+def test_advice_does_not_import_pandas() -> None:
+    # pyarrow's conversion of Python lists imports pandas (a third of a second); advice reads
+    # its laps as rows and writes no Parquet, so it never needs it
+    code = ("import contextlib, io\n"
+            "from racesim.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['advise', 'scenarios/state-example.toml', '--car', 'B', '--rollouts', '8',\n"
+            "                 '--workers', '1', '--json']) == 0")
+    assert loaded(code, ("pandas",)) == {"pandas": False}
