@@ -13,11 +13,12 @@ Who races whom: at its lap start a car interacts with the nearest car ahead of i
 race that is on track this lap (not pitting), if that car crossed the same line at most the
 interaction horizon earlier; otherwise it drives in free air. A pair is resolved when its
 follower crosses the line — the leader has decided by then — with the lap model:
-``gap_after`` fixes the follower's next crossing relative to the lap the pair assumed for its
-leader, so a train is resolved front to back. A leader at the head of a train takes its lap time from the pair;
-if that differs from the free-air lap it was driving, its process is interrupted with the
-new time (never with the free-air model, whose pair laps are free laps). Cars a lap apart
-do not interact (a limitation; lapping is rare in these races).
+``gap_after`` fixes the follower's next crossing relative to the lap the pair assumed for
+its leader, so a train is resolved front to back and its tow gains do not add up. A leader
+at the head of a train takes its lap time from the pair; if that differs from the free-air
+lap it was driving, its process is interrupted with the new time (never with the free-air
+model, whose pair laps are free laps). Cars a lap apart do not interact (a limitation;
+lapping is rare in these races).
 
 Randomness comes only from the seed: a SeedSequence spawns, in this fixed order, one
 generator for the start jitter and then two per car in starting order (lap-time noise,
