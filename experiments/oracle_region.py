@@ -100,6 +100,9 @@ def _table(rows: list[dict]) -> str:
     lines.append("")
     lines.append(f"solved {solved} of {len(rows)} (share {solved / max(len(rows), 1):.3f}, 95 % interval "
                  f"{lo:.3f}-{hi:.3f}); median wall time {sorted(r['time_s'] for r in rows)[len(rows) // 2]:.0f} s")
+    cpu = sum(r["cpu_s"] for r in rows)
+    capped = sum(r["cpu_s"] for r in rows if r["status"] != "solved")
+    lines.append(f"CPU {cpu / 3600:.1f} h in all, {100 * capped / max(cpu, 1e-9):.0f} % of it in the samples not solved")
     return "\n".join(lines)
 
 

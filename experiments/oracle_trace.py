@@ -85,6 +85,8 @@ def _summary(path: Path) -> None:
           f"sets {x.size}/{y.size}")
     print("support A:", {i: round(float(x[i]), 3) for i in np.flatnonzero(x > 1e-9)},
           " support B:", {j: round(float(y[j]), 3) for j in np.flatnonzero(y > 1e-9)})
+    ahead = [p["gap_end_s"] > 0.0 for p in doc["pairings"]]
+    print(f"A ahead at the line in {100 * sum(ahead) / len(ahead):.0f} % of the {len(ahead)} pairings")
     print(f"{'pair':>6} {'gap_end':>8} {'lap A':>8} {'lap B':>8} {'delay A':>8} {'delay B':>8} "
           f"{'overrun A/B (%)':>16} {'excess A/B':>12} {'intrusion A/B':>14}")
     for p in doc["pairings"]:
