@@ -10,6 +10,11 @@ Each is also run with one race per pair: that time (start-up, physics, outputs, 
 heatmap) does not grow with the races, and the rest is the races' own time, whose speed-up
 is printed too (Amdahl: the command's speed-up cannot exceed what the fixed part allows).
 
+The machine's own ceiling is measured in the same run: two ``--workers 1`` commands started
+together, against one alone. Their combined throughput over one's is the most any split of
+the work over two processes can gain on this machine (two cores that slow each other down,
+as shared or virtual cores do, give less than 2).
+
 Each command runs in a session of its own; when it has exited, no process of that
 session may be left (a worker that outlived the command would be listed here and fail
 the check).
@@ -46,23 +51,39 @@ def _left_behind(session: int) -> list[int]:
     return left
 
 
-def run(workers: int, races: int, out: Path) -> tuple[float, str, list[int]]:
-    """(wall s, sha256 of races.parquet, processes left behind) of one command."""
+def _start(workers: int, races: int, out: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "racesim.cli", "tournament", str(SCENARIO), "--races", str(races),
            "--workers", str(workers), "--out", str(out), "--json"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
                             start_new_session=True)
+
+
+def _finish(proc: subprocess.Popen, workers: int, out: Path) -> tuple[str, list[int]]:
+    """(sha256 of races.parquet, processes left behind) of a command that has exited."""
     _, err = proc.communicate()
-    wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"tournament --workers {workers} failed: {err.decode()[-500:]}")
     left = _left_behind(proc.pid)
     for pid in left:  # clean up what the check found, then report it
         os.kill(pid, signal.SIGKILL)
-    digest = hashlib.sha256((out / "races.parquet").read_bytes()).hexdigest()
-    return wall, digest, left
+    return hashlib.sha256((out / "races.parquet").read_bytes()).hexdigest(), left
+
+
+def run(workers: int, races: int, out: Path) -> tuple[float, str, list[int]]:
+    """(wall s, sha256 of races.parquet, processes left behind) of one command."""
+    t0 = time.perf_counter()
+    proc = _start(workers, races, out)
+    digest, left = _finish(proc, workers, out)
+    return time.perf_counter() - t0, digest, left
+
+
+def run_pair(races: int, out: Path) -> tuple[float, set[str], list[int]]:
+    """Two ``--workers 1`` commands at once: (wall s until both exited, digests, left behind)."""
+    t0 = time.perf_counter()
+    procs = [_start(1, races, out / str(k)) for k in range(2)]
+    done = [_finish(p, 1, out / str(k)) for k, p in enumerate(procs)]
+    return time.perf_counter() - t0, {d for d, _ in done}, [pid for _, left in done for pid in left]
 
 
 def main() -> None:
@@ -73,6 +94,7 @@ def main() -> None:
     args = ap.parse_args()
     best = {1: float("inf"), args.workers: float("inf")}
     fixed = dict(best)
+    pair = float("inf")
     digests, left = set(), []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
@@ -85,6 +107,10 @@ def main() -> None:
                 wall, _, stray = run(w, 1, Path(tmp) / f"w{w}_{r}_one")
                 fixed[w] = min(fixed[w], wall)
                 left += stray
+            wall, found, stray = run_pair(args.races, Path(tmp) / f"pair_{r}")
+            pair = min(pair, wall)
+            digests |= found
+            left += stray
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     ratio = best[1] / best[args.workers]
     print(f"tournament: {SCENARIO.name}, {args.races} races per pair x 15 pairs; load average {load} "
@@ -95,6 +121,8 @@ def main() -> None:
     print(f"with one race per pair (15 races): --workers 1 {fixed[1]:.2f} s, --workers {args.workers} "
           f"{fixed[args.workers]:.2f} s; the rest, the races' own time: {racing[1]:.2f} s against "
           f"{racing[args.workers]:.2f} s, speed-up {racing[1] / racing[args.workers]:.2f}")
+    print(f"the machine's ceiling: two --workers 1 commands at once took {pair:.2f} s, "
+          f"{2 * best[1] / pair:.2f}x the throughput of one (2 on two cores that do not slow each other)")
     print(f"races.parquet the same for every run: {'yes' if len(digests) == 1 else 'NO'}; "
           f"processes left behind: {len(left)}")
 

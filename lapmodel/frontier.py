@@ -13,9 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
 from lapmodel.digest import check as check_digest
 from lapmodel.digest import stamp
@@ -25,6 +25,9 @@ from lapmodel.ocp_config import OCPConfig
 from lapmodel.physics import LAP_CODE_VERSION, physics_hash
 from lapmodel.track.circuit import Track, load_track
 from lapmodel.vehicle import VehicleParams, load_vehicle
+
+if TYPE_CHECKING:
+    from scipy.interpolate import PchipInterpolator
 
 
 @dataclass(frozen=True)
@@ -49,9 +52,10 @@ class Frontier:
     pit_loss_s: float
     physics_hash: str
     meta: dict = field(default_factory=dict)
-    # Derived in __post_init__: the monotone interpolant and its derivative.
-    _interp: PchipInterpolator = field(init=False, repr=False, compare=False)
-    _dinterp: PchipInterpolator = field(init=False, repr=False, compare=False)
+    # Derived on first use (SciPy takes half a second to import, and a race reads the
+    # frontier only through tables built from it): the monotone interpolant, its derivative.
+    _interp: PchipInterpolator | None = field(default=None, init=False, repr=False, compare=False)
+    _dinterp: PchipInterpolator | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         e = np.asarray(self.energies, dtype=float)
@@ -62,8 +66,19 @@ class Frontier:
             raise InputError("frontier: energies must be strictly increasing")
         object.__setattr__(self, "energies", e)
         object.__setattr__(self, "lap_times", t)
-        object.__setattr__(self, "_interp", PchipInterpolator(e, t, extrapolate=False))
-        object.__setattr__(self, "_dinterp", self._interp.derivative())
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the interpolant: it is rebuilt, the same, where it is used."""
+        return {**self.__dict__, "_interp": None, "_dinterp": None}
+
+    def _curve(self) -> PchipInterpolator:
+        if self._interp is None:
+            from scipy.interpolate import PchipInterpolator  # noqa: PLC0415 (see _interp)
+
+            curve = PchipInterpolator(self.energies, self.lap_times, extrapolate=False)
+            object.__setattr__(self, "_interp", curve)
+            object.__setattr__(self, "_dinterp", curve.derivative())
+        return self._interp
 
     @property
     def min_energy(self) -> float:
@@ -79,19 +94,20 @@ class Frontier:
         e = min(max(float(budget), self.min_energy), self.flat_out_energy)
         if e >= self.energies[-1]:
             return float(self.lap_times[-1])
-        return float(self._interp(e))
+        return float(self._curve()(e))
 
     def lap_times_at(self, budgets: np.ndarray) -> np.ndarray:
         """Vectorised :meth:`lap_time`."""
         e = np.clip(np.asarray(budgets, dtype=float), self.min_energy, min(self.flat_out_energy, self.energies[-1]))
-        return np.asarray(self._interp(e), dtype=float)
+        return np.asarray(self._curve()(e), dtype=float)
 
     def slope(self, budget: float) -> float:
         """d(lap time)/d(budget) in s per unit fraction (<= 0); 0 at and beyond flat out."""
         if budget >= self.flat_out_energy or budget >= self.energies[-1]:
             return 0.0
         e = max(float(budget), self.min_energy)
-        return float(self._dinterp(e))
+        self._curve()
+        return float(self._dinterp(e))  # type: ignore[misc]
 
     def budget_for_time(self, lap_time: float) -> float:
         """The smallest budget whose free-air lap time is at most ``lap_time`` (inverse)."""

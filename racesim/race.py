@@ -274,8 +274,8 @@ class Race:
         board, k = self.board, car.laps
         before = board.crossings[k - 1]
         mine = before.index(car.index)
-        if mine == 0:
-            return
+        if mine == 0 or board.crossings[k][:mine] == before[:mine]:
+            return  # the cars ahead at the last line crossed this one first, in the same order
         done = set(board.crossings[k])
         for other in before[:mine]:
             if other not in done and not board.out[other]:

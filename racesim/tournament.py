@@ -100,9 +100,9 @@ def plan(scenario: Scenario, races: int, batch: int = 10) -> list[RaceJob]:
 
 @functools.lru_cache(maxsize=4)
 def _setup(scenario: Scenario) -> RaceSetup:
-    from racesim.race import prepare
+    from racesim.setup_cache import prepare_cached
 
-    return prepare(scenario)
+    return prepare_cached(scenario)  # kept on disk: a worker started afresh reads it
 
 
 def prepare_here(scenario: Scenario) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -86,6 +87,18 @@ def test_candidates_share_their_seeds(close_setup):
     assert np.array_equal(out.margin[0], out.margin[2])  # same decision, same seeds: same races
     assert not np.array_equal(out.margin[0], out.margin[1])
     assert np.isfinite(out.margin).all()
+
+
+def test_a_job_sent_to_a_worker_races_as_it_does_here_on_the_surrogate():
+    # a worker receives its job pickled; the surrogate's buffers must arrive as they left
+    data = {"race": {"track": "zandvoort", "laps": 45, "seed": 3, "lap_model": "surrogate"},
+            "cars": [{"name": "A", "strategy": "zeta"}, {"name": "B", "strategy": "zeta", "start_gap_s": 0.5}],
+            "noise": {"lap_time_sigma_s": 0.15}, "state": {"cars": CLOSE}}
+    setup = prepare(scenario_from_dict(data, "state.toml"))
+    job = RolloutJob(setup, 1, (LapChoice(gap_target=-0.3), LapChoice(0.05)), (1, 2, 3, 4))
+    here, there = run_rollouts(job), run_rollouts(pickle.loads(pickle.dumps(job)))
+    assert np.array_equal(here.margin, there.margin, equal_nan=True)
+    assert np.array_equal(here.ahead, there.ahead)
 
 
 def test_same_seed_same_advice_and_zeta_always_among_them(close_setup):

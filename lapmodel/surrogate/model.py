@@ -15,7 +15,7 @@ dataset that trained it. Training is in :mod:`lapmodel.surrogate.train` (torch).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -88,6 +88,15 @@ class Surrogate:
         object.__setattr__(self, "_bufs", tuple(bufs))
         object.__setattr__(self, "_views", tuple(b[:-1] for b in bufs[1:]))
         object.__setattr__(self, "_out", np.empty(len(OUTPUTS)))
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The fields alone: the buffers' views into each other do not survive a pickle
+        (each view would arrive as an array of its own), so they are derived again."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.init}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.__post_init__()
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Residuals (n, 4) at inputs ``x`` (n, 3), assumed inside the domain."""

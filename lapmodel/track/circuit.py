@@ -26,7 +26,6 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline, splev, splprep
 
 from lapmodel.errors import InputError
 from lapmodel.track.spec import TrackSpec, in_lap, read_centreline, read_track_spec
@@ -246,6 +245,8 @@ def _resample(xy: np.ndarray, w_right: np.ndarray, w_left: np.ndarray, spec: Tra
     period = chord[-1]
     # splprep's s bounds the sum of squared residuals: n points scattered by sigma each.
     smoothing = xy.shape[0] * spec.smoothing_sigma_m**2
+    from scipy.interpolate import splev, splprep  # noqa: PLC0415 (SciPy takes half a second to import)
+
     try:
         tck, _ = splprep([closed[:, 0], closed[:, 1]], u=chord, s=smoothing, per=1, k=3)
     except ValueError as exc:
@@ -317,6 +318,8 @@ def _banking(spec: TrackSpec, s: np.ndarray, length: float) -> np.ndarray:
 
 def _elevation(spec: TrackSpec, s: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
     """Elevation above the lowest point (m) and slope θ = atan(dh/ds) (rad), periodic."""
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415 (SciPy takes half a second to import)
+
     knots = np.append(spec.elevation_s, length)
     spline = CubicSpline(knots, np.append(spec.elevation_h, spec.elevation_h[0]), bc_type="periodic")
     # The lowest point from a fine sampling, so the datum does not depend on ds.

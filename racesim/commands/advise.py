@@ -57,8 +57,8 @@ def cmd_advise(args: argparse.Namespace) -> int:
     from racesim.advise.rollouts import advise, rollout_pool, with_rollout_noise
     from racesim.commands.progress import progress
     from racesim.parallel import ProcessPoolExecutor
-    from racesim.race import prepare
     from racesim.scenario import load_state_scenario
+    from racesim.setup_cache import prepare_cached
 
     if args.seed is not None and args.seed < 0:
         raise InputError(f"--seed: must be >= 0, got {args.seed}")
@@ -69,7 +69,7 @@ def cmd_advise(args: argparse.Namespace) -> int:
         if isinstance(ex, ProcessPoolExecutor):
             ex.start()  # copies of this process, made before the progress bar's thread
         with progress("preparing the race", quiet=args.json) as bar:
-            setup = prepare(with_rollout_noise(scenario)[0]) if scenario.state is not None else None
+            setup = prepare_cached(with_rollout_noise(scenario)[0]) if scenario.state is not None else None
 
             def on_race(done: int, total: int) -> None:
                 if done == 1:

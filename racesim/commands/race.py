@@ -62,9 +62,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from lapmodel.files import check_out_dir, remove_stale, write_text
     from racesim.commands.replay import rrd_path
-    from racesim.race import prepare, run_race
+    from racesim.race import run_race
     from racesim.race_setup import run_record
     from racesim.scenario import load_scenario, scenario_as_run
+    from racesim.setup_cache import prepare_cached
     from racesim.verdict import explain
 
     scenario = load_scenario(args.scenario)
@@ -79,7 +80,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # frontier and ζ's table can take seconds, so show what is going on unless --json.
     console = Console(stderr=True, quiet=args.json)
     with console.status("loading the frontier and ζ's table ..."):
-        setup = prepare(scenario)
+        setup = prepare_cached(scenario)
     with console.status("racing ..."):
         log = run_race(setup)
     run = run_record(scenario, setup)

@@ -1,0 +1,123 @@
+"""Prepared races kept on disk, so that a command does not prepare the same physics every run.
+
+Preparing a race (:func:`racesim.race_setup.prepare`) loads the track, whose splines need
+SciPy (half a second to import), reads the frontier and the lap model and builds ζ's table:
+about a second and a half before the first lap of a command that races for two. None of it
+depends on the seed, the cars' names and strategies, the noise or a mid-race state, so a
+pit wall asking about a new state every lap, or a tournament started again, prepares the
+same physics each time. :func:`prepare_cached` keeps it in the cache directory
+(:func:`lapmodel.frontier.cache_dir`, under ``setups/``) as a pickle, named by a key that
+hashes everything the preparation reads:
+
+* the scenario's race (bar its seed), chargers and constants, and the cars' count and vehicles;
+* every source file of the ``lapmodel``, ``racesim`` and ``strategies`` packages and every
+  file of ``lapmodel``'s package data (tracks, vehicles, frontiers, the surrogate);
+* the Python and NumPy versions (what the pickle's arrays and objects are made of).
+
+A change of any of them is another key, so a kept file is never stale; one that cannot be
+read is prepared again and replaced. Files are written whole or not at all, and only the
+newest :data:`KEEP` are kept. The ``"nash"`` lap model is never kept (it holds a solver
+and solves laps on demand, in its own cache). ``RACESIM_SETUP_CACHE=0`` turns this off.
+
+The race from a kept setup is the race from a fresh one, to the byte (tests/test_setup_cache.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import importlib
+import os
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from lapmodel.files import write_bytes
+from racesim.race_setup import RaceSetup, prepare
+from racesim.scenario import Scenario
+
+KEEP = 8
+"""Kept setups (the newest, by modification time); older ones are deleted when one is written."""
+_PACKAGES = ("lapmodel", "racesim", "strategies")
+_FORMAT = "racesim.setup/1"
+
+
+def enabled() -> bool:
+    """False when ``RACESIM_SETUP_CACHE`` is ``0`` (or ``off``, ``false``, ``no``)."""
+    return os.environ.get("RACESIM_SETUP_CACHE", "1").strip().lower() not in ("0", "off", "false", "no")
+
+
+def setups_dir() -> Path:
+    """Where prepared races are kept: ``setups/`` in the frontier's cache directory."""
+    from lapmodel.frontier import cache_dir  # noqa: PLC0415 (a light import; kept beside its use)
+
+    return cache_dir() / "setups"
+
+
+@functools.cache
+def code_digest() -> str:
+    """SHA-256 over the packages' source files and lapmodel's package data (names and bytes)."""
+    h = hashlib.sha256(f"{_FORMAT} {sys.version} numpy {np.__version__}".encode())
+    for name in _PACKAGES:
+        root = Path(importlib.import_module(name).__file__ or "").parent
+        files = sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
+        if name == "lapmodel":
+            files += sorted(p for p in (root / "data").rglob("*") if p.is_file())
+        for p in files:
+            h.update(str(p.relative_to(root.parent)).encode())
+            h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def setup_key(scenario: Scenario) -> str:
+    """The key of a scenario's prepared physics (see the module docstring)."""
+    physics = (dataclasses.replace(scenario.race, seed=0), scenario.chargers, scenario.constants,
+               tuple(c.vehicle for c in scenario.cars))
+    return hashlib.sha256(f"{code_digest()} {physics!r}".encode()).hexdigest()
+
+
+def prepare_cached(scenario: Scenario) -> RaceSetup:
+    """:func:`prepare` the scenario, or load the setup a run with the same physics kept.
+
+    Raises:
+        InputError: as :func:`prepare` (a kept setup exists only for a scenario that prepared).
+    """
+    if not enabled() or scenario.race.lap_model == "nash":
+        return prepare(scenario)
+    key = setup_key(scenario)
+    path = setups_dir() / f"{key[:32]}.pickle"
+    kept = _load(path, key)
+    if kept is not None:
+        return dataclasses.replace(kept, scenario=scenario)
+    setup = prepare(scenario)
+    try:
+        write_bytes(pickle.dumps((key, setup), protocol=pickle.HIGHEST_PROTOCOL), path)
+        _prune(path.parent)
+    except Exception:  # noqa: BLE001 (a read-only or full cache only costs the next run a preparation)
+        pass
+    return setup
+
+
+def _load(path: Path, key: str) -> RaceSetup | None:
+    """The kept setup at ``path`` if it is whole and has this key, else None."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    try:
+        found_key, setup = pickle.loads(data)
+    except Exception:  # noqa: BLE001 (a damaged file is prepared again and replaced)
+        return None
+    if found_key != key or not isinstance(setup, RaceSetup):
+        return None
+    return setup
+
+
+def _prune(d: Path) -> None:
+    """Delete all but the newest :data:`KEEP` setups."""
+    kept = sorted(d.glob("*.pickle"), key=lambda p: p.stat().st_mtime_ns, reverse=True)
+    for old in kept[KEEP:]:
+        old.unlink(missing_ok=True)

@@ -1,0 +1,113 @@
+"""Prepared races kept on disk (racesim/setup_cache.py): the same race, never a stale one."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import racesim.setup_cache as setup_cache
+from lapmodel.frontier import Frontier
+from racesim.race import Race, make_strategies, prepare
+from racesim.scenario import load_scenario
+from racesim.setup_cache import KEEP, prepare_cached, setup_key, setups_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "scenarios" / "zandvoort-45.toml"
+
+
+@pytest.fixture
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("RACESIM_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("RACESIM_SETUP_CACHE", raising=False)
+    return tmp_path / "setups"
+
+
+def _race_bytes(setup, seed: int) -> tuple:
+    log = Race(setup, make_strategies(setup.scenario), seed).run()
+    return tuple(log.lap_dicts()), tuple(map(tuple, log.events.values()))
+
+
+def test_a_kept_setup_races_the_race_of_a_fresh_one(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    scenario = load_scenario(SHIPPED)  # the shipped race: PPO in both cars, on the surrogate
+    fresh = prepare(scenario)
+    written = prepare_cached(scenario)
+    assert [p.parent for p in cache.glob("*.pickle")] == [cache]
+
+    def refuse(_: object) -> None:
+        raise AssertionError("prepared again although a kept setup matches")
+
+    monkeypatch.setattr(setup_cache, "prepare", refuse)
+    kept = prepare_cached(scenario.with_seed(11))  # another seed: the same physics
+    assert kept.scenario == scenario.with_seed(11)
+    for seed in (3, 4):
+        assert _race_bytes(kept, seed) == _race_bytes(fresh, seed) == _race_bytes(written, seed)
+
+
+def test_the_key_is_the_physics_not_the_seed_cars_noise_or_state() -> None:
+    sc = load_scenario(SHIPPED)
+    same = [sc.with_seed(99),
+            dataclasses.replace(sc, noise=dataclasses.replace(sc.noise, lap_time_sigma_s=0.3)),
+            dataclasses.replace(sc, cars=tuple(dataclasses.replace(c, name=c.name + "x", strategy="zeta")
+                                               for c in sc.cars)),
+            dataclasses.replace(sc, state=load_scenario(ROOT / "scenarios" / "state-example.toml").state)]
+    other = [dataclasses.replace(sc, race=dataclasses.replace(sc.race, laps=44)),
+             dataclasses.replace(sc, race=dataclasses.replace(sc.race, lap_model="free")),
+             dataclasses.replace(sc, chargers=dataclasses.replace(sc.chargers, power_kw=150.0)),
+             dataclasses.replace(sc, constants=dataclasses.replace(sc.constants, energy_max=0.08)),
+             dataclasses.replace(sc, cars=(*sc.cars, dataclasses.replace(sc.cars[1], name="C")))]
+    assert {setup_key(s) for s in same} == {setup_key(sc)}
+    assert len({setup_key(s) for s in other} | {setup_key(sc)}) == len(other) + 1
+
+
+def test_a_damaged_or_foreign_file_is_prepared_again_and_replaced(cache: Path) -> None:
+    scenario = load_scenario(SHIPPED)
+    prepare_cached(scenario)
+    (path,) = cache.glob("*.pickle")
+    for damage in (b"not a pickle", pickle.dumps(("another key", None)), path.read_bytes()[:1000]):
+        path.write_bytes(damage)
+        setup = prepare_cached(scenario)
+        assert _race_bytes(setup, 3) == _race_bytes(prepare(scenario), 3)
+        key, kept = pickle.loads(path.read_bytes())
+        assert key == setup_key(scenario) and kept.info.laps == scenario.race.laps
+
+
+def test_it_can_be_turned_off(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RACESIM_SETUP_CACHE", "0")
+    prepare_cached(load_scenario(SHIPPED))
+    assert not cache.exists()
+
+
+def test_only_the_newest_are_kept(cache: Path) -> None:
+    sc = load_scenario(SHIPPED)
+    for laps in range(10, 10 + KEEP + 2):
+        prepare_cached(dataclasses.replace(sc, race=dataclasses.replace(sc.race, laps=laps, lap_model="free")))
+    kept = sorted(cache.glob("*.pickle"))
+    assert len(kept) == KEEP
+    assert setups_dir() == cache
+    names = {p.name[:32] for p in kept}
+    newest = dataclasses.replace(sc, race=dataclasses.replace(sc.race, laps=10 + KEEP + 1, lap_model="free"))
+    oldest = dataclasses.replace(sc, race=dataclasses.replace(sc.race, laps=10, lap_model="free"))
+    assert setup_key(newest)[:32] in names and setup_key(oldest)[:32] not in names
+
+
+def test_an_unwritable_cache_only_costs_a_preparation(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache directory would be")
+    monkeypatch.setenv("RACESIM_CACHE_DIR", str(blocker))
+    setup = prepare_cached(load_scenario(SHIPPED))
+    assert setup.info.laps == 45 and os.path.isfile(blocker)
+
+
+def test_a_pickled_frontier_leaves_its_interpolant_behind_and_rebuilds_it_the_same() -> None:
+    f = Frontier(np.array([0.03, 0.05, 0.08]), np.array([110.0, 100.0, 95.0]), 0.09, 94.0, 20.0, "h")
+    budgets = np.linspace(0.03, 0.08, 101)
+    before = f.lap_times_at(budgets)
+    copy = pickle.loads(pickle.dumps(f))
+    assert copy._interp is None
+    assert np.array_equal(copy.lap_times_at(budgets), before)
+    assert copy.slope(0.04) == f.slope(0.04)
