@@ -56,6 +56,9 @@ class Frontier:
     # frontier only through tables built from it): the monotone interpolant, its derivative.
     _interp: PchipInterpolator | None = field(default=None, init=False, repr=False, compare=False)
     _dinterp: PchipInterpolator | None = field(default=None, init=False, repr=False, compare=False)
+    # Dense tables by their number of points (lap_times_on_grid), kept in pickles.
+    _grids: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, init=False, repr=False,
+                                                             compare=False)
 
     def __post_init__(self) -> None:
         e = np.asarray(self.energies, dtype=float)
@@ -100,6 +103,20 @@ class Frontier:
         """Vectorised :meth:`lap_time`."""
         e = np.clip(np.asarray(budgets, dtype=float), self.min_energy, min(self.flat_out_energy, self.energies[-1]))
         return np.asarray(self._curve()(e), dtype=float)
+
+    def lap_times_on_grid(self, points: int) -> tuple[np.ndarray, np.ndarray]:
+        """(budgets, lap times) at ``points`` evenly spaced budgets from the smallest to flat
+        out (or the table's end), read-only. The race's tables are made from these; each is
+        computed once and kept with the frontier, pickles included, so a prepared race read
+        back from disk needs no interpolant."""
+        grid = self._grids.get(points)
+        if grid is None:
+            budgets = np.linspace(self.min_energy, min(self.flat_out_energy, float(self.energies[-1])), points)
+            grid = (budgets, self.lap_times_at(budgets))
+            for a in grid:
+                a.flags.writeable = False
+            self._grids[points] = grid
+        return grid
 
     def slope(self, budget: float) -> float:
         """d(lap time)/d(budget) in s per unit fraction (<= 0); 0 at and beyond flat out."""

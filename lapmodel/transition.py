@@ -85,10 +85,10 @@ class FreeAirLapModel:
         self._e_min = frontier.min_energy
         self._e_top = min(frontier.flat_out_energy, float(frontier.energies[-1]))
         self._flat_out = frontier.flat_out_energy
-        grid = np.linspace(self._e_min, self._e_top, resolution)
+        grid, times = frontier.lap_times_on_grid(resolution)
         self._step = (self._e_top - self._e_min) / (resolution - 1)
         self._inv_step = 1.0 / self._step if self._step > 0 else 0.0
-        self._times = frontier.lap_times_at(grid).tolist()  # one spline call, same values
+        self._times = times.tolist()  # one spline call, same values
         self._energies = grid.tolist()
         self._t_slowest = self._times[0]
         self._t_fastest = self._times[-1]

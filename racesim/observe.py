@@ -65,9 +65,7 @@ class FrontierInverse:
     """
 
     def __init__(self, frontier: Frontier, resolution: int = 2049) -> None:
-        top = min(frontier.flat_out_energy, float(frontier.energies[-1]))
-        energies = np.linspace(frontier.min_energy, top, resolution)
-        times = frontier.lap_times_at(energies)
+        energies, times = frontier.lap_times_on_grid(resolution)
         self._energies = energies.tolist()
         self._neg_times = (-times).tolist()  # ascending, for bisect
         self._flat_out = frontier.flat_out_energy

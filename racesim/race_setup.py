@@ -21,6 +21,7 @@ from racesim.lap_models import make_lap_model
 from racesim.observe import FrontierInverse, ReferenceFn, zeta_reference
 from racesim.scenario import Scenario
 from strategies.base import CarInfo, Observation, RaceInfo, Strategy
+from strategies.heuristics import TABLE_POINTS as HEURISTIC_TABLE_POINTS
 from strategies.registry import make_strategy
 
 if TYPE_CHECKING:
@@ -96,6 +97,7 @@ def prepare(scenario: Scenario, *, frontier: Frontier | None = None, capacity_kw
                     charge_curve=curve, lap_model=lap_model)
     if reference is None:
         reference = zeta_reference(info)
+    frontier.lap_times_on_grid(HEURISTIC_TABLE_POINTS)  # built here, so a kept setup has it too
     n = len(scenario.cars)
     return RaceSetup(scenario, info, (curve,) * n, (capacity_kwh,) * n, reference, FrontierInverse(frontier),
                      load_game_params().k_pos)

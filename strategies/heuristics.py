@@ -31,6 +31,8 @@ _FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold (or fail) f
 # Planned lap ends stay this far above the reserve, so float round-off never takes a car
 # below it (where the race retires it); as in strategies.zeta.
 _RESERVE_GUARD = 1e-9
+TABLE_POINTS = 1025
+"""Budgets of the heuristics' dense table of the frontier (racesim.race_setup.prepare builds it)."""
 _BUDGET_MARGIN = 1e-3  # allowance for the frontier table against the race's lap model
 
 
@@ -48,9 +50,8 @@ class _RaceCraft:
         # The frontier read both ways on a dense table: a spline and a bisection per
         # decision would cost more than the rest of the car-lap.
         f: Frontier = race.frontier
-        top = min(f.flat_out_energy, float(f.energies[-1]))
-        self._e_table = np.linspace(f.min_energy, top, 1025)
-        self._neg_t_table = -f.lap_times_at(self._e_table)  # ascending, for np.interp
+        self._e_table, times = f.lap_times_on_grid(TABLE_POINTS)
+        self._neg_t_table = -times  # ascending, for np.interp
 
     def _lap_time(self, budget: float) -> float:
         """Free-air lap time at ``budget`` (table of the frontier), seconds."""

@@ -55,3 +55,20 @@ def test_advice_does_not_import_pandas() -> None:
             "    assert main(['advise', 'scenarios/state-example.toml', '--car', 'B', '--rollouts', '8',\n"
             "                 '--workers', '1', '--json']) == 0")
     assert loaded(code, ("pandas",)) == {"pandas": False}
+
+
+def test_commands_on_a_kept_setup_do_not_import_scipy(tmp_path, monkeypatch) -> None:
+    # SciPy (half a second) builds the track's spline and the frontier's interpolant; a kept
+    # prepared race (racesim/setup_cache.py) carries every table made from them
+    monkeypatch.setenv("RACESIM_CACHE_DIR", str(tmp_path))
+    out = tmp_path / "t"
+    code = ("import contextlib, io\n"
+            "from racesim.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['advise', 'scenarios/state-example.toml', '--car', 'B', '--rollouts', '4',\n"
+            "                 '--workers', '1', '--json']) == 0\n"
+            f"    assert main(['tournament', 'scenarios/tournament.toml', '--races', '2', '--workers', '1',\n"
+            f"                 '--out', {str(out)!r}, '--json']) == 0\n"
+            f"    assert main(['run', 'scenarios/zandvoort-45.toml', '--out', {str(out / 'run')!r}, '--json']) == 0")
+    assert loaded(code, ("scipy",)) == {"scipy": True}  # the first run prepares them
+    assert loaded(code, ("scipy",)) == {"scipy": False}

@@ -111,3 +111,14 @@ def test_a_pickled_frontier_leaves_its_interpolant_behind_and_rebuilds_it_the_sa
     assert copy._interp is None
     assert np.array_equal(copy.lap_times_at(budgets), before)
     assert copy.slope(0.04) == f.slope(0.04)
+
+
+def test_a_frontiers_dense_tables_are_made_once_and_travel_with_it() -> None:
+    f = Frontier(np.array([0.03, 0.05, 0.08]), np.array([110.0, 100.0, 95.0]), 0.07, 96.0, 20.0, "h")
+    budgets, times = f.lap_times_on_grid(257)
+    assert np.array_equal(budgets, np.linspace(0.03, 0.07, 257))
+    assert np.array_equal(times, f.lap_times_at(np.linspace(0.03, 0.07, 257)))
+    assert f.lap_times_on_grid(257)[1] is times and not times.flags.writeable
+    copy = pickle.loads(pickle.dumps(f))
+    assert copy._interp is None and np.array_equal(copy.lap_times_on_grid(257)[1], times)
+    assert copy._interp is None  # read from the kept table, not interpolated again
