@@ -8,7 +8,14 @@ the median of ``python -c "pass"`` measured in the same run, and their ratio. Th
 * ``racesim --help``: every command group registered, nothing run;
 * ``racesim run scenarios/zandvoort-45.toml --out TMP``: one race on the free-air lap
   model (shipped frontier), its logs and plot;
-* ``racesim advise --help``.
+* ``racesim advise --help``;
+* ``racesim advise scenarios/state-example.toml --car B --rollouts 20``: the pit wall's
+  command with a tenth of its rollouts, so that start-up is most of it.
+
+The two commands that race run twice: on the prepared race kept from the warm-up run
+(racesim/setup_cache.py), and with ``RACESIM_SETUP_CACHE=0``, preparing it afresh (SciPy's
+import, the track's spline, ζ's table), the baseline of the first. The kept setups go to a
+temporary cache directory of this run.
 
 What start-up costs is mostly imports (``python -X importtime -c "import racesim.cli"``
 shows them); the heavy ones (CasADi, scipy.signal, Rerun, torch, matplotlib) are imported
@@ -39,14 +46,23 @@ def racesim_command() -> list[str]:
     return [str(script)] if script.is_file() else [sys.executable, "-m", "racesim.cli"]
 
 
-def commands(out_dir: Path) -> dict[str, list[str]]:
+AFRESH = {"RACESIM_SETUP_CACHE": "0"}
+
+
+def commands(out_dir: Path) -> dict[str, tuple[list[str], dict[str, str]]]:
+    """name -> (command, environment variables it adds)."""
     racesim = racesim_command()
+    run = [*racesim, "run", "scenarios/zandvoort-45.toml", "--out", str(out_dir)]
+    advise = [*racesim, "advise", "scenarios/state-example.toml", "--car", "B", "--rollouts", "20", "--json"]
     return {
-        'python -c "pass" (baseline)': [sys.executable, "-c", "pass"],
-        'python -c "import racesim.cli"': [sys.executable, "-c", "import racesim.cli"],
-        "racesim --help": [*racesim, "--help"],
-        "racesim run zandvoort-45": [*racesim, "run", "scenarios/zandvoort-45.toml", "--out", str(out_dir)],
-        "racesim advise --help": [*racesim, "advise", "--help"],
+        'python -c "pass" (baseline)': ([sys.executable, "-c", "pass"], {}),
+        'python -c "import racesim.cli"': ([sys.executable, "-c", "import racesim.cli"], {}),
+        "racesim --help": ([*racesim, "--help"], {}),
+        "racesim run zandvoort-45": (run, {}),
+        "racesim run zandvoort-45, prepared afresh": (run, AFRESH),
+        "racesim advise --help": ([*racesim, "advise", "--help"], {}),
+        "racesim advise state-example, 20 rollouts": (advise, {}),
+        "racesim advise state-example, 20 rollouts, prepared afresh": (advise, AFRESH),
     }
 
 
@@ -69,14 +85,15 @@ def main(argv: list[str] | None = None) -> int:
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
            "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)}
     out_dir = Path(tempfile.mkdtemp(prefix="racesim-startup-"))
+    env["RACESIM_CACHE_DIR"] = str(out_dir / "cache")
     try:
         cmds = commands(out_dir / "run")
         times: dict[str, list[float]] = {name: [] for name in cmds}
-        for cmd in cmds.values():  # one untimed warm-up each (page cache, .pyc files)
-            wall_time(cmd, env)
+        for cmd, extra in cmds.values():  # one untimed warm-up each (page cache, .pyc files, kept setups)
+            wall_time(cmd, {**env, **extra})
         for _ in range(args.repeats):
-            for name, cmd in cmds.items():
-                times[name].append(wall_time(cmd, env))
+            for name, (cmd, extra) in cmds.items():
+                times[name].append(wall_time(cmd, {**env, **extra}))
     finally:
         shutil.rmtree(out_dir, ignore_errors=True)
     base = statistics.median(next(iter(times.values())))
@@ -87,6 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     for name, ts in times.items():
         med = statistics.median(ts)
         print(f"{name:<{width}}  {med:8.3f}  {min(ts):6.3f}  {med / base:10.1f}")
+    for name in times:
+        if name.endswith(", prepared afresh"):
+            kept = name.removesuffix(", prepared afresh")
+            saved = statistics.median(times[name]) - statistics.median(times[kept])
+            print(f"{kept}: the kept setup saves {saved:.3f} s, "
+                  f"{statistics.median(times[name]) / statistics.median(times[kept]):.2f}x faster than afresh")
     return 0
 
 

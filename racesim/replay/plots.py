@@ -231,6 +231,8 @@ def _fit_labels(ax: Axes, rounds: int = 8) -> None:
     fig, fitted = ax.get_figure(root=True), 0
     if fig is None:
         raise ValueError("the axes belong to no figure")
+    if not ax.texts:
+        return  # no label to fit (no car waited for a charger): spare the draws
     for _ in range(rounds):
         FigureCanvasAgg(fig).draw()
         top = ax.get_window_extent().y1
