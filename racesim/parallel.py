@@ -14,6 +14,7 @@ dashboard, workers' logs not forwarded) or joins a cluster at ``address``.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -177,6 +178,29 @@ class RayExecutor(Executor):
         if self._started and self._ray.is_initialized():
             self._ray.shutdown()
         self._started = False
+
+
+SWITCH_INTERVAL_S = 5e-4
+"""The GIL's switch interval while this process computes beside a pool (Python's default: 5 ms)."""
+
+
+@contextlib.contextmanager
+def sharing_the_gil() -> Iterator[None]:
+    """Let the pool's threads in while this process computes a share of the jobs itself.
+
+    A job goes to its worker through a pipe, written by a thread of this process in chunks
+    of the pipe's size; after each chunk that thread waits for the GIL, which a computing
+    thread hands over only every switch interval. With Python's 5 ms, the 3 MB of a prepared
+    race reached its worker after this process had finished its own share (measured: the
+    worker started 1.5 s late, and the rollouts took 3.0 s instead of 1.7). The interval is
+    shortened only for the block and restored after; nothing else in the process depends on it.
+    """
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(min(before, SWITCH_INTERVAL_S))
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
 
 
 def _call(fn: Callable[[T], R], item: T) -> R:

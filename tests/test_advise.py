@@ -245,3 +245,15 @@ def test_no_lap_without_a_stop_offers_only_stops():
     forced_out = advise(_scenario(state), "A", rollouts=10, candidates=["energy=0.03"])
     out = next(o for o in forced_out.candidates if not o.choice.pit)
     assert out.retired == 1.0 and out.win_prob == 0.0  # the race retires a car below the reserve
+
+
+def test_the_gil_is_handed_over_sooner_only_while_this_process_races():
+    import sys
+
+    from racesim.parallel import SWITCH_INTERVAL_S, sharing_the_gil
+
+    before = sys.getswitchinterval()
+    with pytest.raises(KeyError), sharing_the_gil():
+        assert sys.getswitchinterval() == SWITCH_INTERVAL_S < before
+        raise KeyError("an error inside restores it too")
+    assert sys.getswitchinterval() == before

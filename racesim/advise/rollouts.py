@@ -39,7 +39,7 @@ from racesim.advise.candidates import (
 )
 from racesim.advise.report import Advice, CandidateOdds, Odds, Paired
 from racesim.fixed_plans import FirstLook, ForcedFirstLap, LapChoice
-from racesim.parallel import Executor, InProcessExecutor, ProcessPoolExecutor
+from racesim.parallel import Executor, InProcessExecutor, ProcessPoolExecutor, sharing_the_gil
 from racesim.race import Race, RaceSetup, make_strategies, prepare
 from racesim.results import head_to_head
 from racesim.scenario import NoiseSpec, Scenario
@@ -279,7 +279,8 @@ def _run(setup: RaceSetup, ego: int, choices: list[LapChoice], seeds: list[int],
     shares = _pool_workers(ex) + 1
     jobs = [RolloutJob(setup, ego, tuple(choices), tuple(seeds[w::shares])) for w in range(shares)]
     pending = ex.map(run_rollouts, jobs[:-1]) if shares > 1 else iter(())
-    mine = run_rollouts(jobs[-1], on_race)
+    with sharing_the_gil():  # the jobs travel to the workers while this process races
+        mine = run_rollouts(jobs[-1], on_race)
     parts = [*pending, mine]
     order = np.argsort(np.concatenate([np.arange(len(seeds))[w::shares] for w in range(shares)]))
     return RolloutResult(np.concatenate([p.ahead for p in parts], axis=1)[:, order],
