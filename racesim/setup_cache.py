@@ -12,7 +12,8 @@ hashes everything the preparation reads:
 * the scenario's race (bar its seed), chargers and constants, and the cars' count and vehicles;
 * every source file of the ``lapmodel``, ``racesim`` and ``strategies`` packages and every
   file of ``lapmodel``'s package data (tracks, vehicles, frontiers, the surrogate);
-* the Python and NumPy versions (what the pickle's arrays and objects are made of).
+* the Python, NumPy and SciPy versions (what the pickle is made of, and the interpolation
+  that made its tables).
 
 A change of any of them is another key, so a kept file is never stale; one that cannot be
 read is prepared again and replaced. Files are written whole or not at all, and only the
@@ -31,6 +32,7 @@ import importlib
 import os
 import pickle
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +62,7 @@ def setups_dir() -> Path:
 @functools.cache
 def code_digest() -> str:
     """SHA-256 over the packages' source files and lapmodel's package data (names and bytes)."""
-    h = hashlib.sha256(f"{_FORMAT} {sys.version} numpy {np.__version__}".encode())
+    h = hashlib.sha256(f"{_FORMAT} {sys.version} numpy {np.__version__} scipy {_version('scipy')}".encode())
     for name in _PACKAGES:
         root = Path(importlib.import_module(name).__file__ or "").parent
         files = sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
@@ -70,6 +72,14 @@ def code_digest() -> str:
             h.update(str(p.relative_to(root.parent)).encode())
             h.update(hashlib.sha256(p.read_bytes()).digest())
     return h.hexdigest()
+
+
+def _version(dist: str) -> str:
+    """An installed distribution's version, read from its metadata (the package is not imported)."""
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "absent"
 
 
 def setup_key(scenario: Scenario) -> str:
