@@ -9,7 +9,8 @@ same physics each time. :func:`prepare_cached` keeps it in the cache directory
 (:func:`lapmodel.frontier.cache_dir`, under ``setups/``) as a pickle, named by a key that
 hashes everything the preparation reads:
 
-* the scenario's race (bar its seed), chargers and constants, and the cars' count and vehicles;
+* the scenario's race (bar its seed), chargers and constants, and the cars' count and
+  vehicles (the bytes of a car given as a TOML file);
 * every source file of the ``lapmodel``, ``racesim`` and ``strategies`` packages and every
   file of ``lapmodel``'s package data (tracks, vehicles, frontiers, the surrogate);
 * the Python, NumPy and SciPy versions (what the pickle is made of, and the interpolation
@@ -85,8 +86,20 @@ def _version(dist: str) -> str:
 def setup_key(scenario: Scenario) -> str:
     """The key of a scenario's prepared physics (see the module docstring)."""
     physics = (dataclasses.replace(scenario.race, seed=0), scenario.chargers, scenario.constants,
-               tuple(c.vehicle for c in scenario.cars))
+               tuple(c.vehicle for c in scenario.cars), _vehicle_files(scenario))
     return hashlib.sha256(f"{code_digest()} {physics!r}".encode()).hexdigest()
+
+
+def _vehicle_files(scenario: Scenario) -> tuple[tuple[str, str], ...]:
+    """(absolute path, SHA-256) of each car given as a TOML file rather than a shipped name
+    (the rule of :func:`lapmodel.vehicle.load_vehicle`).
+
+    Raises:
+        OSError: a file cannot be read (the preparation then reports it).
+    """
+    names = {scenario.race.vehicle, *(c.vehicle for c in scenario.cars if c.vehicle is not None)}
+    files = sorted(Path(n).resolve() for n in names if "/" in n or n.endswith(".toml"))
+    return tuple((str(p), hashlib.sha256(p.read_bytes()).hexdigest()) for p in files)
 
 
 def prepare_cached(scenario: Scenario) -> RaceSetup:
@@ -97,7 +110,10 @@ def prepare_cached(scenario: Scenario) -> RaceSetup:
     """
     if not enabled() or scenario.race.lap_model == "nash":
         return prepare(scenario)
-    key = setup_key(scenario)
+    try:
+        key = setup_key(scenario)
+    except OSError:  # a car's file cannot be read: the preparation says so
+        return prepare(scenario)
     path = setups_dir() / f"{key[:32]}.pickle"
     kept = _load(path, key)
     if kept is not None:

@@ -122,3 +122,17 @@ def test_a_frontiers_dense_tables_are_made_once_and_travel_with_it() -> None:
     copy = pickle.loads(pickle.dumps(f))
     assert copy._interp is None and np.array_equal(copy.lap_times_on_grid(257)[1], times)
     assert copy._interp is None  # read from the kept table, not interpolated again
+
+
+def test_a_car_given_as_a_file_is_keyed_by_its_bytes(tmp_path: Path) -> None:
+    sc = load_scenario(SHIPPED)
+    car = tmp_path / "car.toml"
+    shipped = (ROOT / "lapmodel" / "data" / "vehicles" / "inmotion.toml").read_text()
+    car.write_text(shipped)
+    own = dataclasses.replace(sc, race=dataclasses.replace(sc.race, vehicle=str(car)))
+    before = setup_key(own)
+    car.write_text(shipped + "\n# edited\n")
+    assert setup_key(own) != before != setup_key(sc)
+    car.unlink()
+    with pytest.raises(OSError):
+        setup_key(own)
