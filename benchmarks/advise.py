@@ -16,6 +16,10 @@ the time spent waiting for a core, so the load average is printed beside them, a
 the CPU time actually used (this process, and the worker processes once they have exited:
 their start-up included). The baseline is timed both ways; the ratio uses wall time.
 
+The command itself is then timed end to end, twice after an untimed run that keeps the
+prepared race (racesim/setup_cache.py): on that kept setup, as a pit wall runs it, and with
+``RACESIM_SETUP_CACHE=0``, preparing it afresh as a first run on a machine does.
+
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/advise.py [--rollouts 200] [--workers 1 2]
 """
 
@@ -101,10 +105,14 @@ def main() -> None:
     if not args.no_cli:
         cmd = [sys.executable, "-m", "racesim.cli", "advise", str(STATE), "--car", args.car,
                "--rollouts", str(args.rollouts), "--workers", str(w), "--json"]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
-        print(f"end to end, `racesim advise ... --workers {w}` (imports, prepare, rollouts, output): "
-              f"{time.perf_counter() - t0:.2f} s wall")
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        subprocess.run(cmd, check=True, capture_output=True, env=env)  # keeps the prepared race
+        for how, extra in (("on the kept setup", {}), ("preparing afresh", {"RACESIM_SETUP_CACHE": "0"})):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, env={**env, **extra})
+            wall = time.perf_counter() - t0
+            print(f"end to end, `racesim advise ... --workers {w}` {how} (imports, prepare, rollouts, "
+                  f"output): {wall:.2f} s wall; target < {TARGET_S:g} s {'met' if wall < TARGET_S else 'NOT met'}")
 
 
 if __name__ == "__main__":
