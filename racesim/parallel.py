@@ -190,10 +190,10 @@ def sharing_the_gil() -> Iterator[None]:
 
     A job goes to its worker through a pipe, written by a thread of this process in chunks
     of the pipe's size; after each chunk that thread waits for the GIL, which a computing
-    thread hands over only every switch interval. With Python's 5 ms, the 3 MB of a prepared
-    race reached its worker after this process had finished its own share (measured: the
-    worker started 1.5 s late, and the rollouts took 3.0 s instead of 1.7). The interval is
-    shortened only for the block and restored after; nothing else in the process depends on it.
+    thread hands over only every switch interval. With Python's 5 ms, the 3.6 MB of a prepared
+    race could reach its worker only after this process had finished its own share
+    (docs/advise.md, Speed). The interval is shortened only for the block and restored after;
+    nothing else in the process depends on it.
     """
     before = sys.getswitchinterval()
     sys.setswitchinterval(min(before, SWITCH_INTERVAL_S))

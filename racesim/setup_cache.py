@@ -2,7 +2,7 @@
 
 Preparing a race (:func:`racesim.race_setup.prepare`) loads the track, whose splines need
 SciPy (half a second to import), reads the frontier and the lap model and builds ζ's table:
-about a second and a half before the first lap of a command that races for two. None of it
+more than half a second before the first lap (benchmarks/cli_startup.py). None of it
 depends on the seed, the cars' names and strategies, the noise or a mid-race state, so a
 pit wall asking about a new state every lap, or a tournament started again, prepares the
 same physics each time. :func:`prepare_cached` keeps it in the cache directory
