@@ -8,6 +8,7 @@ tests check the machinery; the shipped surrogate's figures come from
 from __future__ import annotations
 
 import json
+import pickle
 from dataclasses import asdict
 
 import numpy as np
@@ -65,6 +66,18 @@ def test_numpy_forward_matches_batch_and_round_trips(trained, tmp_path):
     np.testing.assert_array_equal(again.residuals(x), batch)
     assert again.meta["vehicle"] == "inmotion"
     assert [f.suffix for f in files] == [".safetensors", ".json"]
+
+
+def test_a_pickled_surrogate_computes_what_the_original_does():
+    # its batch-1 buffers are views into each other; a pickle must not cut them apart
+    s = load_surrogate()
+    copy = pickle.loads(pickle.dumps(s))
+    rng = np.random.default_rng(4)
+    for gap, e_lead, e_follow in rng.uniform(s.x_lo, s.x_hi, (50, 3)):
+        assert np.array_equal(copy.residual_one(gap, e_lead, e_follow).copy(),
+                              s.residual_one(gap, e_lead, e_follow).copy())
+    x = rng.uniform(s.x_lo, s.x_hi, (97, 3))
+    assert np.array_equal(copy.residuals(x), s.residuals(x))
 
 
 def test_torch_and_numpy_agree(trained):
