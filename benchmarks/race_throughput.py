@@ -16,7 +16,10 @@ same number of processes and timeouts per race (one per car-lap, plus the pit-st
 waits), doing nothing else. The ratio says what the race logic costs on top of SimPy's
 own event handling. Times are the process's CPU time (one core), best of several batches.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/race_throughput.py [--races 50]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/race_throughput.py [--races 50] [--breakdown]
+
+``--breakdown`` also runs each configuration with a timer around every strategy decision
+and every call of the lap model, and prints what each costs per car-lap.
 """
 
 from __future__ import annotations
@@ -94,12 +97,52 @@ def measure(scenario: Scenario, races: int, repeats: int) -> tuple[int, float, f
     return car_laps, t_race, t_bare
 
 
+def breakdown(scenario: Scenario, races: int) -> tuple[float, dict[str, tuple[float, float]]]:
+    """Where a car-lap's time goes: (wall µs per car-lap with the timers on, and per part
+    (calls per car-lap, µs per call)) for the strategies' decisions and the lap model's laps,
+    inversions and free laps, each call timed with perf_counter (the timers add ~0.3 µs a call;
+    a call made inside another timed one, such as the free-air laps inside a free-air pair's
+    lap, counts in both)."""
+    setup = prepare(scenario)
+    model = setup.info.lap_model
+    spent: dict[str, list[float]] = {}
+
+    def timed(fn: Callable, part: str) -> Callable:
+        def call(*args: object) -> object:
+            t0 = time.perf_counter()
+            out = fn(*args)
+            spent.setdefault(part, []).append(time.perf_counter() - t0)
+            return out
+        return call
+
+    parts = {"follower_energy_for": "lap model: inversion (budget for a gap target)",
+             "lap": "lap model: a pair's lap", "free_lap": "lap model: a free-air lap"}
+    originals = {name: getattr(model, name) for name in parts}
+    for name, part in parts.items():
+        setattr(model, name, timed(originals[name], part))
+    car_laps = 0
+    t0 = time.perf_counter()
+    try:
+        for seed in range(races):
+            strategies = make_strategies(scenario)
+            for s in strategies:
+                s.decide = timed(s.decide, "strategies' decisions")  # type: ignore[method-assign]
+            car_laps += len(Race(setup, strategies, seed=seed).run().laps["car"])
+    finally:
+        for name in parts:
+            delattr(model, name)  # the instance attribute shadowed the method
+    total = time.perf_counter() - t0
+    return 1e6 * total / car_laps, {k: (len(v) / car_laps, 1e6 * sum(v) / len(v)) for k, v in spent.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--races", type=int, default=50, help="races per timed batch (20-car races: a fifth)")
     ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
     ap.add_argument("--only", choices=sorted(TARGETS_US), nargs="+", default=None,
                     help="measure only these configurations")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also time the decisions and the lap model's calls inside each race")
     args = ap.parse_args()
 
     shipped = load_scenario(SCENARIO)
@@ -114,6 +157,11 @@ def main() -> None:
         target = TARGETS_US[key]
         verdict = "met" if us <= target else "NOT met"
         print(f"{what:<72} {us:10.2f} {us_bare:10.2f} {t_race / t_bare:6.1f} {'<= ' + format(target, 'g'):>7} {verdict}")
+        if args.breakdown:
+            wall, spent = breakdown(scenario, races)
+            print(f"  with a timer on each call: {wall:.1f} us per car-lap (wall), of which")
+            for part, (per_lap, each) in spent.items():
+                print(f"    {part:<52} {per_lap:5.2f} calls per car-lap x {each:7.1f} us = {per_lap * each:6.1f} us")
 
 
 if __name__ == "__main__":
