@@ -15,7 +15,6 @@ competitor-aware policy wins from behind; ζ against ζ keeps the starting order
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -110,26 +109,6 @@ def prepare_here(scenario: Scenario) -> None:
     """Prepare the tournament's physics in this process, once: workers made as copies of
     this process afterwards (``ProcessPoolExecutor(inherit=True)``) start with it."""
     _setup(scenario)
-
-
-def import_output_libraries() -> None:
-    """Import what :func:`write_outputs` will need: matplotlib for the heatmap, and pandas if
-    it is installed (pyarrow imports it to convert the tables' columns), about a second.
-
-    For a process that waits while its workers race: imported then, they cost the command
-    no time of its own. Any failure is left to the outputs' own import, which reports it.
-    """
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot  # noqa: F401
-    except Exception:  # noqa: BLE001 (reported by _heatmap's own import)
-        pass
-    try:
-        importlib.import_module("pandas")
-    except Exception:  # noqa: BLE001 (optional: pyarrow works without it)
-        pass
 
 
 def play(job: RaceJob) -> list[RaceOutcome]:

@@ -6,7 +6,6 @@ import argparse
 import importlib
 import json
 import math
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -116,13 +115,7 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from lapmodel.files import check_out_dir, remove_stale
     from racesim.parallel import ProcessPoolExecutor, make_executor
     from racesim.scenario import load_scenario
-    from racesim.tournament import (
-        import_output_libraries,
-        plan,
-        prepare_here,
-        run_tournament,
-        write_outputs,
-    )
+    from racesim.tournament import plan, prepare_here, run_tournament, write_outputs
 
     scenario = load_scenario(args.file)
     if args.seed is not None:
@@ -135,20 +128,14 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     races = args.races if args.races is not None else scenario.tournament.races
     total = sum(len(j.seeds) for j in plan(scenario, races))
     console = Console(stderr=True, quiet=args.json)
-    meanwhile = None
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address, inherit=True) as ex:
         if isinstance(ex, ProcessPoolExecutor):  # workers copied from here: prepared, no start-up
             prepare_here(scenario)
             ex.start()  # before the progress bar's thread
-            # this process only waits while they race: import the outputs' libraries meanwhile
-            meanwhile = threading.Thread(target=import_output_libraries, name="output imports", daemon=True)
-            meanwhile.start()
         with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                       TimeRemainingColumn(), console=console, transient=args.json) as progress:
             task = progress.add_task("races", total=total)
             result = run_tournament(scenario, races, ex, on_progress=lambda k: progress.advance(task, k))
-    if meanwhile is not None:
-        meanwhile.join()
     files = write_outputs(result, out)
     remove_stale(out, TOURNAMENT_OUTPUTS, files)
     result.pop("outcomes")
