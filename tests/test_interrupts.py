@@ -157,3 +157,31 @@ def test_a_worker_that_has_exited_is_not_running():
     assert not _running(child.pid)
     child.wait()
     assert not _running(child.pid)  # reaped
+
+
+def test_ctrl_c_during_a_tournament_on_two_workers_stops_it_cleanly(tmp_path):
+    # the out directory appears once the command has started its work; interrupted in the
+    # races then, it says so, exits 130 and leaves no worker and no output behind
+    out = tmp_path / "t"
+    proc = subprocess.Popen([sys.executable, "-m", "racesim.cli", "tournament", "scenarios/tournament.toml",
+                             "--races", "67", "--workers", "2", "--out", str(out), "--json"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"}, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while not out.is_dir() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.5)  # into the pool's start or the races
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT" in err and "Traceback" not in err
+    assert not list(out.iterdir())
+    left = [p for p in Path("/proc").glob("[0-9]*") if _session_of(int(p.name)) == proc.pid]
+    assert not left
+
+
+def _session_of(pid: int) -> int | None:
+    try:
+        return os.getsid(pid)
+    except (ProcessLookupError, PermissionError):
+        return None
