@@ -97,7 +97,7 @@ def all_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; return its exit status (0, 1 for a failed solve, 2 for bad input)."""
     try:
-        status = _run(build_parser(), argv)
+        status = _run(argv)
         sys.stdout.flush()  # a closed pipe shows here, not at exit
         return status
     except BrokenPipeError:
@@ -107,11 +107,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 141  # 128 + SIGPIPE, what a shell reports for a writer killed by the pipe
 
 
-def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
-    args = parser.parse_args(argv)
+def _run(argv: Sequence[str] | None) -> int:
     with stop_on_signals():
         try:
-            return _call(args)
+            # building the parser imports every command group: a Ctrl-C there is one too
+            return _call(build_parser().parse_args(argv))
         except KeyboardInterrupt:
             signum = interrupt_signal() or signal.SIGINT
             print(f"racesim: interrupted by {signal.Signals(signum).name}; nothing half-written was left "

@@ -82,6 +82,22 @@ def test_tournament_matrix_fits_80_columns_with_every_interval(monkeypatch, caps
     assert all(name in out for name in names)
 
 
+def test_a_ctrl_c_while_the_command_groups_load_is_an_interrupt_too(monkeypatch, capsys):
+    import racesim.cli as cli
+
+    def interrupted() -> argparse.ArgumentParser:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    try:
+        status = main(["run", "scenarios/zandvoort-45.toml"])
+    except KeyboardInterrupt:
+        pytest.fail("the interrupt escaped main() as a traceback")
+    assert status == 130
+    err = capsys.readouterr().err
+    assert "interrupted by SIGINT" in err and "Traceback" not in err
+
+
 def test_a_closed_pipe_ends_the_command_quietly(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "racesim.cli", "run", str(REPO / "scenarios/four-cars.toml"),
                              "--out", str(tmp_path), "--json"], stdout=subprocess.PIPE,
