@@ -38,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lapmodel.digest import file_digest
 from lapmodel.files import write_bytes
+from lapmodel.frontier import cache_dir
 from racesim.race_setup import RaceSetup, prepare
 from racesim.scenario import Scenario
 
@@ -55,8 +57,6 @@ def enabled() -> bool:
 
 def setups_dir() -> Path:
     """Where prepared races are kept: ``setups/`` in the frontier's cache directory."""
-    from lapmodel.frontier import cache_dir  # noqa: PLC0415 (a light import; kept beside its use)
-
     return cache_dir() / "setups"
 
 
@@ -70,8 +70,7 @@ def code_digest() -> str:
         if name == "lapmodel":
             files += sorted(p for p in (root / "data").rglob("*") if p.is_file())
         for p in files:
-            h.update(str(p.relative_to(root.parent)).encode())
-            h.update(hashlib.sha256(p.read_bytes()).digest())
+            h.update(f"{p.relative_to(root.parent)} {file_digest(p)}\n".encode())
     return h.hexdigest()
 
 
@@ -99,7 +98,7 @@ def _vehicle_files(scenario: Scenario) -> tuple[tuple[str, str], ...]:
     """
     names = {scenario.race.vehicle, *(c.vehicle for c in scenario.cars if c.vehicle is not None)}
     files = sorted(Path(n).resolve() for n in names if "/" in n or n.endswith(".toml"))
-    return tuple((str(p), hashlib.sha256(p.read_bytes()).hexdigest()) for p in files)
+    return tuple((str(p), file_digest(p)) for p in files)
 
 
 def prepare_cached(scenario: Scenario) -> RaceSetup:
