@@ -17,6 +17,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from lapmodel.arrow_columns import arrow_table
 from lapmodel.files import jsonable, write_parquet, write_text
 from racesim.results import CarResult, LapRecord, classify
 
@@ -133,11 +134,11 @@ class RaceLog:
 
     def lap_table(self) -> pa.Table:
         """laps.parquet as a table (schema LAP_SCHEMA)."""
-        return pa.Table.from_pydict(self.laps, schema=LAP_SCHEMA)
+        return arrow_table(self.laps, LAP_SCHEMA)
 
     def event_table(self) -> pa.Table:
         """events.parquet as a table (schema EVENT_SCHEMA), in time order."""
-        table = pa.Table.from_pydict(self.events, schema=EVENT_SCHEMA)
+        table = arrow_table(self.events, EVENT_SCHEMA)
         t = self.events["time_s"]
         if all(a <= b for a, b in zip(t, t[1:], strict=False)):
             return table  # the race logs at env.now, so this is the rule, not the exception

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pyarrow as pa
 
+from lapmodel.arrow_columns import arrow_table
 from lapmodel.errors import InputError
 from lapmodel.files import write_parquet, write_via
 from racesim.parallel import Executor
@@ -34,6 +35,14 @@ if TYPE_CHECKING:
     from racesim.race_setup import RaceSetup
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
+
+CELL_SCHEMA = pa.schema([("row", pa.string()), ("column", pa.string()), ("wins", pa.int64()),
+                         ("races", pa.int64()), ("win_rate", pa.float64()), ("ci95_lo", pa.float64()),
+                         ("ci95_hi", pa.float64())])
+"""tournament.parquet: one row per cell of the table, row strategy against column strategy."""
+RACE_SCHEMA = pa.schema([("seat0", pa.string()), ("seat1", pa.string()), ("seed", pa.int64()),
+                         ("winner_seat", pa.int8()), ("gap_s", pa.float64())])
+"""races.parquet: one row per race."""
 
 
 @dataclass(frozen=True)
@@ -196,10 +205,8 @@ def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
              "seed": [o.seed for o in result["outcomes"]],
              "winner_seat": [o.winner_seat for o in result["outcomes"]],
              "gap_s": [o.gap_s for o in result["outcomes"]]}
-    schema = pa.schema([("seat0", pa.string()), ("seat1", pa.string()), ("seed", pa.int64()),
-                        ("winner_seat", pa.int8()), ("gap_s", pa.float64())])
-    paths = [write_parquet(pa.Table.from_pydict(rows), out / "tournament.parquet", compression="zstd"),
-             write_parquet(pa.Table.from_pydict(races, schema=schema), out / "races.parquet", compression="zstd"),
+    paths = [write_parquet(arrow_table(rows, CELL_SCHEMA), out / "tournament.parquet", compression="zstd"),
+             write_parquet(arrow_table(races, RACE_SCHEMA), out / "races.parquet", compression="zstd"),
              _heatmap(result, out / "heatmap.png")]
     return paths
 

@@ -57,6 +57,20 @@ def test_advice_does_not_import_pandas() -> None:
     assert loaded(code, ("pandas",)) == {"pandas": False}
 
 
+def test_racing_commands_that_write_parquet_do_not_import_pandas(tmp_path) -> None:
+    # their tables go through lapmodel.arrow_columns: pyarrow's own conversions import pandas
+    # (so does Rerun's, for a recording)
+    out = tmp_path / "t"
+    code = ("import contextlib, io\n"
+            "from racesim.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    assert main(['run', 'scenarios/zandvoort-45.toml', '--out', {str(out / 'run')!r}, '--json']) == 0\n"
+            f"    assert main(['tournament', 'scenarios/tournament.toml', '--races', '2', '--workers', '1',\n"
+            f"                 '--out', {str(out)!r}, '--json']) == 0")
+    assert loaded(code, ("pandas",)) == {"pandas": False}
+    assert (out / "run" / "race.png").is_file() and (out / "heatmap.png").is_file()
+
+
 def test_commands_on_a_kept_setup_do_not_import_scipy(tmp_path, monkeypatch) -> None:
     # SciPy (half a second) builds the track's spline and the frontier's interpolant; a kept
     # prepared race (racesim/setup_cache.py) carries every table made from them

@@ -15,6 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from lapmodel.arrow_columns import flags, numbers
 from lapmodel.errors import InputError
 
 LAPS_FILE = "laps.parquet"
@@ -159,8 +160,9 @@ def _race_setting(run_dir: Path, laps_table: pa.Table, field: str) -> str | None
 def _read_table(path: Path) -> pa.Table:
     if not path.is_file():
         raise InputError(f"{path}: missing (expected the output of `racesim run ... --out DIR`)")
-    try:
-        return pq.read_table(path)
+    try:  # one file: no dataset machinery (pq.read_table's imports pandas)
+        with pq.ParquetFile(path) as f:
+            return f.read()
     except (pa.ArrowException, OSError) as exc:
         reason = " ".join(str(exc).split())  # one line, whatever Arrow says
         raise InputError(f"{path}: not a readable Parquet file ({reason})") from None
@@ -238,11 +240,11 @@ def _as_numpy(column: pa.ChunkedArray, name: str, found: str, source: str) -> np
     if name == "pitted":
         if not (pa.types.is_boolean(kind) or pa.types.is_integer(kind)):
             raise InputError(f"{source}: column {found!r}: expected true/false, got {kind}")
-        return np.asarray(column.fill_null(False).to_numpy(zero_copy_only=False), dtype=bool)
+        return flags(column)
     if not (pa.types.is_integer(kind) or pa.types.is_floating(kind)
             or pa.types.is_null(kind)):
         raise InputError(f"{source}: column {found!r}: expected numbers, got {kind}")
-    return np.asarray(column.to_numpy(zero_copy_only=False), dtype=float)
+    return numbers(column)
 
 
 def _check_laps(cols: dict[str, np.ndarray], source: str) -> None:
