@@ -136,12 +136,21 @@ def play(job: RaceJob) -> list[RaceOutcome]:
 
 
 def run_tournament(scenario: Scenario, races: int, executor: Executor,
-                   on_progress: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Play the tournament and summarise it (see the module docstring)."""
+                   on_progress: Callable[[int], None] | None = None,
+                   meanwhile: Callable[[], object] | None = None) -> dict[str, Any]:
+    """Play the tournament and summarise it (see the module docstring).
+
+    ``meanwhile`` is called once the races are handed to the executor and before their
+    results are read: this process's own work while workers race (with an in-process
+    executor the races run as their results are read, so it comes first).
+    """
     names = _tournament(scenario).strategies
     jobs = plan(scenario, races)
     outcomes: list[RaceOutcome] = []
-    for batch in executor.map(play, jobs):
+    results = executor.map(play, jobs)
+    if meanwhile is not None:
+        meanwhile()
+    for batch in results:
         outcomes.extend(batch)
         if on_progress is not None:
             on_progress(len(batch))
@@ -211,10 +220,16 @@ def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
     return paths
 
 
-def _heatmap(result: dict[str, Any], path: Path) -> Path:
+def load_plotting() -> None:
+    """Import what the heatmap draws with (matplotlib: half a second or more)."""
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+
+
+def _heatmap(result: dict[str, Any], path: Path) -> Path:
+    load_plotting()
     import matplotlib.pyplot as plt
 
     names = result["strategies"]

@@ -67,6 +67,24 @@ def test_in_process_and_pool_give_the_same_tournament():
     assert a["outcomes"] == b["outcomes"]
 
 
+class _Recording(InProcessExecutor):
+    """Runs the jobs here and notes when they are handed out and when each result is read."""
+
+    def __init__(self, log: list[str]) -> None:
+        self.log = log
+
+    def map(self, fn, items):
+        self.log.append("handed out")
+        return (self.log.append("result read") or r for r in super().map(fn, items))
+
+
+def test_the_parents_own_work_comes_after_handing_out_the_races_and_before_reading_them():
+    log: list[str] = []
+    result = run_tournament(_scenario(), 2, _Recording(log), meanwhile=lambda: log.append("meanwhile"))
+    assert log[:3] == ["handed out", "meanwhile", "result read"] and set(log[3:]) == {"result read"}
+    assert result["outcomes"] == run_tournament(_scenario(), 2, InProcessExecutor())["outcomes"]
+
+
 def test_zeta_against_zeta_keeps_the_starting_order_with_noise():
     result = run_tournament(_scenario(("zeta",)), 6, InProcessExecutor())
     assert result["total_races"] == 6
