@@ -22,6 +22,10 @@ newest :data:`KEEP` are kept. The ``"nash"`` lap model is never kept (it holds a
 and solves laps on demand, in its own cache). ``RACESIM_SETUP_CACHE=0`` turns this off.
 
 The race from a kept setup is the race from a fresh one, to the byte (tests/test_setup_cache.py).
+
+A race's recording (``racesim run --rrd``, ``racesim replay``) draws the circuit itself, and
+its smoothed centreline needs SciPy too: :func:`load_track_kept` keeps tracks the same way,
+under ``tracks/``, keyed by the same code digest, the track's name and its grid step.
 """
 
 from __future__ import annotations
@@ -33,21 +37,27 @@ import importlib
 import os
 import pickle
 import sys
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
 from lapmodel.digest import file_digest
 from lapmodel.files import write_bytes
 from lapmodel.frontier import cache_dir
-from racesim.race_setup import RaceSetup, prepare
-from racesim.scenario import Scenario
+from lapmodel.track.circuit import Track, load_track
+
+if TYPE_CHECKING:
+    from racesim.race_setup import RaceSetup
+    from racesim.scenario import Scenario
 
 KEEP = 8
-"""Kept setups (the newest, by modification time); older ones are deleted when one is written."""
+"""Kept files of each kind (the newest, by modification time); older ones are deleted when one is written."""
 _PACKAGES = ("lapmodel", "racesim", "strategies")
 _FORMAT = "racesim.setup/1"
+T = TypeVar("T")
 
 
 def enabled() -> bool:
@@ -58,6 +68,11 @@ def enabled() -> bool:
 def setups_dir() -> Path:
     """Where prepared races are kept: ``setups/`` in the frontier's cache directory."""
     return cache_dir() / "setups"
+
+
+def tracks_dir() -> Path:
+    """Where loaded tracks are kept: ``tracks/`` in the frontier's cache directory."""
+    return cache_dir() / "tracks"
 
 
 @functools.cache
@@ -107,42 +122,62 @@ def prepare_cached(scenario: Scenario) -> RaceSetup:
     Raises:
         InputError: as :func:`prepare` (a kept setup exists only for a scenario that prepared).
     """
+    from racesim.race_setup import RaceSetup, prepare  # noqa: PLC0415 (a replay needs only tracks)
+
     if not enabled() or scenario.race.lap_model == "nash":
         return prepare(scenario)
     try:
         key = setup_key(scenario)
     except OSError:  # a car's file cannot be read: the preparation says so
         return prepare(scenario)
-    path = setups_dir() / f"{key[:32]}.pickle"
-    kept = _load(path, key)
+    setup = _kept(setups_dir(), key, lambda: prepare(scenario), RaceSetup)
+    return dataclasses.replace(setup, scenario=scenario)  # the seed, cars and noise of this one
+
+
+def load_track_kept(name: str = "zandvoort", ds: float = 5.0) -> Track:
+    """:func:`lapmodel.track.circuit.load_track`, or the track a run with the same code kept.
+
+    Raises:
+        InputError: as :func:`load_track` (an unknown track, a bad ``ds``).
+    """
+    if not enabled() or not isinstance(name, str) or isinstance(ds, bool) or not isinstance(ds, int | float):
+        return load_track(name, ds)
+    key = hashlib.sha256(f"{code_digest()} track {name!r} {float(ds)!r}".encode()).hexdigest()
+    return _kept(tracks_dir(), key, lambda: load_track(name, ds), Track)
+
+
+def _kept(d: Path, key: str, build: Callable[[], T], kind: type[T]) -> T:
+    """The object kept in ``d`` under ``key``, else ``build()``'s, kept there for the next run."""
+    path = d / f"{key[:32]}.pickle"
+    kept = _load(path, key, kind)
     if kept is not None:
-        return dataclasses.replace(kept, scenario=scenario)
-    setup = prepare(scenario)
+        return kept
+    made = build()
     try:
-        write_bytes(pickle.dumps((key, setup), protocol=pickle.HIGHEST_PROTOCOL), path)
-        _prune(path.parent)
-    except Exception:  # noqa: BLE001 (a read-only or full cache only costs the next run a preparation)
+        write_bytes(pickle.dumps((key, made), protocol=pickle.HIGHEST_PROTOCOL), path)
+        _prune(d)
+    except Exception:  # noqa: BLE001 (a read-only or full cache only costs the next run the work)
         pass
-    return setup
+    return made
 
 
-def _load(path: Path, key: str) -> RaceSetup | None:
-    """The kept setup at ``path`` if it is whole and has this key, else None."""
+def _load(path: Path, key: str, kind: type[T]) -> T | None:
+    """The object kept at ``path`` if it is whole, has this key and is a ``kind``, else None."""
     try:
         data = path.read_bytes()
     except OSError:
         return None
     try:
-        found_key, setup = pickle.loads(data)
-    except Exception:  # noqa: BLE001 (a damaged file is prepared again and replaced)
+        found_key, kept = pickle.loads(data)
+    except Exception:  # noqa: BLE001 (a damaged file is made again and replaced)
         return None
-    if found_key != key or not isinstance(setup, RaceSetup):
+    if found_key != key or not isinstance(kept, kind):
         return None
-    return setup
+    return kept
 
 
 def _prune(d: Path) -> None:
-    """Delete all but the newest :data:`KEEP` setups."""
+    """Delete all but the newest :data:`KEEP` files in ``d``."""
     kept = sorted(d.glob("*.pickle"), key=lambda p: p.stat().st_mtime_ns, reverse=True)
     for old in kept[KEEP:]:
         old.unlink(missing_ok=True)

@@ -10,11 +10,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import racesim.setup_cache as setup_cache
+import racesim.race_setup as race_setup
+from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
+from lapmodel.track import circuit
 from racesim.race import Race, make_strategies, prepare
 from racesim.scenario import load_scenario
-from racesim.setup_cache import KEEP, prepare_cached, setup_key, setups_dir
+from racesim.setup_cache import (
+    KEEP,
+    load_track_kept,
+    prepare_cached,
+    setup_key,
+    setups_dir,
+    tracks_dir,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "scenarios" / "zandvoort-45.toml"
@@ -41,7 +50,7 @@ def test_a_kept_setup_races_the_race_of_a_fresh_one(cache: Path, monkeypatch: py
     def refuse(_: object) -> None:
         raise AssertionError("prepared again although a kept setup matches")
 
-    monkeypatch.setattr(setup_cache, "prepare", refuse)
+    monkeypatch.setattr(race_setup, "prepare", refuse)
     kept = prepare_cached(scenario.with_seed(11))  # another seed: the same physics
     assert kept.scenario == scenario.with_seed(11)
     for seed in (3, 4):
@@ -136,3 +145,31 @@ def test_a_car_given_as_a_file_is_keyed_by_its_bytes(tmp_path: Path) -> None:
     car.unlink()
     with pytest.raises(OSError):
         setup_key(own)
+
+
+def test_a_kept_track_is_the_track_loaded_afresh(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    fresh = circuit.load_track_file(Path(circuit.__file__).parents[1] / "data" / "tracks" / "zandvoort.toml", 5.0)
+    written = load_track_kept("zandvoort")
+    assert len(list(tracks_dir().glob("*.pickle"))) == 1
+
+    def refuse(*_: object) -> None:
+        raise AssertionError("loaded again although a kept track matches")
+
+    monkeypatch.setattr(circuit, "load_track", refuse)
+    monkeypatch.setattr("racesim.setup_cache.load_track", refuse)
+    kept = load_track_kept("zandvoort", 5)
+    for t in (written, kept):
+        for a, b in ((fresh, t), (fresh.pit, t.pit)):
+            assert vars(a).keys() == vars(b).keys()
+            for name, x in vars(a).items():
+                y = getattr(b, name)
+                if isinstance(x, np.ndarray):  # the same values, and read-only through the pickle
+                    assert x.dtype == y.dtype and x.tobytes() == y.tobytes() and not y.flags.writeable, name
+                elif name != "pit":
+                    assert x == y, name
+
+
+def test_an_unknown_track_is_the_loaders_error_and_keeps_nothing(cache: Path) -> None:
+    with pytest.raises(InputError, match="unknown track 'nowhere'"):
+        load_track_kept("nowhere")
+    assert not tracks_dir().exists() or not list(tracks_dir().iterdir())

@@ -63,6 +63,9 @@ class PitLane:
     xy: np.ndarray
     """Pit road polyline, shape (k, 2), m, for plots and replay (geometry is an estimate)."""
 
+    def __setstate__(self, state: dict) -> None:
+        _set_read_only(self, state)
+
     def drive_time_s(self) -> float:
         """Time to drive the pit road from entry to exit, without stopping (s)."""
         limited = self.limited_length_m / self.speed_limit_mps
@@ -136,6 +139,9 @@ class Track:
     """Hash of the CSV, TOML and ds that made this track (part of the physics hash)."""
     corner_info: tuple[Corner, ...] = ()
     """The corners with names and directions, in lap order."""
+
+    def __setstate__(self, state: dict) -> None:
+        _set_read_only(self, state)
 
     @property
     def n(self) -> int:
@@ -229,6 +235,14 @@ def load_track_file(toml_path: str | Path, ds: float = 5.0) -> Track:
         corners={c.id: c.s for c in corners}, corner_info=corners,
         source_hash=digest.hexdigest(), **arrays,
     )
+
+
+def _set_read_only(obj: object, state: dict) -> None:
+    """Unpickle ``obj`` with its arrays read-only, as they were loaded (a pickle makes them writable)."""
+    for value in state.values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    obj.__dict__.update(state)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

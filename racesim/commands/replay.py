@@ -66,10 +66,10 @@ def run_replay(args: argparse.Namespace) -> int:
         raise InputError(f"--rate: must be > 0 and <= {MAX_RATE_HZ:g} (positions per second), "
                          f"got {args.rate}")
     save_to = rrd_path(args.save) if args.save is not None else None
-    from lapmodel.track.circuit import load_track  # noqa: PLC0415
     from racesim.commands.progress import progress  # noqa: PLC0415
     from racesim.replay.race_replay import DEFAULT_TRACK, save_race_recording  # noqa: PLC0415 (rerun)
     from racesim.replay.run_output import read_run  # noqa: PLC0415 (pyarrow)
+    from racesim.setup_cache import load_track_kept  # noqa: PLC0415
 
     if args.serve:
         for option, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
@@ -77,7 +77,7 @@ def run_replay(args: argparse.Namespace) -> int:
     run = read_run(args.run_dir)
     track_name = args.track or run.track_name or DEFAULT_TRACK
     with progress(f"loading {track_name}", quiet=False) as bar:
-        track = load_track(track_name)
+        track = load_track_kept(track_name)
         if args.lap == "solve":
             bar.stage("solving the flying lap the cars follow")
         kwargs = {"rate_hz": args.rate, "track": track,

@@ -22,7 +22,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from lapmodel.track.circuit import Track, load_track
+from lapmodel.track.circuit import Track
 from racesim.replay.colours import car_colour
 from racesim.replay.lap_profile import LapProfile, estimated_profile
 from racesim.replay.lap_replay import LapGameCar, lap_game_cars, record_lap_game
@@ -49,6 +49,7 @@ from racesim.replay.scene import (
     screen,
     whole_range_series,
 )
+from racesim.setup_cache import load_track_kept
 
 __all__ = ["APPLICATION_ID", "LapGameCar", "build_recording", "charger_occupancy",
            "lap_game_cars", "log_track_map", "race_blueprint", "record_lap_game",
@@ -77,7 +78,7 @@ def build_recording(run_dir: str | Path, recording: rr.RecordingStream | None = 
         The recording it logged into.
     """
     run = read_run(run_dir)
-    track = track or load_track(run.track_name or DEFAULT_TRACK)
+    track = track or load_track_kept(run.track_name or DEFAULT_TRACK)
     profile = profile or estimated_profile(track)
     rec = recording or rr.RecordingStream(APPLICATION_ID)
     log_track_map(rec, track)
