@@ -83,9 +83,7 @@ class ProcessPoolExecutor(Executor):
 
     def __init__(self, workers: int, *, inherit: bool = False) -> None:
         self.workers = workers
-        # a copy only of a process that runs no other thread yet (else fresh interpreters)
-        copy = inherit and "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
-        method = "fork" if copy else "spawn"
+        method = "fork" if inherit and can_copy_this_process() else "spawn"
         self._pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context(method),
             initializer=_ignore_interrupts)
@@ -116,6 +114,12 @@ class ProcessPoolExecutor(Executor):
             if proc.pid is not None and _running(proc.pid):  # still starting up, or it caught SIGTERM
                 proc.kill()
                 proc.join(timeout=5)
+
+
+def can_copy_this_process() -> bool:
+    """Whether a worker can start as a copy of this process (``fork``): the platform has it
+    and no other thread runs yet (a copy may inherit a lock another thread held)."""
+    return "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
 
 
 def _running(pid: int) -> bool:

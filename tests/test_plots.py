@@ -132,3 +132,24 @@ def test_the_training_curves_have_a_title_a_labelled_admission_line_and_whole_po
     assert ticks and all(float(t).is_integer() for t in ticks)
     files = write_curves(tmp_path, curves)
     assert [f.name for f in files] == ["curves.parquet", "curves.png"]
+
+
+def test_racesim_run_draws_its_plot_in_a_copy_of_itself_and_the_same_png_without_one(tmp_path, monkeypatch) -> None:
+    import subprocess
+    import sys
+
+    import racesim.parallel
+    from racesim.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    # a fresh interpreter (no other thread): the copy draws, so this process never imports matplotlib
+    code = ("import sys\nfrom racesim.cli import main\n"
+            f"assert main(['run', 'scenarios/zandvoort-45.toml', '--out', {str(tmp_path / 'copy')!r}, '--json']) == 0\n"
+            "print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                          timeout=300, check=True)
+    assert done.stdout.splitlines()[-1] == "False"
+    monkeypatch.setattr(racesim.parallel, "can_copy_this_process", lambda: False)
+    assert main(["run", str(root / "scenarios" / "zandvoort-45.toml"), "--out", str(tmp_path / "here"), "--json"]) == 0
+    assert (tmp_path / "copy" / "race.png").read_bytes() == (tmp_path / "here" / "race.png").read_bytes()
+    assert sorted(p.name for p in (tmp_path / "copy").iterdir()) == sorted(p.name for p in (tmp_path / "here").iterdir())

@@ -7,9 +7,14 @@ import importlib
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lapmodel.errors import InputError
+
+if TYPE_CHECKING:
+    from racesim.log import RaceLog
+    from racesim.parallel import Executor
+    from racesim.scenario import Scenario
 
 RUN_OUTPUTS: tuple[str, ...] = ("laps.parquet", "events.parquet", "summary.json", "scenario.toml",
                                  "race.png", "*.rrd")
@@ -17,9 +22,11 @@ RUN_OUTPUTS: tuple[str, ...] = ("laps.parquet", "events.parquet", "summary.json"
 write again (a recording of the old race would otherwise pass for one of the new)."""
 TOURNAMENT_OUTPUTS: tuple[str, ...] = ("tournament.parquet", "races.parquet", "heatmap.png")
 
-POST_RUN_WRITERS: tuple[str, ...] = ("racesim.replay.plots:write_race_plot",)
+POST_RUN_RENDERERS: tuple[str, ...] = ("racesim.replay.plots:render_race_plot",)
 """``"module:function"`` hooks called after every ``racesim run`` as
-``function(log, scenario, out_dir) -> Path``, e.g. the race plot adds its own here."""
+``function(log, scenario) -> {file name: bytes}``; the run writes what they return into its
+``--out`` (the race plot is one). They draw in a copy of the process where one can be made,
+while the run records its replay."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -60,7 +67,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run the race, write its logs, print the summary."""
     from rich.console import Console
 
-    from lapmodel.files import check_out_dir, remove_stale, write_text
+    from lapmodel.files import check_out_dir, remove_stale, write_bytes, write_text
     from racesim.commands.replay import rrd_path
     from racesim.race import run_race
     from racesim.race_setup import run_record
@@ -79,21 +86,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     # The race itself takes milliseconds; loading (or, the first time, computing) the
     # frontier and ζ's table can take seconds, so show what is going on unless --json.
     console = Console(stderr=True, quiet=args.json)
-    with console.status("loading the frontier and ζ's table ..."):
-        setup = prepare_cached(scenario)
-    with console.status("racing ..."):
-        log = run_race(setup)
-    run = run_record(scenario, setup)
-    files = log.write(out, run)
-    files.append(write_text(scenario_as_run(args.scenario, scenario.race.seed), out / "scenario.toml"))
-    for hook in POST_RUN_WRITERS:
-        module, _, name = hook.partition(":")
-        files.append(getattr(importlib.import_module(module), name)(log, scenario, out))
-    if args.rrd is not None:
-        from racesim.replay.race_replay import save_race_recording
+    with _drawer() as drawer:  # imports the plotting while this process prepares and races
+        with console.status("loading the frontier and ζ's table ..."):
+            setup = prepare_cached(scenario)
+        with console.status("racing ..."):
+            log = run_race(setup)
+        run = run_record(scenario, setup)
+        files = log.write(out, run)
+        files.append(write_text(scenario_as_run(args.scenario, scenario.race.seed), out / "scenario.toml"))
+        rendered = drawer.map(render, [(POST_RUN_RENDERERS, log, scenario)])  # drawn meanwhile
+        recording = None
+        if args.rrd is not None:
+            from racesim.replay.race_replay import save_race_recording
 
-        with console.status("writing the replay ..."):
-            files.append(save_race_recording(out, args.rrd))
+            with console.status("writing the replay ..."):
+                recording = save_race_recording(out, args.rrd)
+        files += [write_bytes(data, out / name) for name, data in next(rendered).items()]
+    if recording is not None:
+        files.append(recording)
     remove_stale(out, RUN_OUTPUTS, files)
     summary = {**log.summary(), "scenario": str(args.scenario), **run,
                "laps": scenario.race.laps, "files": [str(f) for f in files]}
@@ -105,6 +115,37 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         _print_run(summary, log.capacities_kwh[0])
     return 0
+
+
+def _drawer() -> Executor:
+    """Where the post-run renderers draw: a copy of this process made now, which imports
+    what they draw with while this one prepares, races and records the replay (they draw
+    in memory, so an interrupted copy leaves no file); this process itself where no copy
+    can be made (a fresh interpreter would take longer to start than the drawing)."""
+    from racesim.parallel import InProcessExecutor, ProcessPoolExecutor, can_copy_this_process
+
+    if not can_copy_this_process():
+        return InProcessExecutor()
+    pool = ProcessPoolExecutor(1, inherit=True)
+    pool.start()
+    pool.map(import_renderers, [POST_RUN_RENDERERS])  # its first job; the drawing is its second
+    return pool
+
+
+def import_renderers(hooks: tuple[str, ...]) -> None:
+    """Import the renderers' modules (matplotlib's, half a second)."""
+    for hook in hooks:
+        importlib.import_module(hook.partition(":")[0])
+
+
+def render(job: tuple[tuple[str, ...], RaceLog, Scenario]) -> dict[str, bytes]:
+    """Every renderer's files of one race, by name."""
+    hooks, log, scenario = job
+    files: dict[str, bytes] = {}
+    for hook in hooks:
+        module, _, name = hook.partition(":")
+        files.update(getattr(importlib.import_module(module), name)(log, scenario))
+    return files
 
 
 def cmd_tournament(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ Drawn with matplotlib's object API on an Agg canvas: no display and no global ba
 
 from __future__ import annotations
 
+import io
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,7 +23,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from lapmodel.files import write_via
+from lapmodel.files import write_bytes, write_via
 from racesim.replay.colours import car_colour_mpl
 from racesim.replay.run_output import Laps, laps_from_table
 
@@ -64,12 +65,20 @@ def race_plot(laps_table: pa.Table | Laps, out_png: str | Path, title: str | Non
 
 
 def write_race_plot(log: RaceLog, scenario: Scenario, out_dir: str | Path) -> Path:
-    """The ``racesim run`` post-run writer: ``out_dir/race.png`` from the race's log."""
+    """``out_dir/race.png`` from a race's log (what ``racesim run`` writes)."""
+    return write_bytes(render_race_plot(log, scenario)[RACE_PNG], Path(out_dir) / RACE_PNG)
+
+
+def render_race_plot(log: RaceLog, scenario: Scenario) -> dict[str, bytes]:
+    """The ``racesim run`` post-run renderer: race.png, as bytes, from the race's log."""
     summary = log.summary()
     winner = summary.get("winner") or "none"
     title = f"{scenario.race.track}, {scenario.race.laps} laps: winner {winner} (dotted: pit stops)"
     strategies = {c["name"]: c["strategy"] for c in summary["cars"]}
-    return race_plot(log.lap_table(), Path(out_dir) / RACE_PNG, title=title, strategies=strategies)
+    fig = race_figure(laps_from_table(log.lap_table()), title, strategies)
+    png = io.BytesIO()
+    FigureCanvasAgg(fig).print_png(png)
+    return {RACE_PNG: png.getvalue()}
 
 
 def race_figure(laps: Laps, title: str | None = None,
