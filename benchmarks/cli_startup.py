@@ -6,8 +6,9 @@ the median of ``python -c "pass"`` measured in the same run, and their ratio. Th
 
 * ``python -c "import racesim.cli"``: the console script's own module;
 * ``racesim --help``: every command group registered, nothing run;
-* ``racesim run scenarios/zandvoort-45.toml --out TMP``: one race on the free-air lap
-  model (shipped frontier), its logs and plot;
+* ``racesim run scenarios/zandvoort-45.toml --out TMP``: the paper's race (the shipped
+  policy on the surrogate), its logs and plot;
+* the same with ``--rrd TMP/race.rrd``, the README's main job: also its Rerun replay;
 * ``racesim advise --help``;
 * ``racesim advise scenarios/state-example.toml --car B --rollouts 20``: the pit wall's
   command with a tenth of its rollouts, so that start-up is most of it.
@@ -60,6 +61,7 @@ def commands(out_dir: Path) -> dict[str, tuple[list[str], dict[str, str]]]:
         "racesim --help": ([*racesim, "--help"], {}),
         "racesim run zandvoort-45": (run, {}),
         "racesim run zandvoort-45, prepared afresh": (run, AFRESH),
+        "racesim run zandvoort-45 --rrd (the main job)": ([*run, "--rrd", str(out_dir / "race.rrd")], {}),
         "racesim advise --help": ([*racesim, "advise", "--help"], {}),
         "racesim advise state-example, 20 rollouts": (advise, {}),
         "racesim advise state-example, 20 rollouts, prepared afresh": (advise, AFRESH),
