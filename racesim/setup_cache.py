@@ -25,7 +25,9 @@ The race from a kept setup is the race from a fresh one, to the byte (tests/test
 
 A race's recording (``racesim run --rrd``, ``racesim replay``) draws the circuit itself, and
 its smoothed centreline needs SciPy too: :func:`load_track_kept` keeps tracks the same way,
-under ``tracks/``, keyed by the same code digest, the track's name and its grid step.
+under ``tracks/``, keyed by the same code digest, the track's name and its grid step; and
+``racesim replay`` keeps the flying lap it solves (``laps/``, by track, car and budget).
+:func:`kept` is the one rule behind all three.
 """
 
 from __future__ import annotations
@@ -140,10 +142,21 @@ def load_track_kept(name: str = "zandvoort", ds: float = 5.0) -> Track:
     Raises:
         InputError: as :func:`load_track` (an unknown track, a bad ``ds``).
     """
-    if not enabled() or not isinstance(name, str) or isinstance(ds, bool) or not isinstance(ds, int | float):
+    if not isinstance(name, str) or isinstance(ds, bool) or not isinstance(ds, int | float):
         return load_track(name, ds)
-    key = hashlib.sha256(f"{code_digest()} track {name!r} {float(ds)!r}".encode()).hexdigest()
-    return _kept(tracks_dir(), key, lambda: load_track(name, ds), Track)
+    return kept("tracks", f"{name!r} {float(ds)!r}", lambda: load_track(name, ds), Track)
+
+
+def kept(kind: str, inputs: str, build: Callable[[], T], of_type: type[T]) -> T:
+    """What ``build()`` returns, kept under ``kind/`` in the cache directory for the next run
+    with the same code (:func:`code_digest`) and ``inputs`` (everything else ``build`` reads,
+    as text). ``build`` is called when nothing is kept, or when keeping is off; an exception
+    from it is never kept.
+    """
+    if not enabled():
+        return build()
+    key = hashlib.sha256(f"{code_digest()} {kind} {inputs}".encode()).hexdigest()
+    return _kept(cache_dir() / kind, key, build, of_type)
 
 
 def _kept(d: Path, key: str, build: Callable[[], T], kind: type[T]) -> T:

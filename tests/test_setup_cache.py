@@ -173,3 +173,29 @@ def test_an_unknown_track_is_the_loaders_error_and_keeps_nothing(cache: Path) ->
     with pytest.raises(InputError, match="unknown track 'nowhere'"):
         load_track_kept("nowhere")
     assert not tracks_dir().exists() or not list(tracks_dir().iterdir())
+
+
+def test_the_replays_flying_lap_is_solved_once_and_a_failed_solve_is_never_kept(
+        cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lapmodel.errors import SolveError
+    from racesim.replay import lap_profile
+
+    fresh = lap_profile.solved_profile("zandvoort", "inmotion", 0.06, 4259.0)
+    kept_files = list((cache.parent / "laps").glob("*.pickle"))
+    assert len(kept_files) == 1
+
+    def refuse(*_: object) -> None:
+        raise AssertionError("solved again although a kept lap matches")
+
+    monkeypatch.setattr(lap_profile, "_solved_lap", refuse)
+    again = lap_profile.solved_profile("zandvoort", "inmotion", 0.06, 4300.0)  # another length: rescaled
+    assert again.frac.tobytes() == fresh.frac.tobytes() and again.lateral.tobytes() == fresh.lateral.tobytes()
+    np.testing.assert_allclose(again.s, fresh.s * (4300.0 / 4259.0), rtol=1e-12)
+
+    def fail(*_: object) -> None:
+        raise SolveError("lap OCP: Infeasible_Problem_Detected", status="Infeasible_Problem_Detected")
+
+    monkeypatch.setattr(lap_profile, "_solved_lap", fail)
+    with pytest.raises(SolveError):
+        lap_profile.solved_profile("zandvoort", "inmotion", 0.05, 4259.0)
+    assert list((cache.parent / "laps").glob("*.pickle")) == kept_files

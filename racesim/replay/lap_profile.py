@@ -8,6 +8,7 @@ budget, :func:`solved_profile`), the profiles a ``racesim lap solve --out DIR`` 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from lapmodel.digest import file_digest
 from lapmodel.errors import InputError
 from lapmodel.track.circuit import Track
 
@@ -113,12 +115,32 @@ def solved_profile(track_name: str, vehicle: str, budget: float, length: float) 
         InputError: unknown vehicle or a budget outside (0, 1].
         SolveError: the lap OCP did not converge (never passed on as a profile).
     """
-    from lapmodel.ocp import LapOCP  # casadi is slow to import; only this source needs it
-    from lapmodel.track.circuit import load_track
-    from lapmodel.vehicle import load_vehicle
+    from racesim.setup_cache import kept
 
-    sol = LapOCP(load_track(track_name, _SOLVE_DS_M), load_vehicle(vehicle)).solve(budget)
-    return profile_from_times(sol.s, sol.t, sol.y, length=length)
+    try:  # a car given as a file is kept by its bytes; a shipped one is in the code's digest
+        car = f"{vehicle!r} {file_digest(Path(vehicle))}" if "/" in vehicle or vehicle.endswith(".toml") else repr(vehicle)
+    except OSError:
+        car = None  # unreadable: the solve reports it
+    solve = functools.partial(_solved_lap, track_name, vehicle, budget)
+    if car is None:
+        s, t, y = solve()
+    else:  # a solve takes seconds (CasADi's import, the problem's build): kept for the next replay
+        s, t, y = kept("laps", f"{track_name!r} {car} {float(budget)!r} {_SOLVE_DS_M!r}", solve, tuple)
+    return profile_from_times(s, t, y, length=length)
+
+
+def _solved_lap(track_name: str, vehicle: str, budget: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(s, t, y) of the free-air flying lap at ``budget`` on a 10 m grid.
+
+    Raises:
+        SolveError: the lap OCP did not converge.
+    """
+    from lapmodel.ocp import LapOCP  # casadi is slow to import; only this source needs it
+    from lapmodel.vehicle import load_vehicle
+    from racesim.setup_cache import load_track_kept
+
+    sol = LapOCP(load_track_kept(track_name, _SOLVE_DS_M), load_vehicle(vehicle)).solve(budget)
+    return np.asarray(sol.s, dtype=float), np.asarray(sol.t, dtype=float), np.asarray(sol.y, dtype=float)
 
 
 def profile_from_parquet(path: str | Path, track: Track) -> LapProfile:
