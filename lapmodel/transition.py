@@ -180,19 +180,20 @@ class SurrogateLapModel:
         self._dt_lo, self._dt_hi = surrogate.dt_free_s
         self._e_grid = np.asarray(self.free._energies)
         self._t_grid = np.asarray(self.free._times)
+        self._neg_t_grid = -self._t_grid  # lap times fall with energy: ascending for np.interp
         self._cand = np.linspace(self._lo[2], self._hi[2], candidates)
         self._cand_t = np.interp(self._cand, self._e_grid, self._t_grid)
+        self._x = np.empty((candidates, 3))
+        """The inversion's network inputs, a row per candidate (rewritten by every inversion)."""
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""
         return self.free.free_lap(energy)
 
-    def _follower_in_domain(self, t_lead: float, e_follow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The follower budget moved inside the design's band of free-air time differences."""
-        t_f = np.interp(e_follow, self._e_grid, self._t_grid)
-        t_in = np.clip(t_f, t_lead + self._dt_lo, t_lead + self._dt_hi)
-        # lap times fall with energy: interpolate on the negated (ascending) times
-        return np.interp(-t_in, -self._t_grid, self._e_grid), t_in != t_f
+    def _candidates_in_domain(self, t_lead: float) -> np.ndarray:
+        """The candidate budgets moved inside the design's band of free-air time differences."""
+        t_in = np.clip(self._cand_t, t_lead + self._dt_lo, t_lead + self._dt_hi)
+        return np.interp(-t_in, self._neg_t_grid, self._e_grid)
 
     def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:
         """The pair's lap: free-air laps plus the surrogate's interaction residuals."""
@@ -232,8 +233,11 @@ class SurrogateLapModel:
         g = min(max(gap, self._lo[0]), self._hi[0])
         e_l = min(max(leader_energy, self._lo[1]), self._hi[1])
         t_lead = self.free._lap_time(max(leader_energy, self.free._e_min))
-        e_in, _ = self._follower_in_domain(self.free._lap_time(max(e_l, self.free._e_min)), self._cand)
-        return np.column_stack([np.full(e_in.size, g), np.full(e_in.size, e_l), e_in]), t_lead
+        x = self._x
+        x[:, 0] = g
+        x[:, 1] = e_l
+        x[:, 2] = self._candidates_in_domain(self.free._lap_time(max(e_l, self.free._e_min)))
+        return x, t_lead
 
     def _changes(self, x: np.ndarray, t_lead: float, lo: int, hi: int) -> np.ndarray:
         """The raw predicted gap change of candidates ``lo:hi``."""
