@@ -153,3 +153,19 @@ def test_racesim_run_draws_its_plot_in_a_copy_of_itself_and_the_same_png_without
     assert main(["run", str(root / "scenarios" / "zandvoort-45.toml"), "--out", str(tmp_path / "here"), "--json"]) == 0
     assert (tmp_path / "copy" / "race.png").read_bytes() == (tmp_path / "here" / "race.png").read_bytes()
     assert sorted(p.name for p in (tmp_path / "copy").iterdir()) == sorted(p.name for p in (tmp_path / "here").iterdir())
+
+
+def test_racesim_run_draws_here_when_no_copy_of_it_can_be_made(tmp_path, monkeypatch) -> None:
+    import os
+
+    import racesim.parallel
+    from racesim.cli import main
+
+    def no_fork() -> int:
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(racesim.parallel, "can_copy_this_process", lambda: True)  # as in a fresh process
+    monkeypatch.setattr(os, "fork", no_fork)
+    root = Path(__file__).resolve().parents[1]
+    assert main(["run", str(root / "scenarios" / "zandvoort-45.toml"), "--out", str(tmp_path), "--json"]) == 0
+    assert (tmp_path / "race.png").is_file()

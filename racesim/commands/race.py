@@ -127,7 +127,11 @@ def _drawer() -> Executor:
     if not can_copy_this_process():
         return InProcessExecutor()
     pool = ProcessPoolExecutor(1, inherit=True)
-    pool.start()
+    try:
+        pool.start()
+    except OSError:  # no process can be made (a limit on processes, or memory): draw here
+        pool.abort()
+        return InProcessExecutor()
     pool.map(import_renderers, [POST_RUN_RENDERERS])  # its first job; the drawing is its second
     return pool
 
