@@ -162,9 +162,9 @@ def kept(kind: str, inputs: str, build: Callable[[], T], of_type: type[T]) -> T:
 def _kept(d: Path, key: str, build: Callable[[], T], kind: type[T]) -> T:
     """The object kept in ``d`` under ``key``, else ``build()``'s, kept there for the next run."""
     path = d / f"{key[:32]}.pickle"
-    kept = _load(path, key, kind)
-    if kept is not None:
-        return kept
+    found = _load(path, key, kind)
+    if found is not None:
+        return found
     made = build()
     try:
         write_bytes(pickle.dumps((key, made), protocol=pickle.HIGHEST_PROTOCOL), path)
@@ -181,16 +181,16 @@ def _load(path: Path, key: str, kind: type[T]) -> T | None:
     except OSError:
         return None
     try:
-        found_key, kept = pickle.loads(data)
+        found_key, found = pickle.loads(data)
     except Exception:  # noqa: BLE001 (a damaged file is made again and replaced)
         return None
-    if found_key != key or not isinstance(kept, kind):
+    if found_key != key or not isinstance(found, kind):
         return None
-    return kept
+    return found
 
 
 def _prune(d: Path) -> None:
     """Delete all but the newest :data:`KEEP` files in ``d``."""
-    kept = sorted(d.glob("*.pickle"), key=lambda p: p.stat().st_mtime_ns, reverse=True)
-    for old in kept[KEEP:]:
+    files = sorted(d.glob("*.pickle"), key=lambda p: p.stat().st_mtime_ns, reverse=True)
+    for old in files[KEEP:]:
         old.unlink(missing_ok=True)
