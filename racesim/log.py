@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from lapmodel.arrow_columns import arrow_table
 from lapmodel.files import jsonable, write_parquet, write_text
@@ -142,6 +141,8 @@ class RaceLog:
         t = self.events["time_s"]
         if all(a <= b for a, b in zip(t, t[1:], strict=False)):
             return table  # the race logs at env.now, so this is the rule, not the exception
+        import pyarrow.compute as pc  # noqa: PLC0415 (a tenth of a second, for this rare case alone)
+
         # stable: simultaneous events keep the order they happened in
         return table.take(pc.sort_indices(table, [("time_s", "ascending")]))
 

@@ -70,3 +70,15 @@ def test_numbers_and_flags_read_what_pyarrow_reads(values: list, type_: pa.DataT
 def test_an_empty_column_is_an_empty_array() -> None:
     assert numbers(pa.chunked_array([], type=pa.float64())).shape == (0,)
     assert flags(pa.chunked_array([], type=pa.bool_())).shape == (0,)
+
+
+def test_events_logged_out_of_time_order_are_sorted_stably() -> None:
+    from racesim.log import RaceLog
+
+    log = RaceLog(["A", "B"], [30.0, 30.0])
+    log.event(2.0, 0, "pit_entry", 1)
+    log.event(1.0, 1, "pit_entry", 1)
+    log.event(1.0, 0, "pit_exit", 1)
+    rows = log.event_table().to_pylist()
+    assert [(r["time_s"], r["car"], r["kind"]) for r in rows] == [
+        (1.0, "B", "pit_entry"), (1.0, "A", "pit_exit"), (2.0, "A", "pit_entry")]

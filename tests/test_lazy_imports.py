@@ -59,7 +59,7 @@ def test_advice_does_not_import_pandas() -> None:
 
 def test_racing_commands_that_write_parquet_do_not_import_pandas(tmp_path) -> None:
     # their tables go through lapmodel.arrow_columns: pyarrow's own conversions import pandas
-    # (so does Rerun's, for a recording)
+    # (so does Rerun's, for a recording); pyarrow.compute only sorts a log out of time order
     out = tmp_path / "t"
     code = ("import contextlib, io\n"
             "from racesim.cli import main\n"
@@ -67,7 +67,7 @@ def test_racing_commands_that_write_parquet_do_not_import_pandas(tmp_path) -> No
             f"    assert main(['run', 'scenarios/zandvoort-45.toml', '--out', {str(out / 'run')!r}, '--json']) == 0\n"
             f"    assert main(['tournament', 'scenarios/tournament.toml', '--races', '2', '--workers', '1',\n"
             f"                 '--out', {str(out)!r}, '--json']) == 0")
-    assert loaded(code, ("pandas",)) == {"pandas": False}
+    assert loaded(code, ("pandas", "pyarrow.compute")) == {"pandas": False, "pyarrow.compute": False}
     assert (out / "run" / "race.png").is_file() and (out / "heatmap.png").is_file()
 
 
