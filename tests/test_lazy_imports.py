@@ -86,3 +86,13 @@ def test_commands_on_a_kept_setup_do_not_import_scipy(tmp_path, monkeypatch) -> 
             f"    assert main(['run', 'scenarios/zandvoort-45.toml', '--out', {str(out / 'run')!r}, '--json']) == 0")
     assert loaded(code, ("scipy",)) == {"scipy": True}  # the first run prepares them
     assert loaded(code, ("scipy",)) == {"scipy": False}
+
+
+def test_the_race_plot_draws_without_pyarrow_compute() -> None:
+    # racesim run's copy draws it: pyarrow.compute (a tenth of a second) would be on its way
+    code = ("from racesim.scenario import load_scenario\n"
+            "from racesim.race import prepare, run_race\n"
+            "from racesim.replay.plots import render_race_plot\n"
+            "sc = load_scenario('scenarios/zandvoort-45.toml')\n"
+            "assert render_race_plot(run_race(prepare(sc)), sc)['race.png'][:4] == b'\\x89PNG'")
+    assert loaded(code, ("pyarrow.compute", "pandas")) == {"pyarrow.compute": False, "pandas": False}

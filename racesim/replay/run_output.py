@@ -236,7 +236,9 @@ def _as_numpy(column: pa.ChunkedArray, name: str, found: str, source: str) -> np
         if not (pa.types.is_string(kind) or pa.types.is_large_string(kind)
                 or pa.types.is_dictionary(kind)):
             raise InputError(f"{source}: column {found!r}: expected text, got {kind}")
-        return np.array(column.cast(pa.string()).to_pylist(), dtype=object)
+        # text as it is (a cast, even to its own type, imports pyarrow.compute)
+        text = column if pa.types.is_string(kind) or pa.types.is_large_string(kind) else column.cast(pa.string())
+        return np.array(text.to_pylist(), dtype=object)
     if name == "pitted":
         if not (pa.types.is_boolean(kind) or pa.types.is_integer(kind)):
             raise InputError(f"{source}: column {found!r}: expected true/false, got {kind}")
