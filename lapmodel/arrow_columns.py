@@ -17,6 +17,15 @@ import numpy as np
 import pyarrow as pa
 
 
+def arrow_schema(columns: Sequence[tuple[str, str]]) -> pa.Schema:
+    """The schema of ``(name, type)`` pairs, each type by its Arrow name ("float64", "bool", ...).
+
+    >>> arrow_schema([("x", "float64"), ("ok", "bool")]).types
+    [DataType(double), DataType(bool)]
+    """
+    return pa.schema([(name, pa.type_for_alias(kind)) for name, kind in columns])
+
+
 def arrow_table(columns: Mapping[str, Sequence[Any]], schema: pa.Schema) -> pa.Table:
     """A table of Python values by column (``None`` is null), typed by ``schema``.
 

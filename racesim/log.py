@@ -8,61 +8,80 @@ scenario and seed give byte-identical files. Schemas: docs/scenarios.md.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pyarrow as pa
-
-from lapmodel.arrow_columns import arrow_table
 from lapmodel.files import jsonable, write_parquet, write_text
 from racesim.results import CarResult, LapRecord, classify
 
-LAP_SCHEMA = pa.schema([
-    ("car", pa.string()),
-    ("lap", pa.int32()),               # 1-based number of the lap just completed
-    ("start_s", pa.float64()),         # line crossing that started the lap, race clock
-    ("end_s", pa.float64()),
-    ("lap_time_s", pa.float64()),      # pit stop included when pitted
-    ("position", pa.int16()),          # at the end of the lap, 1 = leading
-    ("gap_ahead_s", pa.float64()),     # behind the car ahead at this line; null when leading
-    ("soc_start", pa.float64()),       # fractions of battery capacity
-    ("energy_used", pa.float64()),
-    ("energy_charged", pa.float64()),
-    ("soc_end", pa.float64()),         # = soc_start + energy_charged - energy_used
-    ("budget", pa.float64()),          # the budget driven (after conversion, clipping)
-    ("pitted", pa.bool_()),
-    ("queue_time_s", pa.float64()),
-    ("charge_time_s", pa.float64()),
-    ("interacting", pa.bool_()),       # raced the car ahead (within the horizon), else free air
-    ("leader", pa.string()),           # the car it raced; null in free air
-    ("clamped", pa.bool_()),           # the lap model clamped an input (gap target out of reach)
-    ("budget_clipped", pa.bool_()),    # a free-air budget was clipped to the leader bounds
-    ("decision_energy", pa.float64()),
-    ("decision_gap_target", pa.float64()),
-    ("pit_threshold_delta", pa.float64()),
-    ("charge_delta", pa.float64()),
-])
+if TYPE_CHECKING:
+    import pyarrow as pa
 
-EVENT_SCHEMA = pa.schema([
-    ("time_s", pa.float64()),
-    ("car", pa.string()),
-    ("kind", pa.string()),             # pit_entry charger_start charger_end pit_exit overtake retired finished
-    ("lap", pa.int32()),               # the lap it happened on (1-based; for retired: laps completed)
-    ("charger_id", pa.int16()),        # charger_start / charger_end only
-    ("other_car", pa.string()),        # overtake: the car passed
-    ("detail", pa.string()),
-    ("soc_before", pa.float64()),      # pit_entry, charger_start, charger_end: SoC arriving
-    ("soc_after", pa.float64()),       # charger_start, charger_end, pit_exit: SoC leaving
-    ("wait_s", pa.float64()),          # charger_start: the wait for a free charger
-    ("duration_s", pa.float64()),      # charger_end: the charge; pit_exit: the whole stop
-    ("position", pa.int16()),          # finished: the classified position
-])
+# The files' columns as (name, Arrow type): plain data, so that a race that writes no file
+# never imports pyarrow (a tenth of a second in every worker of a tournament or advice).
+LAP_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("car", "string"),
+    ("lap", "int32"),                  # 1-based number of the lap just completed
+    ("start_s", "float64"),            # line crossing that started the lap, race clock
+    ("end_s", "float64"),
+    ("lap_time_s", "float64"),         # pit stop included when pitted
+    ("position", "int16"),             # at the end of the lap, 1 = leading
+    ("gap_ahead_s", "float64"),        # behind the car ahead at this line; null when leading
+    ("soc_start", "float64"),          # fractions of battery capacity
+    ("energy_used", "float64"),
+    ("energy_charged", "float64"),
+    ("soc_end", "float64"),            # = soc_start + energy_charged - energy_used
+    ("budget", "float64"),             # the budget driven (after conversion, clipping)
+    ("pitted", "bool"),
+    ("queue_time_s", "float64"),
+    ("charge_time_s", "float64"),
+    ("interacting", "bool"),           # raced the car ahead (within the horizon), else free air
+    ("leader", "string"),              # the car it raced; null in free air
+    ("clamped", "bool"),               # the lap model clamped an input (gap target out of reach)
+    ("budget_clipped", "bool"),        # a free-air budget was clipped to the leader bounds
+    ("decision_energy", "float64"),
+    ("decision_gap_target", "float64"),
+    ("pit_threshold_delta", "float64"),
+    ("charge_delta", "float64"),
+)
 
-_LAP_KEYS = LAP_SCHEMA.names
-_EVENT_KEYS = EVENT_SCHEMA.names
+EVENT_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("time_s", "float64"),
+    ("car", "string"),
+    ("kind", "string"),                # pit_entry charger_start charger_end pit_exit overtake retired finished
+    ("lap", "int32"),                  # the lap it happened on (1-based; for retired: laps completed)
+    ("charger_id", "int16"),           # charger_start / charger_end only
+    ("other_car", "string"),           # overtake: the car passed
+    ("detail", "string"),
+    ("soc_before", "float64"),         # pit_entry, charger_start, charger_end: SoC arriving
+    ("soc_after", "float64"),          # charger_start, charger_end, pit_exit: SoC leaving
+    ("wait_s", "float64"),             # charger_start: the wait for a free charger
+    ("duration_s", "float64"),         # charger_end: the charge; pit_exit: the whole stop
+    ("position", "int16"),             # finished: the classified position
+)
+
+_LAP_KEYS = [name for name, _ in LAP_COLUMNS]
+_EVENT_KEYS = [name for name, _ in EVENT_COLUMNS]
+
+
+@functools.cache
+def lap_schema() -> pa.Schema:
+    """laps.parquet's schema (:data:`LAP_COLUMNS`)."""
+    from lapmodel.arrow_columns import arrow_schema  # noqa: PLC0415 (pyarrow)
+
+    return arrow_schema(LAP_COLUMNS)
+
+
+@functools.cache
+def event_schema() -> pa.Schema:
+    """events.parquet's schema (:data:`EVENT_COLUMNS`)."""
+    from lapmodel.arrow_columns import arrow_schema  # noqa: PLC0415 (pyarrow)
+
+    return arrow_schema(EVENT_COLUMNS)
 
 
 class RaceLog:
@@ -132,12 +151,16 @@ class RaceLog:
         return {"winner": first.name if first is not None and first.finished else None, "cars": self.cars}
 
     def lap_table(self) -> pa.Table:
-        """laps.parquet as a table (schema LAP_SCHEMA)."""
-        return arrow_table(self.laps, LAP_SCHEMA)
+        """laps.parquet as a table (:func:`lap_schema`)."""
+        from lapmodel.arrow_columns import arrow_table  # noqa: PLC0415 (pyarrow)
+
+        return arrow_table(self.laps, lap_schema())
 
     def event_table(self) -> pa.Table:
-        """events.parquet as a table (schema EVENT_SCHEMA), in time order."""
-        table = arrow_table(self.events, EVENT_SCHEMA)
+        """events.parquet as a table (:func:`event_schema`), in time order."""
+        from lapmodel.arrow_columns import arrow_table  # noqa: PLC0415 (pyarrow)
+
+        table = arrow_table(self.events, event_schema())
         t = self.events["time_s"]
         if all(a <= b for a, b in zip(t, t[1:], strict=False)):
             return table  # the race logs at env.now, so this is the rule, not the exception

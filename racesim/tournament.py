@@ -22,9 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pyarrow as pa
 
-from lapmodel.arrow_columns import arrow_table
 from lapmodel.errors import InputError
 from lapmodel.files import write_parquet, write_via
 from racesim.parallel import Executor
@@ -36,12 +34,14 @@ if TYPE_CHECKING:
 
 Z95 = 1.959963984540054  # standard normal quantile of 0.975
 
-CELL_SCHEMA = pa.schema([("row", pa.string()), ("column", pa.string()), ("wins", pa.int64()),
-                         ("races", pa.int64()), ("win_rate", pa.float64()), ("ci95_lo", pa.float64()),
-                         ("ci95_hi", pa.float64())])
-"""tournament.parquet: one row per cell of the table, row strategy against column strategy."""
-RACE_SCHEMA = pa.schema([("seat0", pa.string()), ("seat1", pa.string()), ("seed", pa.int64()),
-                         ("winner_seat", pa.int8()), ("gap_s", pa.float64())])
+# The files' columns as (name, Arrow type): pyarrow loads only to write them, so a tournament's
+# workers never import it and its own process does so while they race.
+CELL_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("row", "string"), ("column", "string"), ("wins", "int64"), ("races", "int64"),
+    ("win_rate", "float64"), ("ci95_lo", "float64"), ("ci95_hi", "float64"))
+RACE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("seat0", "string"), ("seat1", "string"), ("seed", "int64"), ("winner_seat", "int8"),
+    ("gap_s", "float64"))
 """races.parquet: one row per race."""
 
 
@@ -202,7 +202,9 @@ def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
     """tournament.parquet (one row per cell), races.parquet (one per race), heatmap.png."""
     out = Path(out_dir)
     names = result["strategies"]
-    rows: dict[str, list] = {k: [] for k in ("row", "column", "wins", "races", "win_rate", "ci95_lo", "ci95_hi")}
+    from lapmodel.arrow_columns import arrow_schema, arrow_table  # noqa: PLC0415 (pyarrow)
+
+    rows: dict[str, list] = {k: [] for k, _ in CELL_COLUMNS}
     for i, a in enumerate(names):
         for j, b in enumerate(names):
             for k, v in (("row", a), ("column", b), ("wins", result["wins"][i][j]),
@@ -214,10 +216,22 @@ def write_outputs(result: dict[str, Any], out_dir: str | Path) -> list[Path]:
              "seed": [o.seed for o in result["outcomes"]],
              "winner_seat": [o.winner_seat for o in result["outcomes"]],
              "gap_s": [o.gap_s for o in result["outcomes"]]}
-    paths = [write_parquet(arrow_table(rows, CELL_SCHEMA), out / "tournament.parquet", compression="zstd"),
-             write_parquet(arrow_table(races, RACE_SCHEMA), out / "races.parquet", compression="zstd"),
+    paths = [write_parquet(arrow_table(rows, arrow_schema(CELL_COLUMNS)), out / "tournament.parquet",
+                           compression="zstd"),
+             write_parquet(arrow_table(races, arrow_schema(RACE_COLUMNS)), out / "races.parquet",
+                           compression="zstd"),
              _heatmap(result, out / "heatmap.png")]
     return paths
+
+
+def load_output_writers() -> None:
+    """Import what the outputs are written with: pyarrow's Parquet writer and matplotlib
+    (half a second or more), for a process to do while its workers race."""
+    import pyarrow.parquet  # noqa: F401
+
+    import lapmodel.arrow_columns  # noqa: F401
+
+    load_plotting()
 
 
 def load_plotting() -> None:

@@ -1,6 +1,6 @@
 """A small, made-up race written in the race log's schema, for replay and plot tests.
 
-It follows racesim.log's LAP_SCHEMA / EVENT_SCHEMA, so a change of the real schema shows up
+It follows racesim.log's lap_schema() / event_schema(), so a change of the real schema shows up
 here as a failing test instead of a silently stale fixture.
 """
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from racesim.log import EVENT_SCHEMA, LAP_SCHEMA
+from racesim.log import event_schema, lap_schema
 
 
 def synthetic_tables(n_laps: int = 6, cars: tuple[str, ...] = ("B", "A"),
@@ -21,8 +21,8 @@ def synthetic_tables(n_laps: int = 6, cars: tuple[str, ...] = ("B", "A"),
     Cars start 0.5 s apart in the given order; each lap takes 100 s (plus 40 s on the pit
     lap) and uses 5 % of the battery; the pit stop charges 10 %.
     """
-    laps: dict[str, list] = {name: [] for name in LAP_SCHEMA.names}
-    events: dict[str, list] = {name: [] for name in EVENT_SCHEMA.names}
+    laps: dict[str, list] = {name: [] for name in lap_schema().names}
+    events: dict[str, list] = {name: [] for name in event_schema().names}
     for i, car in enumerate(cars):
         t, soc = 0.5 * i, 1.0
         for lap in range(1, n_laps + 1):
@@ -36,7 +36,7 @@ def synthetic_tables(n_laps: int = 6, cars: tuple[str, ...] = ("B", "A"),
                    "soc_end": soc - used + charged, "budget": used, "pitted": pitted,
                    "queue_time_s": 2.0 * i if pitted else 0.0,
                    "charge_time_s": 20.0 if pitted else 0.0}
-            for name in LAP_SCHEMA.names:
+            for name in lap_schema().names:
                 laps[name].append(row.get(name))
             if pitted:
                 for dt, kind, charger in ((5.0, "pit_entry", None), (20.0, "charger_start", i),
@@ -45,15 +45,15 @@ def synthetic_tables(n_laps: int = 6, cars: tuple[str, ...] = ("B", "A"),
             t += lap_time
             soc = soc - used + charged
     _event(events, 150.0, cars[-1], "overtake", 2, other=cars[0])
-    return (pa.Table.from_pydict(laps, schema=LAP_SCHEMA),
-            pa.Table.from_pydict(events, schema=EVENT_SCHEMA))
+    return (pa.Table.from_pydict(laps, schema=lap_schema()),
+            pa.Table.from_pydict(events, schema=event_schema()))
 
 
 def _event(events: dict[str, list], time: float, car: str, kind: str, lap: int,
            charger: int | None = None, other: str | None = None) -> None:
     row = {"time_s": time, "car": car, "kind": kind, "lap": lap, "charger_id": charger,
            "other_car": other, "detail": ""}
-    for name in EVENT_SCHEMA.names:
+    for name in event_schema().names:
         events[name].append(row.get(name))
 
 

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lapmodel.arrow_columns import arrow_table, flags, numbers
-from racesim.log import EVENT_SCHEMA, LAP_SCHEMA
-from racesim.tournament import CELL_SCHEMA, RACE_SCHEMA
+from lapmodel.arrow_columns import arrow_schema, arrow_table, flags, numbers
+from racesim.log import event_schema, lap_schema
+from racesim.tournament import CELL_COLUMNS, RACE_COLUMNS
 
 _VALUES = {
     "string": st.text(max_size=6),
@@ -37,7 +37,8 @@ def _same(a: pa.Table, b: pa.Table) -> bool:
     return True
 
 
-@pytest.mark.parametrize("schema", [LAP_SCHEMA, EVENT_SCHEMA, CELL_SCHEMA, RACE_SCHEMA],
+@pytest.mark.parametrize("schema", [lap_schema(), event_schema(), arrow_schema(CELL_COLUMNS),
+                                    arrow_schema(RACE_COLUMNS)],
                          ids=["laps", "events", "cells", "races"])
 @settings(max_examples=25, deadline=None)
 @given(data=st.data(), n=st.integers(0, 12))
@@ -82,3 +83,8 @@ def test_events_logged_out_of_time_order_are_sorted_stably() -> None:
     rows = log.event_table().to_pylist()
     assert [(r["time_s"], r["car"], r["kind"]) for r in rows] == [
         (1.0, "B", "pit_entry"), (1.0, "A", "pit_exit"), (2.0, "A", "pit_entry")]
+
+
+def test_a_schema_is_built_from_the_names_of_its_types() -> None:
+    assert arrow_schema([("t", "float64"), ("ok", "bool"), ("car", "string"), ("lap", "int32")]).equals(
+        pa.schema([("t", pa.float64()), ("ok", pa.bool_()), ("car", pa.string()), ("lap", pa.int32())]))

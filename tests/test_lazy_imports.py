@@ -96,3 +96,21 @@ def test_the_race_plot_draws_without_pyarrow_compute() -> None:
             "sc = load_scenario('scenarios/zandvoort-45.toml')\n"
             "assert render_race_plot(run_race(prepare(sc)), sc)['race.png'][:4] == b'\\x89PNG'")
     assert loaded(code, ("pyarrow.compute", "pandas")) == {"pyarrow.compute": False, "pandas": False}
+
+
+def test_races_that_write_no_file_do_not_import_pyarrow(tmp_path, monkeypatch) -> None:
+    # pyarrow (a tenth of a second) writes the Parquet files; advice and a tournament's
+    # workers write none, so on a kept setup they never load it
+    monkeypatch.setenv("RACESIM_CACHE_DIR", str(tmp_path))
+    code = ("import contextlib, io\n"
+            "from racesim.cli import main\n"
+            "from racesim.scenario import load_scenario\n"
+            "from racesim.tournament import plan, play, prepare_here\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    assert main(['advise', 'scenarios/state-example.toml', '--car', 'B', '--rollouts', '4',\n"
+            "                 '--workers', '1', '--json']) == 0\n"
+            "sc = load_scenario('scenarios/tournament.toml')\n"
+            "prepare_here(sc)\n"
+            "assert play(plan(sc, 2)[0])\n")
+    loaded(code, ())  # the first run prepares and keeps the setups
+    assert loaded(code, ("pyarrow",)) == {"pyarrow": False}

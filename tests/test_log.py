@@ -10,7 +10,7 @@ import pytest
 from racesim_fixtures import Constant, Jittery, fixed_reference, scenario_dict, setup_for
 
 from racesim.cli import main
-from racesim.log import EVENT_SCHEMA, LAP_SCHEMA
+from racesim.log import event_schema, lap_schema
 from racesim.race import Race
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -26,14 +26,14 @@ def test_files_have_the_documented_schemas(tmp_path):
     _race().write(tmp_path)
     laps = pq.read_table(tmp_path / "laps.parquet")
     events = pq.read_table(tmp_path / "events.parquet")
-    assert laps.schema.equals(LAP_SCHEMA) and events.schema.equals(EVENT_SCHEMA)
+    assert laps.schema.equals(lap_schema()) and events.schema.equals(event_schema())
     assert laps.num_rows == 30
     kinds = set(events.column("kind").to_pylist())
     assert {"pit_entry", "charger_start", "charger_end", "pit_exit", "finished"} <= kinds
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["winner"] == summary["cars"][0]["name"]
     doc = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
-    for name in LAP_SCHEMA.names + EVENT_SCHEMA.names:
+    for name in lap_schema().names + event_schema().names:
         assert f"`{name}`" in doc, f"{name} is not documented in docs/scenarios.md"
 
 

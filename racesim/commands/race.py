@@ -160,7 +160,13 @@ def cmd_tournament(args: argparse.Namespace) -> int:
     from lapmodel.files import check_out_dir, remove_stale
     from racesim.parallel import ProcessPoolExecutor, make_executor
     from racesim.scenario import load_scenario
-    from racesim.tournament import load_plotting, plan, prepare_here, run_tournament, write_outputs
+    from racesim.tournament import (
+        load_output_writers,
+        plan,
+        prepare_here,
+        run_tournament,
+        write_outputs,
+    )
 
     scenario = load_scenario(args.file)
     if args.seed is not None:
@@ -180,9 +186,9 @@ def cmd_tournament(args: argparse.Namespace) -> int:
         with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                       TimeRemainingColumn(), console=console, transient=args.json) as progress:
             task = progress.add_task("races", total=total)
-            # with workers racing, this process imports the heatmap's plotting meanwhile
+            # with workers racing, this process imports what writes its outputs meanwhile
             result = run_tournament(scenario, races, ex, on_progress=lambda k: progress.advance(task, k),
-                                    meanwhile=load_plotting if ex.workers > 1 else None)
+                                    meanwhile=load_output_writers if ex.workers > 1 else None)
     files = write_outputs(result, out)
     remove_stale(out, TOURNAMENT_OUTPUTS, files)
     result.pop("outcomes")
