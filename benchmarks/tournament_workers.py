@@ -6,6 +6,9 @@ the wall clock from start to exit. The baseline, measured in the same run, is th
 command with one worker; the figure is its wall time over that of ``--workers N``
 (target: >= 1.6 with 2 workers on 2 cores). The two are run alternately, best of
 ``--repeats`` each, and the results must be the same file (races.parquet, byte for byte).
+The ratio of each round's two runs, back to back, is printed too, with their median: on a
+machine whose speed drifts from minute to minute the best of each can come from different
+minutes, a round's two runs share theirs.
 Each is also run with one race per pair: that time (start-up, physics, outputs, the
 heatmap) does not grow with the races, and the rest is the races' own time, whose speed-up
 is printed too (Amdahl: the command's speed-up cannot exceed what the fixed part allows).
@@ -28,6 +31,7 @@ import argparse
 import hashlib
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -96,17 +100,21 @@ def main() -> None:
     fixed = dict(best)
     pair = float("inf")
     digests, left = set(), []
+    rounds: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):
+            walls = {}
             for w in (1, args.workers):
                 wall, digest, stray = run(w, args.races, Path(tmp) / f"w{w}_{r}")
                 best[w] = min(best[w], wall)
+                walls[w] = wall
                 digests.add(digest)
                 left += stray
                 # the same command with one race per pair: what does not grow with the races
                 wall, _, stray = run(w, 1, Path(tmp) / f"w{w}_{r}_one")
                 fixed[w] = min(fixed[w], wall)
                 left += stray
+            rounds.append(walls[1] / walls[args.workers])
             wall, found, stray = run_pair(args.races, Path(tmp) / f"pair_{r}")
             pair = min(pair, wall)
             digests |= found
@@ -117,6 +125,8 @@ def main() -> None:
           f"on {os.cpu_count()} cores; wall time, best of {args.repeats}")
     print(f"--workers 1: {best[1]:.2f} s   --workers {args.workers}: {best[args.workers]:.2f} s   "
           f"speed-up {ratio:.2f} (target >= {TARGET:g}: {'met' if ratio >= TARGET else 'NOT met'})")
+    print(f"round by round (the two runs back to back): speed-up "
+          f"{', '.join(f'{x:.2f}' for x in rounds)}; median {statistics.median(rounds):.2f}")
     racing = {w: best[w] - fixed[w] for w in best}
     print(f"with one race per pair (15 races): --workers 1 {fixed[1]:.2f} s, --workers {args.workers} "
           f"{fixed[args.workers]:.2f} s; the rest, the races' own time: {racing[1]:.2f} s against "
