@@ -232,6 +232,12 @@ class VehicleFile(Checked):
         )
 
 
+def is_vehicle_file(name: str) -> bool:
+    """Whether :func:`load_vehicle` reads ``name`` as a path to a TOML file (anything with a
+    ``/`` or ending ``.toml``) rather than as a shipped car's name."""
+    return "/" in name or name.endswith(".toml")
+
+
 def load_vehicle(name: str = "inmotion") -> VehicleParams:
     """Load a shipped car, ``lapmodel/data/vehicles/<name>.toml``.
 
@@ -247,7 +253,7 @@ def load_vehicle(name: str = "inmotion") -> VehicleParams:
     >>> load_vehicle("inmotion").battery_capacity_kwh
     29.2
     """
-    if "/" in name or name.endswith(".toml"):
+    if is_vehicle_file(name):
         return load_vehicle_file(name)
     ref = resources.files("lapmodel") / "data" / "vehicles" / f"{name}.toml"
     if not ref.is_file():

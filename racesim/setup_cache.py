@@ -50,6 +50,7 @@ from lapmodel.digest import file_digest
 from lapmodel.files import write_bytes
 from lapmodel.frontier import cache_dir
 from lapmodel.track.circuit import Track, load_track
+from lapmodel.vehicle import is_vehicle_file
 
 if TYPE_CHECKING:
     from racesim.race_setup import RaceSetup
@@ -114,7 +115,7 @@ def _vehicle_files(scenario: Scenario) -> tuple[tuple[str, str], ...]:
         OSError: a file cannot be read (the preparation then reports it).
     """
     names = {scenario.race.vehicle, *(c.vehicle for c in scenario.cars if c.vehicle is not None)}
-    files = sorted(Path(n).resolve() for n in names if "/" in n or n.endswith(".toml"))
+    files = sorted(Path(n).resolve() for n in names if is_vehicle_file(n))
     return tuple((str(p), file_digest(p)) for p in files)
 
 

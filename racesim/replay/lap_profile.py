@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 from lapmodel.digest import file_digest
 from lapmodel.errors import InputError
 from lapmodel.track.circuit import Track
+from lapmodel.vehicle import is_vehicle_file
 
 # A picture, not physics: these only shape the in-lap motion before it is scaled to the
 # logged lap time (estimates for a prototype with downforce; physical-parameters.md sec. 2).
@@ -118,7 +119,7 @@ def solved_profile(track_name: str, vehicle: str, budget: float, length: float) 
     from racesim.setup_cache import kept
 
     try:  # a car given as a file is kept by its bytes; a shipped one is in the code's digest
-        car = f"{vehicle!r} {file_digest(Path(vehicle))}" if "/" in vehicle or vehicle.endswith(".toml") else repr(vehicle)
+        car = f"{vehicle!r} {file_digest(Path(vehicle))}" if is_vehicle_file(vehicle) else repr(vehicle)
     except OSError:
         car = None  # unreadable: the solve reports it
     solve = functools.partial(_solved_lap, track_name, vehicle, budget)
