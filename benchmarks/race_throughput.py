@@ -37,6 +37,8 @@ from racesim.scenario import CarSpec, Scenario, load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "zandvoort-45.toml"
 TARGETS_US = {"zeta-free": 10.0, "shipped": 40.0, "twenty": 50.0}
+BREAKDOWN_SEEDS = 1_000_000
+"""The breakdown's races take seeds from here on, none of them raced before."""
 
 
 def _bare(n_cars: int, timeouts_per_car: int) -> None:
@@ -55,13 +57,15 @@ def _best_of(fn: Callable[[int], object], repeats: int, races: int) -> float:
     """Best CPU time of this process per race over ``repeats`` batches of ``races``.
 
     CPU time, not wall time: on a machine shared with other jobs the wall clock also counts
-    the time this process waited for a core. The best batch is the least disturbed.
+    the time this process waited for a core. The best batch is the least disturbed. Every
+    race has a seed of its own (``fn`` gets it): a race of a seed raced before reads that
+    seed's draws kept (racesim.seeding), which a stream of new races would not.
     """
     best = float("inf")
-    for _ in range(repeats):
+    for batch in range(repeats):
         t0 = time.process_time()
         for i in range(races):
-            fn(i)
+            fn(batch * races + i)
         best = min(best, (time.process_time() - t0) / races)
     return best
 
@@ -123,7 +127,7 @@ def breakdown(scenario: Scenario, races: int) -> tuple[float, dict[str, tuple[fl
     car_laps = 0
     t0 = time.perf_counter()
     try:
-        for seed in range(races):
+        for seed in range(BREAKDOWN_SEEDS, BREAKDOWN_SEEDS + races):  # not raced by measure()
             strategies = make_strategies(scenario)
             for s in strategies:
                 s.decide = timed(s.decide, "strategies' decisions")  # type: ignore[method-assign]

@@ -186,10 +186,11 @@ def _tum_batch(tum: Tum, pars: dict[str, Any], races: int) -> tuple[float, float
     return (t2 - t1) / races, (t2 - t0) / races
 
 
-def _ours_batch(scenario: Scenario, setup: Any, races: int) -> float:
-    """CPU s per race of one batch of racesim races, as benchmarks/race_throughput.py runs them."""
+def _ours_batch(scenario: Scenario, setup: Any, races: int, first_seed: int) -> float:
+    """CPU s per race of one batch of racesim races, as benchmarks/race_throughput.py runs them
+    (seeds of their own: a seed raced before would read its kept draws, racesim.seeding)."""
     t0 = time.process_time()
-    for i in range(races):
+    for i in range(first_seed, first_seed + races):
         Race(setup, make_strategies(scenario), seed=i).run()
     return (time.process_time() - t0) / races
 
@@ -201,8 +202,8 @@ def measure(scenario: Scenario, tum: Tum, pars: dict[str, Any], races: int,
     ours_laps = len(Race(setup, make_strategies(scenario)).run().laps["car"])  # warm-up
     tum_laps = tum_warm_up(tum, pars)
     best_ours = best_sim = best_built = float("inf")
-    for _ in range(repeats):
-        best_ours = min(best_ours, _ours_batch(scenario, setup, races))
+    for batch in range(repeats):
+        best_ours = min(best_ours, _ours_batch(scenario, setup, races, batch * races))
         sim, built = _tum_batch(tum, pars, races)
         best_sim, best_built = min(best_sim, sim), min(best_built, built)
     return 1e6 * best_ours / ours_laps, 1e6 * best_sim / tum_laps, 1e6 * best_built / tum_laps

@@ -22,7 +22,7 @@ lapping is rare in these races).
 
 Randomness comes only from the seed: a SeedSequence spawns, in this fixed order, one
 generator for the start jitter and then two per car in starting order (lap-time noise,
-the strategy's own).
+the strategy's own); racesim.seeding keeps a seed's draws for the next race of that seed.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import simpy
 
 from lapmodel.charger import ChargeCurve
@@ -43,6 +42,7 @@ from racesim.log import RaceLog
 from racesim.observe import TimingBoard
 from racesim.race_setup import RaceSetup, SteppedStrategy, make_strategies, prepare, reset_strategy
 from racesim.results import CarResult, LapRecord
+from racesim.seeding import race_draws, strategy_generator
 from strategies.base import CarInfo, Decision, Strategy
 
 __all__ = ["ENERGY_TOL", "CarStanding", "MIN_FOLLOW_GAP_S", "Race", "RaceSetup", "make_strategies", "prepare", "run_race"]
@@ -128,26 +128,17 @@ class Race:
         self._lo, self._hi = sc.constants.energy_min, sc.constants.energy_max
         self._pit_loss = setup.info.pit_loss_s
         self._model = setup.info.lap_model
-        seq = np.random.SeedSequence(sc.race.seed if seed is None else int(seed))
-        children = seq.spawn(1 + 2 * n)
-        sigma = sc.noise.lap_time_sigma_s
-        # Generators are made only where drawn from; the spawned streams stay the same.
-        jitter = (np.random.Generator(np.random.PCG64(children[0])).normal(0.0, 1.0, n)
-                  if sc.noise.start_gap_jitter_s > 0 else np.zeros(n))
-        silent = [0.0] * (self.laps + 1)
+        draws = race_draws(int(sc.race.seed if seed is None else seed), n, self.laps,
+                           float(sc.noise.lap_time_sigma_s), sc.noise.start_gap_jitter_s > 0)
+        jitter = draws.jitter
         restart = sc.state.restart([c.name for c in sc.cars]) if sc.state is not None else None
         self.cars: list[_Car] = []
         for i, (spec, strategy) in enumerate(zip(sc.cars, strategies, strict=True)):
-            if sigma > 0:
-                noise = np.random.Generator(np.random.PCG64(children[1 + 2 * i])).normal(
-                    0.0, sigma, self.laps + 1).tolist()
-            else:
-                noise = silent  # read only
-            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, noise)
+            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, draws.noise[i])  # read only
             if restart is not None:  # a race from a mid-race state (racesim/state.py)
                 car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
             reset_strategy(strategy, CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),
-                           setup.info, np.random.Generator(np.random.PCG64(children[2 + 2 * i])))
+                           setup.info, strategy_generator(draws.strategy_seeds[i]))
             self.cars.append(car)
         # Rolling start (physical-parameters.md section 6): cars cross at race speed, each
         # start_gap_s behind the car ahead plus the seed's jitter, never ahead of it.
