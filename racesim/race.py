@@ -85,7 +85,7 @@ class _Car:
     """The car's SimPy process (set when the race starts it)."""
 
     def __init__(self, index: int, name: str, strategy: Strategy | SteppedStrategy, curve: ChargeCurve, soc: float,
-                 laps: int, pit_stops: int, noise: list[float]) -> None:
+                 laps: int, pit_stops: int, noise: Sequence[float]) -> None:
         self.index, self.name, self.strategy, self.curve = index, name, strategy, curve
         self.soc, self.laps, self.pit_stops = soc, laps, pit_stops
         self.charged_total = 0.0
@@ -134,7 +134,7 @@ class Race:
         restart = sc.state.restart([c.name for c in sc.cars]) if sc.state is not None else None
         self.cars: list[_Car] = []
         for i, (spec, strategy) in enumerate(zip(sc.cars, strategies, strict=True)):
-            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, draws.noise[i])  # read only
+            car = _Car(i, spec.name, strategy, setup.curves[i], spec.soc, 0, 0, draws.noise[i])
             if restart is not None:  # a race from a mid-race state (racesim/state.py)
                 car.soc, car.laps, car.pit_stops = restart.soc[i], restart.laps[i], restart.pit_stops[i]
             reset_strategy(strategy, CarInfo(spec.name, i, spec.vehicle or sc.race.vehicle, setup.capacities_kwh[i]),

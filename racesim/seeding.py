@@ -36,7 +36,7 @@ class RaceDraws:
     """
 
     jitter: tuple[float, ...]
-    noise: tuple[list[float], ...]
+    noise: tuple[tuple[float, ...], ...]
     strategy_seeds: tuple[np.random.SeedSequence, ...]
 
 
@@ -47,8 +47,8 @@ def race_draws(seed: int, n_cars: int, laps: int, sigma_s: float, jittered: bool
     children = np.random.SeedSequence(seed).spawn(1 + 2 * n_cars)
     jitter = (tuple(np.random.Generator(np.random.PCG64(children[0])).normal(0.0, 1.0, n_cars).tolist())
               if jittered else (0.0,) * n_cars)
-    silent = [0.0] * (laps + 1)
-    noise = tuple(np.random.Generator(np.random.PCG64(children[1 + 2 * i])).normal(0.0, sigma_s, laps + 1).tolist()
+    silent = (0.0,) * (laps + 1)
+    noise = tuple(tuple(np.random.Generator(np.random.PCG64(children[1 + 2 * i])).normal(0.0, sigma_s, laps + 1).tolist())
                   if sigma_s > 0 else silent for i in range(n_cars))
     return RaceDraws(jitter, noise, tuple(children[2 + 2 * i] for i in range(n_cars)))
 
