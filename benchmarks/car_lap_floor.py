@@ -86,8 +86,11 @@ def main() -> None:
     model, reference = setup.info.lap_model, setup.reference
     zeta = ZetaStrategy()
     obs = [None] * n_rows
-    board = TimingBoard(2, scenario.race.laps, [0, 0], [1.0, 1.0], setup.inverse, setup.curves,
-                        setup.info.pit_loss_s, reference, setup.k_pos, [(1, 0.5), None])
+    def fresh_board() -> TimingBoard:
+        return TimingBoard(2, scenario.race.laps, [0, 0], [1.0, 1.0], setup.inverse, setup.curves,
+                           setup.info.pit_loss_s, reference, setup.k_pos, [(1, 0.5), None])
+
+    board = fresh_board()
     for i in range(n_rows):  # observations of the real race's lap starts, for the decision's loop
         obs[i] = board.observation(i % 2, 0, socs[i], None, None, 1 + i % 2)
 
@@ -95,8 +98,7 @@ def main() -> None:
         nonlocal board
         k = i % (2 * scenario.race.laps)
         if k == 0:
-            board = TimingBoard(2, scenario.race.laps, [0, 0], [1.0, 1.0], setup.inverse, setup.curves,
-                                setup.info.pit_loss_s, reference, setup.k_pos, [(1, 0.5), None])
+            board = fresh_board()
         board.cross(k % 2, k // 2 + 1, 100.0 * k)
 
     race_log = RaceLog(["A", "B"], setup.capacities_kwh)
