@@ -60,6 +60,7 @@ KEEP = 8
 """Kept files of each kind (the newest, by modification time); older ones are deleted when one is written."""
 _PACKAGES = ("lapmodel", "racesim", "strategies")
 _FORMAT = "racesim.setup/1"
+_TRACKS = "tracks"
 T = TypeVar("T")
 
 
@@ -68,14 +69,19 @@ def enabled() -> bool:
     return os.environ.get("RACESIM_SETUP_CACHE", "1").strip().lower() not in ("0", "off", "false", "no")
 
 
+def kept_dir(kind: str) -> Path:
+    """Where one kind of kept file lives: ``kind/`` in the frontier's cache directory."""
+    return cache_dir() / kind
+
+
 def setups_dir() -> Path:
     """Where prepared races are kept: ``setups/`` in the frontier's cache directory."""
-    return cache_dir() / "setups"
+    return kept_dir("setups")
 
 
 def tracks_dir() -> Path:
     """Where loaded tracks are kept: ``tracks/`` in the frontier's cache directory."""
-    return cache_dir() / "tracks"
+    return kept_dir(_TRACKS)
 
 
 @functools.cache
@@ -145,7 +151,7 @@ def load_track_kept(name: str = "zandvoort", ds: float = 5.0) -> Track:
     """
     if not isinstance(name, str) or isinstance(ds, bool) or not isinstance(ds, int | float):
         return load_track(name, ds)
-    return kept("tracks", f"{name!r} {float(ds)!r}", lambda: load_track(name, ds), Track)
+    return kept(_TRACKS, f"{name!r} {float(ds)!r}", lambda: load_track(name, ds), Track)
 
 
 def kept(kind: str, inputs: str, build: Callable[[], T], of_type: type[T]) -> T:
@@ -157,7 +163,7 @@ def kept(kind: str, inputs: str, build: Callable[[], T], of_type: type[T]) -> T:
     if not enabled():
         return build()
     key = hashlib.sha256(f"{code_digest()} {kind} {inputs}".encode()).hexdigest()
-    return _kept(cache_dir() / kind, key, build, of_type)
+    return _kept(kept_dir(kind), key, build, of_type)
 
 
 def _kept(d: Path, key: str, build: Callable[[], T], kind: type[T]) -> T:
