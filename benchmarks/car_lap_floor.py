@@ -69,6 +69,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7, help="timed loops of each part (best is reported)")
     ap.add_argument("--races", type=int, default=30, help="races of the whole-race baseline per batch")
     args = ap.parse_args()
+    if args.races < 1 or args.repeats < 1:
+        ap.error("--races and --repeats must be at least 1")
 
     shipped = load_scenario(SCENARIO)
     scenario = dataclasses.replace(

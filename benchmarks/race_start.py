@@ -31,6 +31,8 @@ def main() -> None:
     ap.add_argument("--races", type=int, default=100, help="races per timed batch")
     ap.add_argument("--repeats", type=int, default=15, help="timed batches of each kind (best is reported)")
     args = ap.parse_args()
+    if args.races < 1 or args.repeats < 1:
+        ap.error("--races and --repeats must be at least 1")
 
     scenario = with_rollout_noise(load_state_scenario(str(STATE), None, sys.stdin))[0]
     setup = prepare_cached(scenario)
