@@ -131,6 +131,44 @@ def test_the_tie_window_is_a_setting() -> None:
     assert narrow.best.value == pytest.approx(-1.0, abs=1e-6)
 
 
+class _NegativeYBreaksAConstraint(NLPStackelberg):
+    """The tie game where an answer y < 0 breaks a constraint of the follower's by -y (a priced
+    violation that still looks cheapest to the follower)."""
+
+    def violation(self, commitment: object, answer: object) -> float:
+        return max(0.0, -float(np.asarray(answer)[0]))
+
+
+def test_an_answer_that_breaks_the_followers_constraints_does_not_count() -> None:
+    # with slope 0.1 the follower prefers y = -1 (F = -1.1 against -0.9): the leader's value -1 at
+    # x = 0; where y = -1 breaks a constraint, the feasible y = +1 counts and the value is +1
+    starts = [np.array([-1.0]), np.array([1.0])]
+    plain = solve_stackelberg(NLPStackelberg(tie(0.1), leader=0, follower_starts=starts))
+    assert plain.best.value == pytest.approx(-1.0, abs=1e-6)
+    sol = solve_stackelberg(_NegativeYBreaksAConstraint(tie(0.1), leader=0, follower_starts=starts))
+    assert sol.status == "solved"
+    assert float(sol.best.answer.answer[0]) == pytest.approx(1.0, abs=1e-6)
+    assert sol.best.value == pytest.approx(1.0, abs=1e-6)
+    assert sol.certificate.violation <= 1e-4
+    assert any(a.violation > 0.5 for a in sol.best.answers)   # the cheaper answer was found, and set aside
+
+
+def test_a_fresh_feasible_answer_replaces_one_that_breaks_the_constraints() -> None:
+    # from y = -1 alone the first answer breaks the constraint; that certificate fails on its
+    # violation, its fresh start y = +1 joins the pool, and the next certificate holds
+    sol = solve_stackelberg(_NegativeYBreaksAConstraint(tie(0.1), leader=0, follower_starts=[np.array([-1.0])]),
+                            StackelbergOptions(max_rounds=4))
+    assert sol.pool[0].answers[0].violation > 0.5
+    assert [r.kind for r in sol.history].count("certificate") == 2
+    assert sol.status == "solved"
+    assert float(sol.best.answer.answer[0]) == pytest.approx(1.0, abs=1e-6)
+    assert sol.best.value == pytest.approx(1.0, abs=1e-6)
+    one_round = solve_stackelberg(_NegativeYBreaksAConstraint(tie(0.1), leader=0,
+                                                              follower_starts=[np.array([-1.0])]),
+                                  StackelbergOptions(max_rounds=2))
+    assert one_round.status == "unverified"   # its only certificate tested an infeasible answer
+
+
 class _TwoFreshCommitments(NLPStackelberg):
     """The matching game where only two of each certificate's fresh commitments converge."""
 

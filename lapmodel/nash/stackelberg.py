@@ -1,9 +1,12 @@
 """Stackelberg equilibria of two-player games: the leader commits, the follower answers.
 
 The leader chooses a strategy ``c`` (a *commitment*); the follower sees it and answers with
-its best response ``y*(c)``, found by a local solver from a named list of starts. Among
-answers within ``tie_window`` of the follower's best cost, the one worst for the leader
-counts (ties go against the leader, the pessimistic rule). The leader's *value* of ``c`` is
+its best response ``y*(c)``, found by a local solver from a named list of starts. An answer
+that breaks the follower's constraints (violation above ``violation_tol``) is not an answer
+while a feasible one exists: its priced violation smooths the solver's problem, and a price
+can make an answer that breaks eq. 3 look cheaper than every answer that keeps it. Among the
+feasible answers within ``tie_window`` of the follower's best cost, the one worst for the
+leader counts (ties go against the leader, the pessimistic rule). The leader's *value* of ``c`` is
 its cost against that answer; a Stackelberg equilibrium is a commitment of least value with
 its answer (von Stackelberg 1934; on a finite set of commitments one always exists).
 
@@ -91,7 +94,7 @@ class StackelbergOptions:
 
     tol: float = 0.01
     tie_window: float = 0.01
-    max_rounds: int = 4
+    max_rounds: int = 6
     max_answers: int = 3
     violation_tol: float = 1e-4
     min_fresh_commitments: int = 3
@@ -115,6 +118,8 @@ class Scored:
     start: str
     leader_cost: float
     follower_cost: float
+    violation: float = 0.0
+    """The follower's largest constraint violation in the pairing."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,15 +133,23 @@ class Entry:
     """The successful answers, from every start tried so far."""
     failed_starts: tuple[str, ...]
     tie_window: float
+    violation_tol: float = math.inf
 
     @property
     def ok(self) -> bool:
         """Whether the follower answered at all."""
         return bool(self.answers)
 
+    @property
+    def feasible(self) -> bool:
+        """Whether some answer keeps the follower's constraints (to ``violation_tol``)."""
+        return any(a.violation <= self.violation_tol for a in self.answers)
+
     def _ties(self) -> list[Scored]:
-        best = min(a.follower_cost for a in self.answers)
-        return [a for a in self.answers if a.follower_cost <= best + self.tie_window]
+        # the feasible answers, or all of them when none is: then the entry's answer is infeasible
+        pool = [a for a in self.answers if a.violation <= self.violation_tol] or list(self.answers)
+        best = min(a.follower_cost for a in pool)
+        return [a for a in pool if a.follower_cost <= best + self.tie_window]
 
     @property
     def answer(self) -> Scored:
@@ -156,7 +169,12 @@ class Entry:
     def with_answers(self, more: list[Scored], failed: list[str]) -> Entry:
         """The same commitment with more answers (e.g. from fresh starts)."""
         return Entry(self.id, self.commitment, self.origin, self.answers + tuple(more),
-                     self.failed_starts + tuple(failed), self.tie_window)
+                     self.failed_starts + tuple(failed), self.tie_window, self.violation_tol)
+
+    @property
+    def rank(self) -> tuple[bool, float]:
+        """The leader's order of commitments: those with a feasible answer first, then by value."""
+        return (not self.feasible, self.value)
 
 
 @dataclass(frozen=True)
@@ -227,6 +245,22 @@ def _distinct(game: StackelbergGame, ranked: list[Entry], k: int) -> list[Any]:
     return out
 
 
+def _values(made: list[tuple[str, Entry | None]]) -> list[tuple[str, float]]:
+    """Each new commitment's origin and value (nan: it did not converge)."""
+    return [(start, e.value if e is not None else math.nan) for start, e in made]
+
+
+def _ranked(pool: list[Entry]) -> list[Entry]:
+    """The answered entries, best first (:attr:`Entry.rank`)."""
+    return sorted((e for e in pool if e.ok), key=lambda e: e.rank)
+
+
+def _improves(new: Entry, old: Entry, tol: float) -> bool:
+    """Whether ``new`` is a better commitment than ``old`` by more than ``tol`` (a first feasible
+    answer counts as better whatever its value)."""
+    return (old.rank[0] and not new.rank[0]) or (new.rank[0] == old.rank[0] and new.value < old.value - tol)
+
+
 def _score(game: StackelbergGame, commitment: Any, found: list[Candidate]) -> tuple[list[Scored], list[str]]:
     scored, failed = [], []
     for cand in found:
@@ -234,7 +268,8 @@ def _score(game: StackelbergGame, commitment: Any, found: list[Candidate]) -> tu
             failed.append(cand.start)
             continue
         leader, follower = game.costs(commitment, cand.plan)
-        scored.append(Scored(cand.plan, cand.start, float(leader), float(follower)))
+        violation = float(game.violation(commitment, cand.plan))
+        scored.append(Scored(cand.plan, cand.start, float(leader), float(follower), violation))
     return scored, failed
 
 
@@ -252,28 +287,30 @@ def solve_stackelberg(game: StackelbergGame, options: StackelbergOptions | None 
     def answer(cand: Candidate) -> Entry:
         # the answers that count of the best commitments are starts too: an answer a
         # certificate found from a fresh start is then tried against every later commitment
-        seen = _distinct(game, sorted((e for e in pool if e.ok), key=lambda e: e.value), opts.max_answers)
+        seen = _distinct(game, _ranked(pool), opts.max_answers)
         found = game.follower_answers(cand.plan, 0) + (game.answers_from(cand.plan, seen) if seen else [])
         scored, failed = _score(game, cand.plan, found)
-        entry = Entry(len(pool), cand.plan, cand.start, tuple(scored), tuple(failed), opts.tie_window)
+        entry = Entry(len(pool), cand.plan, cand.start, tuple(scored), tuple(failed), opts.tie_window,
+                      opts.violation_tol)
         pool.append(entry)
         return entry
 
-    def add(cands: list[Candidate]) -> list[tuple[str, float]]:
-        out = []
+    def add(cands: list[Candidate]) -> list[tuple[str, Entry | None]]:
+        out: list[tuple[str, Entry | None]] = []
         for cand in cands:
             if not cand.success:
-                out.append((cand.start, math.nan))
+                out.append((cand.start, None))
                 continue
             twin = next((e for e in pool if game.same(cand.plan, e.commitment)), None)
-            # a start that lands on a commitment of the pool counts with that one's value
-            out.append((cand.start, twin.value if twin is not None else answer(cand).value))
+            # a start that lands on a commitment of the pool counts as that one
+            out.append((cand.start, twin if twin is not None else answer(cand)))
         return out
 
     history: list[StackelbergRound] = []
 
-    def record(kind: str, cands: list[tuple[str, float]], t_wall: float, t_cpu: float) -> None:
-        best = min(e.value for e in pool) if pool else math.inf
+    def record(kind: str, made: list[tuple[str, Entry | None]], t_wall: float, t_cpu: float) -> None:
+        cands = _values(made)
+        best = _ranked(pool)[0].value if any(e.ok for e in pool) else math.inf
         rec = StackelbergRound(len(history) + 1, kind, tuple(cands), best, len(pool),
                                time.perf_counter() - t_wall, time.process_time() - t_cpu)
         history.append(rec)
@@ -288,28 +325,29 @@ def solve_stackelberg(game: StackelbergGame, options: StackelbergOptions | None 
     fresh = 0
     certificate, certified = None, None
     for _ in range(opts.max_rounds):
-        best = min(pool, key=lambda e: e.value)
+        best = _ranked(pool)[0]
         t_wall, t_cpu = time.perf_counter(), time.process_time()
-        ranked = sorted((e for e in pool if e.ok), key=lambda e: e.value)
-        answers = _distinct(game, ranked, opts.max_answers)
+        answers = _distinct(game, _ranked(pool), opts.max_answers)
         cands = game.leader_commitments(answers, best.commitment, 0)
         cands += game.refine(best.commitment, best.answer.answer)
         record("search", add(cands), t_wall, t_cpu)
-        if min(e.value for e in pool) < best.value - opts.tol:
+        if _improves(_ranked(pool)[0], best, opts.tol):
             continue
         # no candidate improved by more than tol: certify the best with fresh starts
         fresh += 1
         t_wall, t_cpu = time.perf_counter(), time.process_time()
-        best = min(pool, key=lambda e: e.value)
+        best = _ranked(pool)[0]
         certificate, found = _certify(game, pool, best, fresh, opts, add)
         record("certificate", found, t_wall, t_cpu)
-        if certificate.follower_regret_s <= opts.tol and certificate.leader_gain_best_s <= opts.tol:
+        if (certificate.follower_regret_s <= opts.tol and certificate.leader_gain_best_s <= opts.tol
+                and certificate.violation <= opts.violation_tol):
             certified = pool[best.id]
             break
-        # a fresh start found a better answer, or a fresh commitment a better value: the pool
-        # has it now, so search on from there and certify again with new fresh starts
-    verified = certified is not None and certificate is not None and certificate.violation <= opts.violation_tol
-    chosen = certified if certified is not None else min(pool, key=lambda e: e.value)
+        # a fresh start found a better answer, a fresh commitment a better value, or the answer
+        # breaks the follower's constraints: the pool has what was found, so search on from
+        # there and certify again with new fresh starts
+    verified = certified is not None
+    chosen = certified if certified is not None else _ranked(pool)[0]
     if certificate is None:
         certificate = Certificate(math.nan, math.nan, (), (), math.nan)
     return StackelbergSolution("solved" if verified else "unverified", chosen, tuple(pool), certificate,
@@ -318,22 +356,26 @@ def solve_stackelberg(game: StackelbergGame, options: StackelbergOptions | None 
 
 
 def _certify(game: StackelbergGame, pool: list[Entry], best: Entry, fresh: int, opts: StackelbergOptions,
-             add: Callable[[list[Candidate]], list[tuple[str, float]]]
-             ) -> tuple[Certificate, list[tuple[str, float]]]:
+             add: Callable[[list[Candidate]], list[tuple[str, Entry | None]]]
+             ) -> tuple[Certificate, list[tuple[str, Entry | None]]]:
     """The certificate of ``best`` (the fresh answers join its entry; fresh commitments the pool)."""
     used = best.answer
-    others = sorted((e for e in pool if e.ok and e.id != best.id), key=lambda e: e.value)
+    others = _ranked([e for e in pool if e.id != best.id])
     seen = [a for a in _distinct(game, others, len(others)) if not game.same(a, used.answer)]
     found = game.follower_answers(best.commitment, fresh) + (game.answers_from(best.commitment, seen) if seen else [])
     scored, failed = _score(game, best.commitment, found)
     fresh_answers: list[tuple[str, float | None]] = [(s.start, s.follower_cost) for s in scored]
     fresh_answers += [(name, None) for name in failed]
-    regret = used.follower_cost - min((s.follower_cost for s in scored), default=math.inf)
-    if not scored:
-        regret = math.nan  # no fresh start converged: nothing certifies the answer
+    feasible = [s for s in scored if s.violation <= opts.violation_tol]
+    used_ok = used.violation <= opts.violation_tol
+    # the used answer is feasible: only a feasible fresh answer can beat it, and none converging
+    # certifies nothing; it is not: any fresh answer is measured against it, a feasible one beats it
+    against = feasible if used_ok else scored
+    regret = used.follower_cost - min(s.follower_cost for s in against) if against else math.nan
     pool[best.id] = best.with_answers(scored, failed)
-    better = min(scored, key=lambda a: a.follower_cost, default=None)
-    if better is not None and used.follower_cost - better.follower_cost > opts.tol:
+    better = min(feasible or scored, key=lambda a: a.follower_cost, default=None)
+    if better is not None and ((not used_ok and better.violation <= opts.violation_tol)
+                               or used.follower_cost - better.follower_cost > opts.tol):
         # an answer the solve's starts missed: every commitment of the pool is answered from it
         # too, so no stale value stays below the truth
         for e in list(pool):
@@ -341,11 +383,15 @@ def _certify(game: StackelbergGame, pool: list[Entry], best: Entry, fresh: int, 
                 more, bad = _score(game, e.commitment, game.answers_from(e.commitment, [better.answer]))
                 pool[e.id] = e.with_answers(more, bad)
     value = pool[best.id].value
-    ranked = sorted((e for e in pool if e.ok), key=lambda e: e.value)
-    answers = _distinct(game, ranked, opts.max_answers)
+    answers = _distinct(game, _ranked(pool), opts.max_answers)
     made = add(game.leader_commitments(answers, best.commitment, fresh))
-    values = [v for _, v in made if not math.isnan(v)]
+    # a fresh commitment the follower answers only by breaking its constraints is no gain for
+    # a leader whose own answer keeps them
+    values = [pool[e.id].value for _, e in made if e is not None and pool[e.id].rank[0] <= pool[best.id].rank[0]]
+    converged = sum(e is not None for _, e in made)
     # a gain over two converged commitments, or one, probes too little of the leader's plans
-    gain = value - min(values) if len(values) >= opts.min_fresh_commitments else math.nan
-    violation = game.violation(best.commitment, pool[best.id].answer.answer)
-    return Certificate(float(regret), float(gain), tuple(fresh_answers), tuple(made), float(violation)), made
+    gain = value - min(values, default=math.inf) if converged >= opts.min_fresh_commitments else math.nan
+    # the answer this certificate tested: one it replaced is certified by the next
+    violation = used.violation
+    return Certificate(float(regret), float(gain), tuple(fresh_answers), tuple(_values(made)),
+                       float(violation)), made
