@@ -43,3 +43,20 @@ class StandinSolve:
                 "free_lap_time_leader_s": tl0, "free_lap_time_follower_s": tf0,
                 "free_energy_used_leader": el, "free_energy_used_follower": ef,
                 "iterations": 10, "nash_gap_s": 0.0, "solve_time_s": 0.0, "message": ""}
+
+
+@dataclass(frozen=True)
+class StandinStackelberg:
+    """:class:`StandinSolve` as Stackelberg rows: the leader A, the order changed where the
+    follower ends ahead, a certificate of zeros; fails as StandinSolve does."""
+
+    fail_every: int = 0
+
+    def __call__(self, task: Task) -> dict:
+        if self.fail_every and task.sample_id % self.fail_every == 0:
+            return failed_row(task, "error: no_answer", "stand-in failure", -1, 0.0, "stackelberg")
+        row = StandinSolve()(task)
+        return {**row, "iterations": -1, "nash_gap_s": float("nan"), "leader": "A",
+                "order_change": bool(row["gap_after_s"] < 0), "commitment": "single-car",
+                "follower_regret_s": 0.0, "leader_gain_best_s": -0.5, "follower_violation": 1e-6,
+                "pool_size": 3, "rounds": 3}

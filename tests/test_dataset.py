@@ -6,7 +6,10 @@ is exercised by the slow test at the end.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from lap_standin import StandinSolve, standin_lap_time
@@ -244,3 +247,63 @@ def test_real_nash_solve_row_convention():
     assert row["gap_after_s"] == pytest.approx(free_gap, abs=0.02) and row["gap_after_s"] > 15.0
     assert row["gap_after_s"] == pytest.approx(1.5 + row["lap_time_follower_s"] - row["lap_time_leader_s"], abs=1e-6)
     assert row["energy_used_leader"] <= 0.07 + 1e-6 and row["energy_used_follower"] <= 0.04 + 1e-6
+
+
+@pytest.mark.slow
+def test_real_stackelberg_solve_row(tmp_path):
+    """The gate's sample 1000007: 2.07 s apart the follower answers in free air, and the leader
+    commits to its single-car lap; the row passes the build's checks."""
+    import pyarrow as pa
+
+    from lapmodel.surrogate.dataset import NashSolve, Task, dataset_physics_hash, schema_for
+    from lapmodel.surrogate.store import check_rows_match_build
+
+    task = Task(0, 0, "train", 2.0696125713181757, 0.08774917670707183, 0.0753980342287369)
+    row = NashSolve("zandvoort", "inmotion", 20.0, "stackelberg")(task)
+    assert row["status"] == "solved", row["message"]
+    assert row["leader"] == "A" and row["order_change"] is False and row["commitment"] == "single-car"
+    assert row["follower_regret_s"] <= 0.01 and row["leader_gain_best_s"] <= 0.01
+    assert row["lap_time_leader_s"] == pytest.approx(row["free_lap_time_leader_s"], abs=0.05)
+    assert row["lap_time_follower_s"] == pytest.approx(row["free_lap_time_follower_s"], abs=0.05)
+    meta = {"physics_hash": dataset_physics_hash("zandvoort", "inmotion", 20.0, "stackelberg"),
+            "build": {"track": "zandvoort", "vehicle": "inmotion", "ds": 20.0, "method": "stackelberg",
+                      "design": {"gap_s": [0.15, 2.5], "leader_energy": [0.03, 0.09],
+                                 "follower_energy": [0.03, 0.11]}}}
+    check_rows_match_build(pa.Table.from_pylist([row], schema=schema_for("stackelberg")), meta, "row")
+
+
+def test_a_stackelberg_build_keeps_its_game_columns(tmp_path):
+    from lap_standin import StandinStackelberg
+
+    from lapmodel.surrogate.dataset import GAME_COLUMNS, schema_for
+
+    out = tmp_path / "s.parquet"
+    meta = {"physics_hash": "h" * 64, "build": {"seed": 3, "method": "stackelberg"}}
+    report = build_dataset(out, _tasks(10, 2, 0), StandinStackelberg(fail_every=4), map, meta=meta, chunk_size=3)
+    assert report.total == 12 and report.failed > 0
+    table, _ = read_rows(out, meta["physics_hash"])
+    assert table.schema == schema_for("stackelberg")
+    rows = table.to_pylist()
+    solved = [r for r in rows if r["status"] == "solved"]
+    failed = [r for r in rows if r["status"] != "solved"]
+    assert all(r["leader"] == "A" and r["pool_size"] == 3 for r in solved)
+    # a failure keeps its row, with its game fields empty
+    assert all(r[name] is None or r[name] != r[name] for r in failed for name, _ in GAME_COLUMNS)
+    # an edited game field breaks the digest like any other
+    edited = table.set_column(table.schema.get_field_index("order_change"), "order_change",
+                              pa.array([not v for v in table["order_change"].to_pylist()], pa.bool_()))
+    pq.write_table(edited.replace_schema_metadata(pq.read_schema(out).metadata), out)
+    with pytest.raises(ArtifactError, match="digest"):
+        read_rows(out)
+
+
+def test_a_stackelberg_file_without_its_game_columns_is_refused(tmp_path):
+    out = tmp_path / "s.parquet"
+    build_dataset(out, _tasks(4, 0, 0), StandinSolve(), map, meta=META)   # ibr columns only
+    schema = pq.read_schema(out)
+    doc = json.loads(schema.metadata[b"racesim"])
+    doc["build"] = {"seed": 3, "method": "stackelberg"}
+    table = pq.read_table(out).replace_schema_metadata({b"racesim": json.dumps(doc).encode()})
+    pq.write_table(table, out)
+    with pytest.raises(ArtifactError, match="columns: missing leader"):
+        read_rows(out)

@@ -339,6 +339,9 @@ def test_cli_train_and_validate(cli_dataset, tmp_path, capsys):
     (["train-surrogate", "--dataset", "{bad}", "--out", "{tmp}/x"], "bad.parquet"),
     (["train-surrogate", "--dataset", "{data}", "--out", "{tmp}/x", "--hidden", "a,b"], "--hidden"),
     (["build-dataset", "--samples", "0", "--out", "{tmp}/x.parquet"], "--samples"),
+    (["build-dataset", "--samples", "2", "--method", "stackelbreg", "--out", "{tmp}/x.parquet"], "--method"),
+    (["build-dataset", "--samples", "2", "--method", "stackelberg", "--proximal", "0.1", "--out",
+      "{tmp}/x.parquet"], "--proximal"),
     (["validate", "--dataset", "{other}", "--weights", "{stem}"], "schema"),
     (["validate", "--dataset", "{data}", "--weights", "{wide}"], "inputs"),
 ])

@@ -297,7 +297,8 @@ class LapStackelbergSolution:
             # the car that led at the line is behind at the next: A leads (gap >= 0) and t_B < t_A, or B and t_B > t_A
             "order_change": bool(pair.gap_end_s < 0 if g.leader == 0 else pair.gap_end_s > 0),
             "lap_time_s": [c.lap_time_s for c in pair.cars], "energy_used": [c.energy_used for c in pair.cars],
-            "free_air_lap_time_s": [f.lap_time_s for f in g.free], "energy_budget": list(g.budgets),
+            "free_air_lap_time_s": [f.lap_time_s for f in g.free],
+            "free_air_energy_used": [f.energy_used for f in g.free], "energy_budget": list(g.budgets),
             "follower_regret_s": cert.follower_regret_s, "leader_gain_best_s": cert.leader_gain_best_s,
             "leader_value_s": best.value, "leader_value_optimistic_s": best.value_optimistic,
             "leader_value_single_car_s": single.value, "follower_cost_s": best.answer.follower_cost,

@@ -174,16 +174,38 @@ COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
 (converged but the Nash-gap check failed) or the failure ("error: <status>"); only
 "solved" rows are results, the others are kept to be counted and reported."""
 
+GAME_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
+    ("leader", pa.string()), ("order_change", pa.bool_()), ("commitment", pa.string()),
+    ("follower_regret_s", pa.float64()), ("leader_gain_best_s", pa.float64()),
+    ("follower_violation", pa.float64()), ("pool_size", pa.int64()), ("rounds", pa.int64()),
+)
+"""The Stackelberg rows' further columns (``method = "stackelberg"``): the leader ("A", the car
+ahead), whether the order at the line changed, the leader's commitment, the certificate
+(:mod:`lapmodel.nash.stackelberg`: ``status`` is "solved" when it holds, "unverified" when not),
+the follower answer's largest violation, the pool's size and the rounds run. ``iterations`` is
+-1 and ``nash_gap_s`` NaN: there is no Nash gap in a leader-follower game."""
+
 SCHEMA = pa.schema([pa.field(n, t) for n, t in COLUMNS])
+GAME_SCHEMA = pa.schema([pa.field(n, t) for n, t in COLUMNS + GAME_COLUMNS])
+METHODS = ("ibr", "kkt", "follower", "stackelberg")
+"""What a dataset's rows are: Nash equilibria ("ibr", "kkt"), the follower's best response to
+the leader's single-car lap ("follower"), or Stackelberg equilibria ("stackelberg")."""
 _NAN = float("nan")
 
 
-def failed_row(task: Task, status: str, message: str, iterations: int, solve_time_s: float) -> dict[str, Any]:
-    """The row of a solve that did not give a result (outputs NaN)."""
+def schema_for(method: str) -> pa.Schema:
+    """The row schema of a dataset of ``method``: :data:`COLUMNS`, and :data:`GAME_COLUMNS` for
+    the Stackelberg rows."""
+    return GAME_SCHEMA if method == "stackelberg" else SCHEMA
+
+
+def failed_row(task: Task, status: str, message: str, iterations: int, solve_time_s: float,
+               method: str = "ibr") -> dict[str, Any]:
+    """The row of a solve that did not give a result (outputs NaN, game fields empty)."""
     row = {**asdict(task), "status": status, "iterations": int(iterations), "solve_time_s": solve_time_s,
            "message": message}
-    for name, _ in COLUMNS:
-        row.setdefault(name, _NAN)  # every column not set above is a float output
+    for field in schema_for(method):
+        row.setdefault(field.name, _NAN if pa.types.is_floating(field.type) else None)
     return row
 
 
@@ -219,6 +241,8 @@ class NashSolve:
         if task.repeat:
             params = dataclasses.replace(built.params, follower_offset_m=START_OFFSETS_M[task.repeat])
             built = dataclasses.replace(built, params=params)
+        if self.method == "stackelberg":
+            return self._stackelberg(task, track, vehicle, built.params)
         t0 = time.perf_counter()
         try:
             options = built.params.nash_options(**dict(self.nash_overrides))
@@ -244,6 +268,42 @@ class NashSolve:
                 "free_energy_used_follower": sol.free_air[1].energy_used,
                 "iterations": int(sol.nash.iterations), "nash_gap_s": float(sol.nash.verification.nash_gap),
                 "solve_time_s": time.perf_counter() - t0, "message": ""}
+
+    def _stackelberg(self, task: Task, track: Track, vehicle: VehicleParams, params: Any) -> dict[str, Any]:
+        """The sample as a Stackelberg game: the leader (car A, ahead) commits, the follower answers."""
+        import dataclasses
+
+        from lapmodel.nash.lap_stackelberg import solve_lap_stackelberg
+
+        overrides = dict(self.nash_overrides)
+        if "max_iter" in overrides:
+            params = dataclasses.replace(params, max_iter=int(overrides["max_iter"]))
+        t0 = time.perf_counter()
+        try:
+            s = solve_lap_stackelberg(track, vehicle, task.gap_s, task.leader_energy, task.follower_energy,
+                                      params=params).summary()
+        except RacesimError as exc:
+            status = getattr(exc, "status", type(exc).__name__)
+            return failed_row(task, f"error: {status}", str(exc)[:300], -1, time.perf_counter() - t0, self.method)
+        return {**asdict(task), "status": s["status"],
+                "lap_time_leader_s": s["lap_time_s"][0], "lap_time_follower_s": s["lap_time_s"][1],
+                "energy_used_leader": s["energy_used"][0], "energy_used_follower": s["energy_used"][1],
+                "gap_after_s": s["gap_end_s"],
+                "free_lap_time_leader_s": s["free_air_lap_time_s"][0],
+                "free_lap_time_follower_s": s["free_air_lap_time_s"][1],
+                "free_energy_used_leader": s["free_air_energy_used"][0],
+                "free_energy_used_follower": s["free_air_energy_used"][1],
+                "iterations": -1, "nash_gap_s": _NAN, "solve_time_s": time.perf_counter() - t0,
+                "message": "" if s["status"] == "solved" else _unverified_reason(s),
+                "leader": s["leader"], "order_change": s["order_change"], "commitment": s["commitment"],
+                "follower_regret_s": s["follower_regret_s"], "leader_gain_best_s": s["leader_gain_best_s"],
+                "follower_violation": s["follower_violation"], "pool_size": s["pool_size"], "rounds": s["rounds"]}
+
+
+def _unverified_reason(summary: dict[str, Any]) -> str:
+    """Which part of the certificate failed, in one line."""
+    return (f"certificate: follower_regret_s {summary['follower_regret_s']:.4g}, leader_gain_best_s "
+            f"{summary['leader_gain_best_s']:.4g}, follower_violation {summary['follower_violation']:.3g}")
 
 
 @functools.lru_cache(maxsize=2)

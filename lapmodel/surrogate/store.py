@@ -24,7 +24,7 @@ from lapmodel.digest import DIGEST_KEY, rows_digest
 from lapmodel.digest import check_value as check_digest_value
 from lapmodel.errors import ArtifactError
 from lapmodel.files import write_parquet
-from lapmodel.surrogate.dataset import COLUMNS, SCHEMA, SCHEMA_NAME, SolveFn, Task
+from lapmodel.surrogate.dataset import METHODS, SCHEMA_NAME, SolveFn, Task, schema_for
 
 MapFn = Callable[[SolveFn, Sequence[Task]], Any]
 """``executor.map``: applies the solve to tasks, results in order."""
@@ -45,6 +45,12 @@ def _atomic_write(table: pa.Table, target: Path) -> None:
     write_parquet(table, target)
 
 
+def _schema(meta: dict[str, Any]) -> pa.Schema:
+    """The row schema of the build ``meta`` describes (its method's columns)."""
+    build = meta.get("build")
+    return schema_for(build.get("method", "ibr") if isinstance(build, dict) else "ibr")
+
+
 def _with_meta(table: pa.Table, meta: dict[str, Any]) -> pa.Table:
     """The table with its ``racesim`` metadata: the schema name, ``meta`` and the rows' digest."""
     doc = {k: v for k, v in meta.items() if k != DIGEST_KEY}
@@ -53,8 +59,9 @@ def _with_meta(table: pa.Table, meta: dict[str, Any]) -> pa.Table:
 
 
 def table_digest(table: pa.Table) -> str:
-    """sha256 of the rows' values (every column of :data:`COLUMNS`, in row order)."""
-    return rows_digest(table.select([n for n, _ in COLUMNS]).to_pydict())
+    """sha256 of the rows' values (every column of the table, in row order; a table holds the
+    columns of its method's schema, :func:`lapmodel.surrogate.dataset.schema_for`)."""
+    return rows_digest(table.to_pydict())
 
 
 def _read_checked(path: Path) -> tuple[pa.Table, dict[str, Any]]:
@@ -64,8 +71,9 @@ def _read_checked(path: Path) -> tuple[pa.Table, dict[str, Any]]:
         ArtifactError: unreadable, another schema, or rows that do not match the digest.
     """
     meta = read_meta(path)
+    schema = _schema(meta)
     try:
-        table = pq.read_table(path).select([n for n, _ in COLUMNS]).cast(SCHEMA)
+        table = pq.read_table(path).select(schema.names).cast(schema)
     except (OSError, pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
         raise ArtifactError(f"{path}: cannot read the dataset's columns ({exc})") from None
     check_digest_value(meta.get(DIGEST_KEY), table_digest(table), str(path))
@@ -89,7 +97,7 @@ def read_meta(path: Path) -> dict[str, Any]:
         meta = {}
     if meta.get("schema") != SCHEMA_NAME:
         raise ArtifactError(f"{path}: schema: expected {SCHEMA_NAME!r}, got {meta.get('schema')!r}")
-    missing = [n for n, _ in COLUMNS if n not in schema.names]
+    missing = [n for n in _schema(meta).names if n not in schema.names]
     if missing:
         raise ArtifactError(f"{path}: columns: missing {', '.join(missing)}")
     return meta
@@ -204,7 +212,7 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
             rows.append(row)
             if on_row is not None:
                 on_row(row)
-        table = _with_meta(pa.Table.from_pylist(rows, schema=SCHEMA), meta)
+        table = _with_meta(pa.Table.from_pylist(rows, schema=_schema(meta)), meta)
         _atomic_write(table, parts / f"chunk_{next_chunk:06d}.parquet")
         tables.append(table)
         next_chunk += 1
@@ -222,13 +230,13 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
 
 def _merge(tables: list[pa.Table], meta: dict[str, Any]) -> pa.Table:
     if not tables:
-        return _with_meta(SCHEMA.empty_table(), meta)
+        return _with_meta(_schema(meta).empty_table(), meta)
     table = pa.concat_tables([t.replace_schema_metadata(None) for t in tables])
     rows: dict[tuple[int, int], dict[str, Any]] = {}
     for row in table.to_pylist():  # oldest first: a retried solve replaces its failed row
         rows[(row["sample_id"], row["repeat"])] = row
     ordered = [rows[k] for k in sorted(rows)]
-    return _with_meta(pa.Table.from_pylist(ordered, schema=SCHEMA), meta)
+    return _with_meta(pa.Table.from_pylist(ordered, schema=_schema(meta)), meta)
 
 
 def check_rows_match_build(table: pa.Table, meta: dict[str, Any], where: str) -> None:
@@ -248,8 +256,8 @@ def check_rows_match_build(table: pa.Table, meta: dict[str, Any], where: str) ->
     raw_build = meta.get("build")
     build: dict[str, Any] = raw_build if isinstance(raw_build, dict) else {}
     method = build.get("method", "ibr")
-    if method not in ("ibr", "kkt", "follower"):
-        raise ArtifactError(f"{where}: build.method: expected 'ibr' or 'follower', got {method!r}")
+    if method not in METHODS:
+        raise ArtifactError(f"{where}: build.method: expected one of {', '.join(METHODS)}, got {method!r}")
     try:
         want = dataset_physics_hash(str(build.get("track")), str(build.get("vehicle")), float(build["ds"]), method)
     except (KeyError, TypeError, ValueError) as exc:
@@ -272,7 +280,11 @@ def check_rows_match_build(table: pa.Table, meta: dict[str, Any], where: str) ->
                                 f"(found {np.nanmin(values):g} .. {np.nanmax(values):g})")
     solved = np.asarray([s == "solved" for s in table["status"].to_pylist()], dtype=bool)
     nash_gap = np.asarray(table["nash_gap_s"].to_pylist(), dtype=float)[solved]
-    if method == "follower" and np.any(np.isfinite(nash_gap)):
-        raise ArtifactError(f"{where}: build.method: 'follower', but solved rows carry a Nash gap (game rows)")
-    if method != "follower" and not np.all(np.isfinite(nash_gap)):
+    if method in ("follower", "stackelberg") and np.any(np.isfinite(nash_gap)):
+        raise ArtifactError(f"{where}: build.method: {method!r}, but solved rows carry a Nash gap (Nash rows)")
+    if method == "stackelberg":
+        regret = np.asarray(table["follower_regret_s"].to_pylist(), dtype=float)[solved]
+        if not np.all(np.isfinite(regret)):
+            raise ArtifactError(f"{where}: follower_regret_s: solved Stackelberg rows without a certificate")
+    elif method != "follower" and not np.all(np.isfinite(nash_gap)):
         raise ArtifactError(f"{where}: build.method: {method!r}, but solved rows carry no Nash gap (follower rows)")

@@ -53,7 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--method", default="ibr",
                    help="ibr: each sample is the two-car Nash game (iterated best response, verified); "
                         "follower: the follower's best response to the leader's single-car lap "
-                        "(lapmodel/nash/follower.py; no equilibrium, used where the game does not settle)")
+                        "(lapmodel/nash/follower.py; no equilibrium, used where the game does not settle); "
+                        "stackelberg: the leader-follower lap (the car ahead commits, the car behind answers; "
+                        "lapmodel/nash/lap_stackelberg.py, certified; rows add the leader, order_change and "
+                        "the certificate)")
     b.add_argument("--track", default=DEFAULT_TRACK, help=f"circuit name or path to its TOML (default {DEFAULT_TRACK})")
     b.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"car name or path to its TOML (default {DEFAULT_VEHICLE})")
     b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
@@ -240,8 +243,10 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
     if args.max_iter is not None:
         _count(args.max_iter, "--max-iter", 1, MAX_ITER)
         overrides += (("max_iter", int(args.max_iter)),)
-    if args.method not in ("ibr", "follower"):
-        raise InputError(f"--method: must be 'ibr' or 'follower', got {args.method!r}")
+    if args.method not in ("ibr", "follower", "stackelberg"):
+        raise InputError(f"--method: must be 'ibr', 'follower' or 'stackelberg', got {args.method!r}")
+    if args.method == "stackelberg" and args.proximal is not None:
+        raise InputError("--proximal: a setting of the Nash game's best responses; stackelberg has none")
     # a circuit given by path is recorded by its absolute path, so the dataset's later checks
     # (train-surrogate, validate, a race) load the same file from any directory
     track_arg = str(Path(args.track).resolve()) if is_track_file(args.track) else track.id
