@@ -105,6 +105,28 @@ def test_mixture_nlp_with_one_rival_plan_is_the_response(case) -> None:
     assert ans.objective * pm.params.w_pos == pytest.approx(found.cost_s, abs=0.05)
 
 
+def test_responders_of_other_lap_cases_share_their_solvers(case) -> None:
+    """Another gap and other budgets on the same circuit and car: the same graph, so the same
+    solver, and the same answer as a responder of that case built alone."""
+    import lapmodel.nash.mixture as mixture
+
+    track, vehicle, built, _, pm, a, b = case
+    other = PairingModel(track, vehicle, built.params, True, GAP - 0.1, (EA, EB + 0.001), (480.0, 510.0))
+    first = MixtureResponder(pm, 1, 1)
+    first.solve([a], np.array([1.0]), first.start_from(b, [a]), "x", local=True)
+    second = MixtureResponder(other, 1, 1)
+    shared = second.solve([a], np.array([1.0]), second.start_from(b, [a]), "x", local=True)
+    assert second._solver("local") is first._solver("local")
+    mixture._SOLVERS.clear()   # the same case with solvers made afresh
+    alone = MixtureResponder(other, 1, 1)
+    fresh = alone.solve([a], np.array([1.0]), alone.start_from(b, [a]), "x", local=True)
+    assert alone._solver("local") is not first._solver("local")
+    assert np.array_equal(shared.x, fresh.x) and shared.iterations == fresh.iterations
+    # no slipstream is another graph
+    still = PairingModel(track, vehicle, built.params, False, GAP, (EA, EB), (500.0, 500.0))
+    assert MixtureResponder(still, 1, 1)._solver("local") is not alone._solver("local")
+
+
 @pytest.mark.slow
 def test_lap_oracle_far_apart_is_pure_and_free_air(tmp_path) -> None:
     from lapmodel.nash.lap_oracle import LapOracleSolution

@@ -26,7 +26,10 @@ Parameters: ``t0, budget, |dT/dE|``, and per rival plan ``q_j``, its line ``y`` 
 
 from __future__ import annotations
 
+import hashlib
+import pickle
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,6 +53,11 @@ from lapmodel.vehicle import G
 _SHARED_SCALES = np.array([50.0, 5.0, 0.2, 100.0, 2e4, 0.5])
 _SPLIT_SCALES = np.array([1e4, 1e4, 1e4, 1.0, 1.0, 1.0])
 _OVERRUN_SCALE = 0.01
+
+_SOLVERS: OrderedDict[tuple[str, str], ca.Function] = OrderedDict()
+"""IPOPT solvers of this process by (graph, options), the most recent :data:`KEPT_SOLVERS`."""
+KEPT_SOLVERS = 24
+"""Solvers kept per process: every mode of each support size 1-3 of both cars, twice over."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +178,11 @@ class MixtureResponder:
         self._mu_strategy = mu_strategy
         self._solvers: dict[str, ca.Function] = {}
         self._derivs: dict[str, ca.Function] | None = None
+        # what the NLP's graph is made of: a responder of another lap case (gap, budgets) on the
+        # same circuit, car and settings has the same graph, and its solvers serve this one
+        self._graph_key = hashlib.sha256(pickle.dumps(
+            (pm.track, pm.vehicle, pm.params, pm.slipstream, self.config, car, size, price_intrusion),
+            protocol=5)).hexdigest()
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         n, vp, cfg, track = self.n, self.pm.vehicle, self.config, self.pm.track
@@ -265,9 +278,17 @@ class MixtureResponder:
 
     def _solver(self, mode: str) -> ca.Function:
         if mode not in self._solvers:
-            self._solvers[mode] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt", self._nlp,
-                                            {"ipopt": self.ipopt_options(mode), "print_time": False,
-                                             **self.derivatives()})
+            options = self.ipopt_options(mode)
+            key = (self._graph_key, repr(sorted(options.items())))
+            # generating the derivatives and the solver costs 1.4-4.2 s a support size at ds 20;
+            # the lap cases of a dataset or a gate share them, parameters and bounds are inputs
+            if key not in _SOLVERS:
+                _SOLVERS[key] = ca.nlpsol(f"mix_{'AB'[self.car]}{self.size}_{mode}", "ipopt", self._nlp,
+                                          {"ipopt": options, "print_time": False, **self.derivatives()})
+            _SOLVERS.move_to_end(key)
+            while len(_SOLVERS) > KEPT_SOLVERS:
+                _SOLVERS.popitem(last=False)
+            self._solvers[mode] = _SOLVERS[key]
         return self._solvers[mode]
 
     def solve(self, rivals: list[Plan], probs: np.ndarray, x0: np.ndarray, label: str,
