@@ -188,6 +188,10 @@ def dataset_path(given: str | None = None) -> Path:
     return Path(str(resources.files("lapmodel"))) / "data" / "datasets" / SHIPPED_DATASET
 
 
+_SOLVES = {"ibr": "Nash solves", "follower": "follower responses", "stackelberg": "Stackelberg solves"}
+"""The progress bar's name of a build's solves, by method."""
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     """Build (or continue) a dataset with a progress bar; print what was done."""
     from collections import Counter
@@ -204,7 +208,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     if args.max_solves is not None:
         todo = todo[:_count(args.max_solves, "--max-solves")]
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
-            _progress(len(todo)) as on_row:
+            _progress(len(todo), _SOLVES[args.method]) as on_row:
         report = build_dataset(out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
                                on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
     table, _ = read_rows(report.path)
@@ -259,7 +263,7 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
 
 
 @contextlib.contextmanager
-def _progress(total: int) -> Iterator[Callable[[dict], None]]:
+def _progress(total: int, what: str = "Nash solves") -> Iterator[Callable[[dict], None]]:
     """A rich progress bar with an ETA over this run's solves; yields the per-row callback.
 
     Off a terminal (a nohup log) it also prints one plain line per solve.
@@ -269,7 +273,7 @@ def _progress(total: int) -> Iterator[Callable[[dict], None]]:
     columns = (rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn(),
                rp.TextColumn("{task.fields[fails]} failed"), rp.TimeElapsedColumn(), rp.TimeRemainingColumn())
     with rp.Progress(*columns) as progress:
-        bar = progress.add_task("Nash solves", total=total, fails=0)
+        bar = progress.add_task(what, total=total, fails=0)
         fails = [0]
 
         def on_row(row: dict) -> None:
