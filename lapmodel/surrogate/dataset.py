@@ -1,4 +1,4 @@
-"""The lap-transition dataset: boundary conditions sampled, each solved as a Nash game.
+"""The lap-transition dataset: boundary conditions sampled, each solved as a two-car lap game.
 
 A sample is one lap of a leader and the follower ``gap`` seconds behind it (the paper's
 rho, eq. 6): inputs ``(gap, leader budget, follower budget)``, outputs both lap times, both
@@ -216,9 +216,11 @@ SolveFn = Callable[[Task], dict[str, Any]]
 
 @dataclass(frozen=True)
 class NashSolve:
-    """The exact solve of one sample: the two-car lap game (iterated best response), or
-    with ``method = "follower"`` the follower's best response to the leader's single-car lap
-    (:mod:`lapmodel.nash.follower`; no equilibrium, its Nash gap is NaN).
+    """The exact solve of one sample: the two-car lap game (iterated best response), with
+    ``method = "follower"`` the follower's best response to the leader's single-car lap
+    (:mod:`lapmodel.nash.follower`; no equilibrium, its Nash gap is NaN), or with ``method =
+    "stackelberg"`` the leader-follower lap (:mod:`lapmodel.nash.lap_stackelberg`; its row adds
+    :data:`GAME_COLUMNS`; ``max_iter`` of ``nash_overrides`` is its IPOPT limit).
 
     The LapGame is built once per worker process (cached by track, vehicle and ds) and
     reused through ``solve_game(built=...)``; repeat ``r`` starts the follower's guess
