@@ -73,9 +73,13 @@ def _race_throughput(out: str) -> list[Row]:
 
 
 def _policy_forward(out: str) -> list[Row]:
-    m = _find(r"plain forward pass\s+([\d.]+) us\s+mean_one\s+([\d.]+) us\s+ratio ([\d.]+)", out)
-    return [("the policy's decision, one observation (NumpyActor.mean_one)", f"{float(m.group(2)):.1f} µs",
-             f"plain forward pass: {float(m.group(1)):.1f} µs", f"{1 / float(m.group(3)):.2f}")]
+    m = _find(r"plain forward pass\s+([\d.]+) us\s+mean_rows, one row\s+([\d.]+) us \(ratio [\d.]+\)\s+"
+              r"mean_rows, (\d+) rows\s+([\d.]+) us a row", out)
+    plain, one, n, row = float(m.group(1)), float(m.group(2)), m.group(3), float(m.group(4))
+    return [("the policy's decision, one observation (NumpyActor.mean_rows, padded)", f"{one:.1f} µs",
+             f"plain forward pass: {plain:.1f} µs", f"{one / plain:.2f}"),
+            (f"the policy's decisions, {n} observations in one call, per row", f"{row:.2f} µs",
+             f"one observation: {one:.1f} µs", f"{row / one:.2f}")]
 
 
 def _race_start(out: str) -> list[Row]:
@@ -142,10 +146,10 @@ def _surrogate(out: str) -> list[Row]:
     m = _find(r"surrogate lap\(\):\s+([\d.]+) us\s+free-air lap\(\):\s+([\d.]+) us", out)
     rows = [("surrogate lap(), one call", f"{float(m.group(1)):.1f} µs",
              f"free-air lap(): {float(m.group(2)):.2f} µs", f"{float(m.group(1)) / float(m.group(2)):.1f}")]
-    inv = _find(r"batched inversion \((\d+) budgets\):\s+([\d.]+) us\s+free-air inversion:\s+([\d.]+) us", out)
-    rows.append((f"surrogate inversion, {inv.group(1)} budgets in one batch", f"{float(inv.group(2)):.1f} µs",
-                 f"free-air inversion: {float(inv.group(3)):.2f} µs",
-                 f"{float(inv.group(2)) / float(inv.group(3)):.1f}"))
+    inv = _find(r"inversion, grid \((\d+) budgets\):\s+([\d.]+) us\s+root-find:\s+([\d.]+) us", out)
+    grid, root = float(inv.group(2)), float(inv.group(3))
+    rows.append(("surrogate inversion (budget for a gap target), root-find", f"{root:.1f} µs",
+                 f"grid of {inv.group(1)} budgets: {grid:.1f} µs", f"{root / grid:.2f}"))
     return rows
 
 
