@@ -5,8 +5,8 @@ Takes the first ``--samples`` rows of the shipped lap dataset's independent test
 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the car ahead (it starts at
 t = 0 and commits), car B the follower (``gap`` behind). Each sample is solved with
 ``lapmodel.nash.lap_stackelberg.solve_lap_stackelberg`` at ``--ds``; its status, leader,
-rounds, pool size, both certificate numbers, order change and times are appended as one JSON
-line to ``--out``, and a sample already there is skipped, so an interrupted run resumes.
+rounds, pool size, both certificate numbers, order change, times and each round's kind and CPU
+are appended as one JSON line to ``--out``, and a sample already there is skipped, so an interrupted run resumes.
 
     python -m experiments.stackelberg_region --samples 30 --workers 2 --out experiments/results/stackelberg_region.jsonl
     python -m experiments.stackelberg_region --samples 30 --out experiments/results/stackelberg_region.jsonl --table
@@ -43,6 +43,9 @@ def _solve(item: tuple[int, float, float, float], ds: float) -> dict:
                                       "leader_gain_best_s", "order_change", "gap_end_s", "lap_time_s",
                                       "energy_used", "leader_value_s", "leader_value_single_car_s",
                                       "follower_violation", "commitment")})
+        # where the time went: each round's kind, CPU and best leader value
+        row["history"] = [{"kind": h["kind"], "cpu_s": h["cpu_s"], "best_value_s": h["best_value_s"]}
+                          for h in s["history"]]
     except RacesimError as exc:
         row.update({"status": "failed", "error": str(exc)[:200]})
     row["time_s"] = time.perf_counter() - t0
