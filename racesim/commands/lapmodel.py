@@ -189,7 +189,7 @@ def dataset_path(given: str | None = None) -> Path:
 
 
 _SOLVES = {"ibr": "Nash solves", "follower": "follower responses", "stackelberg": "Stackelberg solves"}
-"""The progress bar's name of a build's solves, by method."""
+"""The methods a build takes, and the progress bar's name of their solves."""
 
 
 def cmd_build(args: argparse.Namespace) -> int:
@@ -247,7 +247,7 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
     if args.max_iter is not None:
         _count(args.max_iter, "--max-iter", 1, MAX_ITER)
         overrides += (("max_iter", int(args.max_iter)),)
-    if args.method not in ("ibr", "follower", "stackelberg"):
+    if args.method not in _SOLVES:
         raise InputError(f"--method: must be 'ibr', 'follower' or 'stackelberg', got {args.method!r}")
     if args.method == "stackelberg" and args.proximal is not None:
         raise InputError("--proximal: a setting of the Nash game's best responses; stackelberg has none")
