@@ -198,8 +198,19 @@ class SurrogateLapModel:
         self._cand_t = np.interp(self._cand, self._e_grid, self._t_grid)
         self._x = np.empty((candidates, 3))
         """The sweep's network inputs, a row per candidate (rewritten by every sweep)."""
-        self._x_bracket = np.empty((2 + len(INVERSION_SHIFTS_S), 3))
-        """The inversion's bracketing rows (rewritten by every inversion)."""
+        # numba loads only where a surrogate races
+        from lapmodel.surrogate.inversion import invert, pack_layers
+
+        self._invert = invert
+        flat, shapes = pack_layers(surrogate._aug)
+        width = max(3, int(shapes[:, 1].max()))
+        self._kernel = (np.asarray(INVERSION_SHIFTS_S, dtype=float), np.array([self._dt_lo, self._dt_hi]),
+                        np.array([self.free._e_min, self.free._inv_step, self.free._e_top, self.free._t_fastest,
+                                  self.free._t_slowest, self.free._step]),
+                        self._t_grid, -self._t_grid, self._e_grid, flat, shapes, np.empty(width), np.empty(width))
+        """The compiled inversion's arguments after the target's: the guesses' shifts, the design's
+        band, the frontier's table (its scalars, times, negated times, budgets), the folded network
+        and two scratch rows (rewritten by every inversion)."""
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""
@@ -260,95 +271,33 @@ class SurrogateLapModel:
         t_l = t_lead + r[:, 0]
         return self._cand_t[lo:hi] + r[:, 1] - t_l
 
-    def _change_at(self, e: float, g: float, e_l: float, t_lead: float, t_ref: float) -> float:
-        """The raw predicted gap change of follower budget ``e`` (one network row), computed
-        as :meth:`gap_changes` computes a candidate's: the budget's own free-air lap plus the
-        residuals at the budget moved inside the design's band around ``t_ref``."""
-        free = self.free
-        t = free._lap_time(e)
-        lo_t, hi_t = t_ref + self._dt_lo, t_ref + self._dt_hi
-        e_in = e if lo_t <= t <= hi_t else free.energy_for_time(lo_t if t < lo_t else hi_t)
-        r = self.surrogate.residual_one(g, e_l, e_in)
-        return t + float(r[1]) - (t_lead + float(r[0]))
-
-    def _changes_of(self, pts: list[float], x: np.ndarray, g: float, e_l: float, t_lead: float,
-                    t_ref: float) -> list[float]:
-        """:meth:`_change_at` of each budget in ``pts``, in one batched call (rows of ``x``)."""
-        free = self.free
-        x[:, 0], x[:, 1] = g, e_l
-        t_pts = [free._lap_time(e) for e in pts]
-        lo_t, hi_t = t_ref + self._dt_lo, t_ref + self._dt_hi
-        for i, (e, t) in enumerate(zip(pts, t_pts, strict=True)):
-            x[i, 2] = e if lo_t <= t <= hi_t else free.energy_for_time(lo_t if t < lo_t else hi_t)
-        r = self.surrogate.residuals(x)
-        return [t + float(r1) - (t_lead + float(r0)) for t, r0, r1 in zip(t_pts, r[:, 0], r[:, 1], strict=True)]
-
     def follower_energy_for(self, gap: float, leader_energy: float, gap_change: float) -> tuple[float, bool]:
         """The follower budget whose predicted gap change is ``gap_change`` (clamped to reach).
 
         A bracketed root-find on the predicted change, which falls with the follower's budget
         (the training's monotonicity penalty; ``racesim lapmodel validate`` counts the
-        exceptions). One batched call evaluates the domain's two ends and the guesses of
-        :data:`INVERSION_SHIFTS_S`; the first of them whose change is at or below the target
-        closes the bracket. Then Anderson-Björck steps (regula falsi that scales down an end
-        kept twice) until the distance to the root, estimated from the slope through the last
-        two evaluations, or the bracket is at most :data:`INVERSION_TOL`: about
-        nine network rows a call. A target at or above the smallest budget's change gives
-        that budget, one below every evaluated change the largest; both are flagged when the
-        target lies strictly beyond. ``lapmodel.surrogate.check.inversion_check`` compares the
-        answer with the exact root of the prediction and with a grid of candidates.
+        exceptions), compiled as one call (:func:`lapmodel.surrogate.inversion.invert`). The
+        domain's two ends and the guesses of :data:`INVERSION_SHIFTS_S`, in order, until the
+        first whose change is at or below the target closes the bracket; then Anderson-Björck
+        steps (regula falsi that scales down an end kept twice) until the distance to the
+        root, estimated from the slope through the last two evaluations, or the bracket is at
+        most :data:`INVERSION_TOL`: about nine network rows a call. A target at or above the
+        smallest budget's change gives that budget, one below every evaluated change the
+        largest; both are flagged when the target lies strictly beyond.
+        ``lapmodel.surrogate.check.inversion_check`` compares the answer with the exact root
+        of the prediction and with a grid of candidates.
         """
         if gap > self._hi[0]:
             return self.free.follower_energy_for(gap, leader_energy, gap_change)
-        lo, hi, free = self._lo[2], self._hi[2], self.free
+        free = self.free
         g = min(max(gap, self._lo[0]), self._hi[0])
         e_l = min(max(leader_energy, self._lo[1]), self._hi[1])
         t_lead = free._lap_time(max(leader_energy, free._e_min))
         t_ref = free._lap_time(max(e_l, free._e_min))
-        guesses = (free.energy_for_time(t_lead + gap_change + shift) for shift in INVERSION_SHIFTS_S)
-        pts = sorted({lo, hi, *(min(max(e, lo), hi) for e in guesses)})
-        change = self._changes_of(pts, self._x_bracket[:len(pts)], g, e_l, t_lead, t_ref)
-        if gap_change >= change[0]:
-            return lo, gap_change > change[0]
-        k = next((i for i, c in enumerate(change) if c <= gap_change), None)
-        if k is None:  # every evaluated budget is short of the target: out of reach
-            return hi, True
-        if change[k] == gap_change:
-            return pts[k], False
-        a, fa, b, fb = pts[k - 1], change[k - 1] - gap_change, pts[k], change[k] - gap_change
-        # fa > 0 > fb: Illinois inside [a, b], on the offsets from the target
-        side = 0
-        e_prev, f_prev = b, fb
-        for _ in range(_MAX_STEPS):
-            e = b - fb * (b - a) / (fb - fa)
-            if not a < e < b:  # rounding at the ends of a tiny bracket
-                e = 0.5 * (a + b)
-            fe = self._change_at(e, g, e_l, t_lead, t_ref) - gap_change
-            if fe == 0.0:
-                break
-            # the distance to the root, from the slope through the last two evaluations
-            slope = (fe - f_prev) / (e - e_prev) if e != e_prev else 0.0
-            if slope < 0.0 and fe < -slope * INVERSION_TOL and -fe < -slope * INVERSION_TOL:
-                break
-            e_prev, f_prev = e, fe
-            # Anderson-Bjorck: an end kept twice has its value scaled down, so the next
-            # step moves past the root instead of creeping up on it from one side
-            if fe > 0.0:
-                if side == 1:
-                    m = 1.0 - fe / fa
-                    fb *= m if m > 0.0 else 0.5
-                a, fa = e, fe
-                side = 1
-            else:
-                if side == -1:
-                    m = 1.0 - fe / fb
-                    fa *= m if m > 0.0 else 0.5
-                b, fb = e, fe
-                side = -1
-            if b - a <= INVERSION_TOL:
-                e = b - fb * (b - a) / (fb - fa)
-                break
-        return e, False
+        k = self._kernel
+        e, flag = self._invert(g, e_l, t_lead, t_ref, gap_change, self._lo[2], self._hi[2], k[0], INVERSION_TOL,
+                         _MAX_STEPS, *k[1:])
+        return e, flag == 1
 
 
 class NashLapModel:

@@ -71,9 +71,10 @@ def test_racing_commands_that_write_parquet_do_not_import_pandas(tmp_path) -> No
     assert (out / "run" / "race.png").is_file() and (out / "heatmap.png").is_file()
 
 
-def test_commands_on_a_kept_setup_do_not_import_scipy(tmp_path, monkeypatch) -> None:
-    # SciPy (half a second) builds the track's spline and the frontier's interpolant; a kept
-    # prepared race (racesim/setup_cache.py) carries every table made from them
+def test_commands_on_a_kept_setup_do_not_import_scipy_interpolate(tmp_path, monkeypatch) -> None:
+    # scipy.interpolate (half a second) builds the track's spline and the frontier's
+    # interpolant; a kept prepared race (racesim/setup_cache.py) carries every table made from
+    # them. SciPy's root package alone (numba loads it, 30 ms) is not that cost.
     monkeypatch.setenv("RACESIM_CACHE_DIR", str(tmp_path))
     out = tmp_path / "t"
     code = ("import contextlib, io\n"
@@ -84,8 +85,8 @@ def test_commands_on_a_kept_setup_do_not_import_scipy(tmp_path, monkeypatch) -> 
             f"    assert main(['tournament', 'scenarios/tournament.toml', '--races', '2', '--workers', '1',\n"
             f"                 '--out', {str(out)!r}, '--json']) == 0\n"
             f"    assert main(['run', 'scenarios/zandvoort-45.toml', '--out', {str(out / 'run')!r}, '--json']) == 0")
-    assert loaded(code, ("scipy",)) == {"scipy": True}  # the first run prepares them
-    assert loaded(code, ("scipy",)) == {"scipy": False}
+    assert loaded(code, ("scipy.interpolate",)) == {"scipy.interpolate": True}  # the first run prepares them
+    assert loaded(code, ("scipy.interpolate",)) == {"scipy.interpolate": False}
 
 
 def test_the_race_plot_draws_without_pyarrow_compute() -> None:

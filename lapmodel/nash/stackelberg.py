@@ -134,6 +134,9 @@ class Entry:
     failed_starts: tuple[str, ...]
     tie_window: float
     violation_tol: float = math.inf
+    started_from: tuple[Any, ...] = ()
+    """The answers to other commitments it was answered from (the same start gives the same
+    answer, so none is tried twice)."""
 
     @property
     def ok(self) -> bool:
@@ -166,10 +169,16 @@ class Entry:
         """The leader's cost with ties broken in its favour."""
         return min(a.leader_cost for a in self._ties()) if self.answers else math.inf
 
-    def with_answers(self, more: list[Scored], failed: list[str]) -> Entry:
-        """The same commitment with more answers (e.g. from fresh starts)."""
+    def with_answers(self, more: list[Scored], failed: list[str], started_from: list[Any] | None = None) -> Entry:
+        """The same commitment with more answers (e.g. from fresh starts), ``started_from``
+        the other commitments' answers among their starts."""
         return Entry(self.id, self.commitment, self.origin, self.answers + tuple(more),
-                     self.failed_starts + tuple(failed), self.tie_window, self.violation_tol)
+                     self.failed_starts + tuple(failed), self.tie_window, self.violation_tol,
+                     self.started_from + tuple(started_from or ()))
+
+    def new_starts(self, answers: list[Any]) -> list[Any]:
+        """Those of ``answers`` it was not answered from yet."""
+        return [a for a in answers if not any(a is b for b in self.started_from)]
 
     @property
     def rank(self) -> tuple[bool, float]:
@@ -291,7 +300,7 @@ def solve_stackelberg(game: StackelbergGame, options: StackelbergOptions | None 
         found = game.follower_answers(cand.plan, 0) + (game.answers_from(cand.plan, seen) if seen else [])
         scored, failed = _score(game, cand.plan, found)
         entry = Entry(len(pool), cand.plan, cand.start, tuple(scored), tuple(failed), opts.tie_window,
-                      opts.violation_tol)
+                      opts.violation_tol, tuple(seen))
         pool.append(entry)
         return entry
 
@@ -361,7 +370,7 @@ def _certify(game: StackelbergGame, pool: list[Entry], best: Entry, fresh: int, 
     """The certificate of ``best`` (the fresh answers join its entry; fresh commitments the pool)."""
     used = best.answer
     others = _ranked([e for e in pool if e.id != best.id])
-    seen = [a for a in _distinct(game, others, len(others)) if not game.same(a, used.answer)]
+    seen = best.new_starts([a for a in _distinct(game, others, len(others)) if not game.same(a, used.answer)])
     found = game.follower_answers(best.commitment, fresh) + (game.answers_from(best.commitment, seen) if seen else [])
     scored, failed = _score(game, best.commitment, found)
     fresh_answers: list[tuple[str, float | None]] = [(s.start, s.follower_cost) for s in scored]
@@ -372,16 +381,16 @@ def _certify(game: StackelbergGame, pool: list[Entry], best: Entry, fresh: int, 
     # certifies nothing; it is not: any fresh answer is measured against it, a feasible one beats it
     against = feasible if used_ok else scored
     regret = used.follower_cost - min(s.follower_cost for s in against) if against else math.nan
-    pool[best.id] = best.with_answers(scored, failed)
+    pool[best.id] = best.with_answers(scored, failed, seen)
     better = min(feasible or scored, key=lambda a: a.follower_cost, default=None)
     if better is not None and ((not used_ok and better.violation <= opts.violation_tol)
                                or used.follower_cost - better.follower_cost > opts.tol):
         # an answer the solve's starts missed: every commitment of the pool is answered from it
         # too, so no stale value stays below the truth
         for e in list(pool):
-            if e.id != best.id and e.ok:
+            if e.id != best.id and e.ok and e.new_starts([better.answer]):
                 more, bad = _score(game, e.commitment, game.answers_from(e.commitment, [better.answer]))
-                pool[e.id] = e.with_answers(more, bad)
+                pool[e.id] = e.with_answers(more, bad, [better.answer])
     value = pool[best.id].value
     answers = _distinct(game, _ranked(pool), opts.max_answers)
     made = add(game.leader_commitments(answers, best.commitment, fresh))

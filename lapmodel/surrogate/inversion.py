@@ -1,0 +1,191 @@
+"""The surrogate's inversion, compiled: the follower's budget for a gap-change target.
+
+:meth:`lapmodel.transition.SurrogateLapModel.follower_energy_for` asks this module. The race
+asks it at about a third of its car-laps, and in numpy each network row costs a handful of
+calls of about a microsecond each; compiled with numba, the whole root-find (the frontier's
+table look-ups, about nine network rows and the bracket's bookkeeping) is one call.
+
+The kernel evaluates the same folded network as :class:`lapmodel.surrogate.model.Surrogate`
+(input and output scalers inside the first and last layers, each bias a last row), row by
+row, so a row's result never depends on what else is evaluated. Its sums run in another
+order than numpy's matrix products: the predicted change differs from numpy's by rounding
+(about 1e-15 s), far below the root-find's tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_CACHE = True
+"""numba keeps the compiled kernels beside this file (``__pycache__``), so a process
+compiles them once per installation, not at every start."""
+
+
+@njit(cache=_CACHE)
+def _lap_time(e: float, table: np.ndarray, times: np.ndarray) -> float:
+    """The free-air lap time of budget ``e`` (``FreeAirLapModel._lap_time``)."""
+    e_min, inv_step, e_top, t_fastest = table[0], table[1], table[2], table[3]
+    if e >= e_top:
+        return t_fastest
+    x = (e - e_min) * inv_step
+    i = int(x)
+    w = x - i
+    if w > 0.0:
+        return times[i] + (times[i + 1] - times[i]) * w
+    return times[i]
+
+
+@njit(cache=_CACHE)
+def _energy_for_time(lap_time: float, table: np.ndarray, times: np.ndarray, neg_times: np.ndarray,
+                     energies: np.ndarray) -> float:
+    """The budget of the free-air lap of ``lap_time`` s (``FreeAirLapModel.energy_for_time``)."""
+    e_min, e_top, t_fastest, t_slowest, step = table[0], table[2], table[3], table[4], table[5]
+    if lap_time <= t_fastest:
+        return e_top
+    if lap_time >= t_slowest:
+        return e_min
+    j = np.searchsorted(neg_times, -lap_time)  # first grid point at least as fast
+    t_hi, t_lo = times[j - 1], times[j]
+    return energies[j - 1] + (t_hi - lap_time) / (t_hi - t_lo) * step
+
+
+@njit(cache=_CACHE)
+def _residual_gap(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray,
+                  h: np.ndarray, nxt: np.ndarray) -> float:
+    """The network's follower residual minus its leader residual (outputs 1 and 0), s.
+
+    ``flat`` holds the folded layers one after the other, each (inputs + 1, outputs) in
+    row-major order (the bias last); ``shapes`` their (inputs, outputs); ``h`` and ``nxt``
+    are scratch. Each output's sum runs over the inputs in order; the outputs are updated
+    side by side, which the compiler vectorises without reordering any sum."""
+    h[0], h[1], h[2] = g, e_l, e_f
+    off = 0
+    n_layers = shapes.shape[0]
+    for k in range(n_layers):
+        n_in, n_out = shapes[k, 0], shapes[k, 1]
+        if k == n_layers - 1:
+            n_out_used = 2  # the gap needs the two lap-time residuals only
+        else:
+            n_out_used = n_out
+        bias = off + n_in * n_out
+        for j in range(n_out_used):
+            nxt[j] = flat[bias + j]
+        for i in range(n_in):
+            hi = h[i]
+            row = off + i * n_out
+            for j in range(n_out_used):
+                nxt[j] += hi * flat[row + j]
+        if k < n_layers - 1:
+            for j in range(n_out):
+                h[j] = math.tanh(nxt[j])
+        off += (n_in + 1) * n_out
+    return nxt[1] - nxt[0]
+
+
+@njit(cache=_CACHE)
+def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, band: np.ndarray,
+               table: np.ndarray, times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray,
+               flat: np.ndarray, shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> float:
+    """The predicted gap change of follower budget ``e``: its own free-air lap plus the
+    residuals at the budget moved inside the design's band around ``t_ref``."""
+    t = _lap_time(e, table, times)
+    lo_t, hi_t = t_ref + band[0], t_ref + band[1]
+    if lo_t <= t <= hi_t:
+        e_in = e
+    else:
+        e_in = _energy_for_time(lo_t if t < lo_t else hi_t, table, times, neg_times, energies)
+    return t - t_lead + _residual_gap(g, e_l, e_in, flat, shapes, h, nxt)
+
+
+@njit(cache=_CACHE)
+def invert(g: float, e_l: float, t_lead: float, t_ref: float, gap_change: float, lo: float, hi: float,
+           shifts: np.ndarray, tol: float, max_steps: int, band: np.ndarray, table: np.ndarray,
+           times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
+           shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> tuple[float, int]:
+    """The follower's budget in ``[lo, hi]`` whose predicted change is ``gap_change``, and a
+    flag: 0 found, 1 clamped to an end with the target strictly beyond it, 2 at an end exactly.
+
+    The bracket comes from the domain's ends and the budgets whose free-air laps are
+    ``shifts`` seconds slower than the target asks (sorted, each once): the first of them
+    whose change is at or below the target closes it, evaluated from the second up (the
+    smallest budget only where the second already reaches the target). Then Anderson-Björck steps (regula falsi
+    that scales down an end kept twice) until the distance to the root, estimated from the
+    slope through the last two evaluations, or the bracket is at most ``tol``.
+    """
+    n = 2 + shifts.shape[0]
+    pts = np.empty(n)
+    pts[0], pts[1] = lo, hi
+    for i in range(shifts.shape[0]):
+        e = _energy_for_time(t_lead + gap_change + shifts[i], table, times, neg_times, energies)
+        pts[2 + i] = min(max(e, lo), hi)
+    pts = np.unique(pts)  # sorted
+    k = -1
+    fa = fb = 0.0
+    # from the second point up: the smallest budget matters only where the second already
+    # reaches the target (the change falls with the budget)
+    for i in range(1, pts.shape[0]):
+        c = _change_at(pts[i], g, e_l, t_lead, t_ref, band, table, times, neg_times, energies, flat, shapes,
+                       h, nxt) - gap_change
+        if c <= 0.0:
+            k, fb = i, c
+            break
+        fa = c
+    if k < 0:  # every evaluated budget is short of the target: out of reach
+        return hi, 1
+    if k == 1:
+        fa = _change_at(lo, g, e_l, t_lead, t_ref, band, table, times, neg_times, energies, flat, shapes,
+                        h, nxt) - gap_change
+        if fa <= 0.0:  # the target at or above the smallest budget's change
+            return lo, 1 if fa < 0.0 else 2
+    if fb == 0.0:
+        return pts[k], 0
+    a, b = pts[k - 1], pts[k]
+    # fa > 0 > fb: Illinois inside [a, b], on the offsets from the target
+    side = 0
+    e_prev, f_prev = b, fb
+    e = b
+    for _ in range(max_steps):
+        e = b - fb * (b - a) / (fb - fa)
+        if not a < e < b:  # rounding at the ends of a tiny bracket
+            e = 0.5 * (a + b)
+        fe = _change_at(e, g, e_l, t_lead, t_ref, band, table, times, neg_times, energies, flat, shapes,
+                        h, nxt) - gap_change
+        if fe == 0.0:
+            break
+        # the distance to the root, from the slope through the last two evaluations
+        slope = (fe - f_prev) / (e - e_prev) if e != e_prev else 0.0
+        if slope < 0.0 and fe < -slope * tol and -fe < -slope * tol:
+            break
+        e_prev, f_prev = e, fe
+        # Anderson-Bjorck: an end kept twice has its value scaled down, so the next step
+        # moves past the root instead of creeping up on it from one side
+        if fe > 0.0:
+            if side == 1:
+                m = 1.0 - fe / fa
+                fb *= m if m > 0.0 else 0.5
+            a, fa = e, fe
+            side = 1
+        else:
+            if side == -1:
+                m = 1.0 - fe / fb
+                fa *= m if m > 0.0 else 0.5
+            b, fb = e, fe
+            side = -1
+        if b - a <= tol:
+            e = b - fb * (b - a) / (fb - fa)
+            break
+    return e, 0
+
+
+def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The folded layers (each (inputs + 1, outputs), bias last) as the kernel's flat array
+    and shapes."""
+    flat = np.concatenate([np.ascontiguousarray(m, dtype=np.float64).ravel() for m in layers])
+    shapes = np.array([[m.shape[0] - 1, m.shape[1]] for m in layers], dtype=np.int64)
+    return flat, shapes
+
+
+__all__ = ["invert", "pack_layers"]
