@@ -199,18 +199,17 @@ class SurrogateLapModel:
         self._x = np.empty((candidates, 3))
         """The sweep's network inputs, a row per candidate (rewritten by every sweep)."""
         # numba loads only where a surrogate races
-        from lapmodel.surrogate.inversion import invert, pack_layers
+        from lapmodel.surrogate.inversion import constants, invert, pack_layers
 
         self._invert = invert
-        flat, shapes = pack_layers(surrogate._aug)
-        width = max(3, int(shapes[:, 1].max()))
-        self._kernel = (np.asarray(INVERSION_SHIFTS_S, dtype=float), np.array([self._dt_lo, self._dt_hi]),
-                        np.array([self.free._e_min, self.free._inv_step, self.free._e_top, self.free._t_fastest,
-                                  self.free._t_slowest, self.free._step]),
-                        self._t_grid, -self._t_grid, self._e_grid, flat, shapes, np.empty(width), np.empty(width))
-        """The compiled inversion's arguments after the target's: the guesses' shifts, the design's
-        band, the frontier's table (its scalars, times, negated times, budgets), the folded network
-        and two scratch rows (rewritten by every inversion)."""
+        free = self.free
+        table = (free._e_min, free._inv_step, free._e_top, free._t_fastest, free._t_slowest, free._step)
+        self._kernel = (constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo), np.asarray(self._hi),
+                                  INVERSION_TOL, _MAX_STEPS),
+                        np.asarray(INVERSION_SHIFTS_S, dtype=float), self._t_grid, -self._t_grid, self._e_grid,
+                        *pack_layers(surrogate._aug))
+        """The compiled inversion's arguments after the target's: its scalars, the guesses'
+        shifts, the frontier's table (times, negated times, budgets) and the folded network."""
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""
@@ -277,11 +276,12 @@ class SurrogateLapModel:
         A bracketed root-find on the predicted change, which falls with the follower's budget
         (the training's monotonicity penalty; ``racesim lapmodel validate`` counts the
         exceptions), compiled as one call (:func:`lapmodel.surrogate.inversion.invert`). The
-        domain's two ends and the guesses of :data:`INVERSION_SHIFTS_S`, in order, until the
-        first whose change is at or below the target closes the bracket; then Anderson-Björck
+        domain's two ends and the guesses of :data:`INVERSION_SHIFTS_S`, from the second
+        smallest up, until the first whose change is at or below the target closes the bracket
+        (the smallest budget only where the second already reaches it); then Anderson-Björck
         steps (regula falsi that scales down an end kept twice) until the distance to the
         root, estimated from the slope through the last two evaluations, or the bracket is at
-        most :data:`INVERSION_TOL`: about nine network rows a call. A target at or above the
+        most :data:`INVERSION_TOL`: about six network rows a call. A target at or above the
         smallest budget's change gives that budget, one below every evaluated change the
         largest; both are flagged when the target lies strictly beyond.
         ``lapmodel.surrogate.check.inversion_check`` compares the answer with the exact root
@@ -289,14 +289,7 @@ class SurrogateLapModel:
         """
         if gap > self._hi[0]:
             return self.free.follower_energy_for(gap, leader_energy, gap_change)
-        free = self.free
-        g = min(max(gap, self._lo[0]), self._hi[0])
-        e_l = min(max(leader_energy, self._lo[1]), self._hi[1])
-        t_lead = free._lap_time(max(leader_energy, free._e_min))
-        t_ref = free._lap_time(max(e_l, free._e_min))
-        k = self._kernel
-        e, flag = self._invert(g, e_l, t_lead, t_ref, gap_change, self._lo[2], self._hi[2], k[0], INVERSION_TOL,
-                         _MAX_STEPS, *k[1:])
+        e, flag = self._invert(gap, leader_energy, gap_change, *self._kernel)
         return e, flag == 1
 
 

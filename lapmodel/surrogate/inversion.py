@@ -3,7 +3,7 @@
 :meth:`lapmodel.transition.SurrogateLapModel.follower_energy_for` asks this module. The race
 asks it at about a third of its car-laps, and in numpy each network row costs a handful of
 calls of about a microsecond each; compiled with numba, the whole root-find (the frontier's
-table look-ups, about nine network rows and the bracket's bookkeeping) is one call.
+table look-ups, about six network rows and the bracket's bookkeeping) is one call.
 
 The kernel evaluates the same folded network as :class:`lapmodel.surrogate.model.Surrogate`
 (input and output scalers inside the first and last layers, each bias a last row), row by
@@ -86,13 +86,13 @@ def _residual_gap(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np
 
 
 @njit(cache=_CACHE)
-def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, band: np.ndarray,
-               table: np.ndarray, times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray,
-               flat: np.ndarray, shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> float:
+def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, table: np.ndarray,
+               times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
+               shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> float:
     """The predicted gap change of follower budget ``e``: its own free-air lap plus the
     residuals at the budget moved inside the design's band around ``t_ref``."""
     t = _lap_time(e, table, times)
-    lo_t, hi_t = t_ref + band[0], t_ref + band[1]
+    lo_t, hi_t = t_ref + table[6], t_ref + table[7]
     if lo_t <= t <= hi_t:
         e_in = e
     else:
@@ -101,20 +101,33 @@ def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, band
 
 
 @njit(cache=_CACHE)
-def invert(g: float, e_l: float, t_lead: float, t_ref: float, gap_change: float, lo: float, hi: float,
-           shifts: np.ndarray, tol: float, max_steps: int, band: np.ndarray, table: np.ndarray,
+def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarray, shifts: np.ndarray,
            times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
-           shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> tuple[float, int]:
-    """The follower's budget in ``[lo, hi]`` whose predicted change is ``gap_change``, and a
-    flag: 0 found, 1 clamped to an end with the target strictly beyond it, 2 at an end exactly.
+           shapes: np.ndarray) -> tuple[float, int]:
+    """The follower's budget whose predicted change is ``gap_change``, and a flag: 0 found,
+    1 clamped to an end of the domain with the target strictly beyond it, 2 at an end exactly.
+
+    ``table`` holds the scalars (:func:`constants`), ``times``, ``neg_times`` and ``energies``
+    the free-air frontier's table, ``flat`` and ``shapes`` the network (:func:`pack_layers`).
+    The gap and the leader's budget are clamped into the domain for the residuals.
 
     The bracket comes from the domain's ends and the budgets whose free-air laps are
     ``shifts`` seconds slower than the target asks (sorted, each once): the first of them
     whose change is at or below the target closes it, evaluated from the second up (the
-    smallest budget only where the second already reaches the target). Then Anderson-Björck steps (regula falsi
-    that scales down an end kept twice) until the distance to the root, estimated from the
-    slope through the last two evaluations, or the bracket is at most ``tol``.
+    smallest budget only where the second already reaches the target). Then Anderson-Björck
+    steps (regula falsi that scales down an end kept twice) until the distance to the root,
+    estimated from the slope through the last two evaluations, or the bracket is at most the
+    tolerance.
     """
+    g = min(max(gap, table[8]), table[9])
+    e_l = min(max(leader_energy, table[10]), table[11])
+    lo, hi, tol, max_steps = table[12], table[13], table[14], int(table[15])
+    t_lead = _lap_time(max(leader_energy, table[0]), table, times)
+    t_ref = _lap_time(max(e_l, table[0]), table, times)
+    width = 3
+    for k in range(shapes.shape[0]):
+        width = max(width, shapes[k, 1])
+    h, nxt = np.empty(width), np.empty(width)
     n = 2 + shifts.shape[0]
     pts = np.empty(n)
     pts[0], pts[1] = lo, hi
@@ -127,7 +140,7 @@ def invert(g: float, e_l: float, t_lead: float, t_ref: float, gap_change: float,
     # from the second point up: the smallest budget matters only where the second already
     # reaches the target (the change falls with the budget)
     for i in range(1, pts.shape[0]):
-        c = _change_at(pts[i], g, e_l, t_lead, t_ref, band, table, times, neg_times, energies, flat, shapes,
+        c = _change_at(pts[i], g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
                        h, nxt) - gap_change
         if c <= 0.0:
             k, fb = i, c
@@ -136,7 +149,7 @@ def invert(g: float, e_l: float, t_lead: float, t_ref: float, gap_change: float,
     if k < 0:  # every evaluated budget is short of the target: out of reach
         return hi, 1
     if k == 1:
-        fa = _change_at(lo, g, e_l, t_lead, t_ref, band, table, times, neg_times, energies, flat, shapes,
+        fa = _change_at(lo, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
                         h, nxt) - gap_change
         if fa <= 0.0:  # the target at or above the smallest budget's change
             return lo, 1 if fa < 0.0 else 2
@@ -151,7 +164,7 @@ def invert(g: float, e_l: float, t_lead: float, t_ref: float, gap_change: float,
         e = b - fb * (b - a) / (fb - fa)
         if not a < e < b:  # rounding at the ends of a tiny bracket
             e = 0.5 * (a + b)
-        fe = _change_at(e, g, e_l, t_lead, t_ref, band, table, times, neg_times, energies, flat, shapes,
+        fe = _change_at(e, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
                         h, nxt) - gap_change
         if fe == 0.0:
             break
@@ -180,6 +193,16 @@ def invert(g: float, e_l: float, t_lead: float, t_ref: float, gap_change: float,
     return e, 0
 
 
+def constants(frontier_table: tuple[float, float, float, float, float, float], band: tuple[float, float],
+              domain_lo: np.ndarray, domain_hi: np.ndarray, tol: float, max_steps: int) -> np.ndarray:
+    """The kernel's scalars in one array: the frontier table's (smallest budget, inverse step,
+    largest budget, fastest and slowest lap, step), the design's band of free-air time
+    differences, the domain's (gap, leader, follower) bounds, the tolerance and the steps."""
+    lo, hi = domain_lo, domain_hi
+    return np.array([*frontier_table, band[0], band[1], lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], tol,
+                     float(max_steps)], dtype=np.float64)
+
+
 def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The folded layers (each (inputs + 1, outputs), bias last) as the kernel's flat array
     and shapes."""
@@ -188,4 +211,4 @@ def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]
     return flat, shapes
 
 
-__all__ = ["invert", "pack_layers"]
+__all__ = ["constants", "invert", "pack_layers"]
