@@ -199,15 +199,18 @@ class SurrogateLapModel:
         self._x = np.empty((candidates, 3))
         """The sweep's network inputs, a row per candidate (rewritten by every sweep)."""
         # numba loads only where a surrogate races
-        from lapmodel.surrogate.inversion import constants, invert, pack_layers
+        from lapmodel.surrogate import inversion
 
-        self._invert = invert
+        self._invert, self._residuals = inversion.invert, inversion.residuals
+        layers = inversion.pack_layers(surrogate._aug)
+        self._net = (*layers, inversion.scratch_for(layers[1]))
+        """The compiled row's network (flat layers, shapes) and its scratch rows."""
         free = self.free
         table = (free._e_min, free._inv_step, free._e_top, free._t_fastest, free._t_slowest, free._step)
-        self._kernel = (constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo), np.asarray(self._hi),
+        self._kernel = (inversion.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo), np.asarray(self._hi),
                                   INVERSION_TOL, _MAX_STEPS),
                         np.asarray(INVERSION_SHIFTS_S, dtype=float), self._t_grid, -self._t_grid, self._e_grid,
-                        *pack_layers(surrogate._aug))
+                        *layers)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
         shifts, the frontier's table (times, negated times, budgets) and the folded network."""
 
@@ -240,7 +243,7 @@ class SurrogateLapModel:
             edge = self._dt_lo if dt < self._dt_lo else self._dt_hi
             e_f = free.follower_energy_for(0.0, e_l, edge)[0]
             clamped = True
-        r0, r1, r2, r3 = self.surrogate.residual_one(g, e_l, e_f).tolist()
+        r0, r1, r2, r3 = self._residuals(g, e_l, e_f, *self._net)
         t_l += r0
         t_f += r1
         # a lap never uses more than its budget (the game's energy constraint)

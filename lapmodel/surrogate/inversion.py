@@ -6,10 +6,11 @@ calls of about a microsecond each; compiled with numba, the whole root-find (the
 table look-ups, about six network rows and the bracket's bookkeeping) is one call.
 
 The kernel evaluates the same folded network as :class:`lapmodel.surrogate.model.Surrogate`
-(input and output scalers inside the first and last layers, each bias a last row), row by
-row, so a row's result never depends on what else is evaluated. Its sums run in another
-order than numpy's matrix products: the predicted change differs from numpy's by rounding
-(about 1e-15 s), far below the root-find's tolerance.
+(input and output scalers inside the first and last layers), row by row, so a row's result
+never depends on what else is evaluated. Its sums run in another order than numpy's matrix
+products and its tanh goes through one exp: its residuals differ from numpy's by rounding
+(about 1e-15), far below the root-find's tolerance. The race's laps (:func:`residuals`) and
+the inversion use this one kernel, so the inversion's root is of the prediction the race uses.
 """
 
 from __future__ import annotations
@@ -53,36 +54,61 @@ def _energy_for_time(lap_time: float, table: np.ndarray, times: np.ndarray, neg_
 
 
 @njit(cache=_CACHE)
-def _residual_gap(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray,
-                  h: np.ndarray, nxt: np.ndarray) -> float:
-    """The network's follower residual minus its leader residual (outputs 1 and 0), s.
+def _tanh(x: float) -> float:
+    """tanh through one exp (``math.tanh`` costs twice as much and is most of a row's time);
+    its absolute error is a few 1e-16, as numpy's."""
+    if x > 20.0:
+        return 1.0
+    if x < -20.0:
+        return -1.0
+    u = math.exp(2.0 * x)
+    return (u - 1.0) / (u + 1.0)
 
-    ``flat`` holds the folded layers one after the other, each (inputs + 1, outputs) in
-    row-major order (the bias last); ``shapes`` their (inputs, outputs); ``h`` and ``nxt``
-    are scratch. Each output's sum runs over the inputs in order; the outputs are updated
-    side by side, which the compiler vectorises without reordering any sum."""
+
+@njit(cache=_CACHE, fastmath={"reassoc"})
+def _forward(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray, h: np.ndarray,
+             nxt: np.ndarray, n_last: int) -> None:
+    """The network's first ``n_last`` outputs (residuals, s and battery fraction) at one row,
+    into ``nxt``.
+
+    ``flat`` holds the folded layers one after the other, each (outputs, inputs + 1) in
+    row-major order (an output's weights together, its bias last); ``shapes`` their (inputs,
+    outputs); ``h`` is scratch. Each output's sum may be reassociated (so it vectorises): the
+    order is fixed by the compiled code, the same for every row and every call."""
     h[0], h[1], h[2] = g, e_l, e_f
     off = 0
     n_layers = shapes.shape[0]
     for k in range(n_layers):
         n_in, n_out = shapes[k, 0], shapes[k, 1]
-        if k == n_layers - 1:
-            n_out_used = 2  # the gap needs the two lap-time residuals only
-        else:
-            n_out_used = n_out
-        bias = off + n_in * n_out
-        for j in range(n_out_used):
-            nxt[j] = flat[bias + j]
-        for i in range(n_in):
-            hi = h[i]
-            row = off + i * n_out
-            for j in range(n_out_used):
-                nxt[j] += hi * flat[row + j]
+        n_used = n_last if k == n_layers - 1 else n_out
+        for j in range(n_used):
+            row = off + j * (n_in + 1)
+            acc = 0.0
+            for i in range(n_in):
+                acc += h[i] * flat[row + i]
+            nxt[j] = acc + flat[row + n_in]
         if k < n_layers - 1:
             for j in range(n_out):
-                h[j] = math.tanh(nxt[j])
+                h[j] = _tanh(nxt[j])
         off += (n_in + 1) * n_out
+
+
+@njit(cache=_CACHE)
+def _residual_gap(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray,
+                  h: np.ndarray, nxt: np.ndarray) -> float:
+    """The network's follower residual minus its leader residual (outputs 1 and 0), s."""
+    _forward(g, e_l, e_f, flat, shapes, h, nxt, 2)
     return nxt[1] - nxt[0]
+
+
+@njit(cache=_CACHE)
+def residuals(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray,
+              scratch: np.ndarray) -> tuple[float, float, float, float]:
+    """The network's four residuals (leader's and follower's lap time, s; their energies) at
+    one row inside the domain; ``scratch`` has two rows of the widest layer's width."""
+    h, nxt = scratch[0], scratch[1]
+    _forward(g, e_l, e_f, flat, shapes, h, nxt, 4)
+    return nxt[0], nxt[1], nxt[2], nxt[3]
 
 
 @njit(cache=_CACHE)
@@ -203,12 +229,17 @@ def constants(frontier_table: tuple[float, float, float, float, float, float], b
                      float(max_steps)], dtype=np.float64)
 
 
+def scratch_for(shapes: np.ndarray) -> np.ndarray:
+    """Two scratch rows for :func:`residuals`, of the widest layer's width."""
+    return np.empty((2, max(3, int(shapes[:, 1].max()))))
+
+
 def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The folded layers (each (inputs + 1, outputs), bias last) as the kernel's flat array
-    and shapes."""
-    flat = np.concatenate([np.ascontiguousarray(m, dtype=np.float64).ravel() for m in layers])
+    (each layer transposed: an output's weights together) and shapes."""
+    flat = np.concatenate([np.ascontiguousarray(np.asarray(m, dtype=np.float64).T).ravel() for m in layers])
     shapes = np.array([[m.shape[0] - 1, m.shape[1]] for m in layers], dtype=np.int64)
     return flat, shapes
 
 
-__all__ = ["constants", "invert", "pack_layers"]
+__all__ = ["constants", "invert", "pack_layers", "residuals", "scratch_for"]
