@@ -201,18 +201,20 @@ class SurrogateLapModel:
         # numba loads only where a surrogate races
         from lapmodel.surrogate import inversion
 
-        self._invert, self._residuals = inversion.invert, inversion.residuals
+        self._invert = inversion.invert
         layers = inversion.pack_layers(surrogate._aug)
-        self._net = (*layers, inversion.scratch_for(layers[1]))
-        """The compiled row's network (flat layers, shapes) and its scratch rows."""
         free = self.free
         table = (free._e_min, free._inv_step, free._e_top, free._t_fastest, free._t_slowest, free._step)
-        self._kernel = (inversion.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo), np.asarray(self._hi),
-                                  INVERSION_TOL, _MAX_STEPS),
-                        np.asarray(INVERSION_SHIFTS_S, dtype=float), self._t_grid, -self._t_grid, self._e_grid,
-                        *layers)
+        scalars = inversion.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo),
+                                      np.asarray(self._hi), INVERSION_TOL, _MAX_STEPS, free._flat_out)
+        frontier_table = (self._t_grid, -self._t_grid, self._e_grid)
+        self._kernel = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
         shifts, the frontier's table (times, negated times, budgets) and the folded network."""
+        self._pair_lap = inversion.pair_lap
+        self._lap_args = (scalars, *frontier_table, *layers, inversion.scratch_for(layers[1]))
+        """The compiled pair lap's arguments after the budgets: the same without the shifts,
+        and the scratch rows."""
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""
@@ -225,30 +227,9 @@ class SurrogateLapModel:
 
     def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:
         """The pair's lap: free-air laps plus the surrogate's interaction residuals."""
-        lo, hi, free = self._lo, self._hi, self.free
-        if gap > hi[0]:
-            return free.lap(gap, leader_energy, follower_energy)
-        g = lo[0] if gap < lo[0] else gap
-        e_l = lo[1] if leader_energy < lo[1] else (hi[1] if leader_energy > hi[1] else leader_energy)
-        e_f = lo[2] if follower_energy < lo[2] else (hi[2] if follower_energy > hi[2] else follower_energy)
-        t_l, u_l = free.free_lap(leader_energy)
-        t_f, u_f = free.free_lap(follower_energy)
-        clamped = g != gap or e_l != leader_energy or e_f != follower_energy
-        if clamped:
-            e_min = free._e_min  # the table starts there
-            dt = free._lap_time(max(e_f, e_min)) - free._lap_time(max(e_l, e_min))
-        else:
-            dt = t_f - t_l
-        if not self._dt_lo <= dt <= self._dt_hi:  # outside the design's band: move onto its edge
-            edge = self._dt_lo if dt < self._dt_lo else self._dt_hi
-            e_f = free.follower_energy_for(0.0, e_l, edge)[0]
-            clamped = True
-        r0, r1, r2, r3 = self._residuals(g, e_l, e_f, *self._net)
-        t_l += r0
-        t_f += r1
-        # a lap never uses more than its budget (the game's energy constraint)
-        u_l = min(max(u_l + r2, 0.0), leader_energy)
-        u_f = min(max(u_f + r3, 0.0), follower_energy)
+        if gap > self._hi[0]:
+            return self.free.lap(gap, leader_energy, follower_energy)
+        t_l, t_f, u_l, u_f, clamped = self._pair_lap(gap, leader_energy, follower_energy, *self._lap_args)
         return LapOutcome((t_l, t_f), (u_l, u_f), gap + t_f - t_l, clamped)
 
     def gap_changes(self, gap: float, leader_energy: float) -> tuple[np.ndarray, np.ndarray]:

@@ -9,8 +9,8 @@ The kernel evaluates the same folded network as :class:`lapmodel.surrogate.model
 (input and output scalers inside the first and last layers), row by row, so a row's result
 never depends on what else is evaluated. Its sums run in another order than numpy's matrix
 products and its tanh goes through one exp: its residuals differ from numpy's by rounding
-(about 1e-15), far below the root-find's tolerance. The race's laps (:func:`residuals`) and
-the inversion use this one kernel, so the inversion's root is of the prediction the race uses.
+(about 1e-15), far below the root-find's tolerance. The race's laps (:func:`pair_lap`) and
+the inversion use this one network row, so the inversion's root is of the prediction the race uses.
 """
 
 from __future__ import annotations
@@ -102,16 +102,6 @@ def _residual_gap(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np
 
 
 @njit(cache=_CACHE)
-def residuals(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray,
-              scratch: np.ndarray) -> tuple[float, float, float, float]:
-    """The network's four residuals (leader's and follower's lap time, s; their energies) at
-    one row inside the domain; ``scratch`` has two rows of the widest layer's width."""
-    h, nxt = scratch[0], scratch[1]
-    _forward(g, e_l, e_f, flat, shapes, h, nxt, 4)
-    return nxt[0], nxt[1], nxt[2], nxt[3]
-
-
-@njit(cache=_CACHE)
 def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, table: np.ndarray,
                times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
                shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> float:
@@ -124,6 +114,45 @@ def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, tabl
     else:
         e_in = _energy_for_time(lo_t if t < lo_t else hi_t, table, times, neg_times, energies)
     return t - t_lead + _residual_gap(g, e_l, e_in, flat, shapes, h, nxt)
+
+
+@njit(cache=_CACHE)
+def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np.ndarray, times: np.ndarray,
+             neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray, shapes: np.ndarray,
+             scratch: np.ndarray) -> tuple[float, float, float, float, bool]:
+    """A pair's lap at a gap inside the domain's largest: (leader's and follower's lap time,
+    their energies used, clamped), as ``lapmodel.transition.SurrogateLapModel.lap`` states it.
+
+    The free-air laps of the budgets as given, plus the residuals at the inputs clamped into
+    the domain, with the follower's budget moved onto the design's band of free-air time
+    differences where it lies outside."""
+    e_min, t_fastest, t_slowest, flat_out = table[0], table[3], table[4], table[16]
+    g = table[8] if gap < table[8] else gap
+    e_l = min(max(leader_energy, table[10]), table[11])
+    e_f = min(max(follower_energy, table[12]), table[13])
+    e = leader_energy if leader_energy > e_min else e_min
+    t_l, u_l = _lap_time(e, table, times), min(e, flat_out)
+    e = follower_energy if follower_energy > e_min else e_min
+    t_f, u_f = _lap_time(e, table, times), min(e, flat_out)
+    clamped = g != gap or e_l != leader_energy or e_f != follower_energy
+    if clamped:
+        dt = _lap_time(max(e_f, e_min), table, times) - _lap_time(max(e_l, e_min), table, times)
+    else:
+        dt = t_f - t_l
+    if not table[6] <= dt <= table[7]:  # outside the design's band: onto its edge
+        target = _lap_time(max(e_l, e_min), table, times) + (table[6] if dt < table[6] else table[7])
+        if target <= t_fastest:
+            e_f = flat_out
+        elif target >= t_slowest:
+            e_f = e_min
+        else:
+            e_f = _energy_for_time(target, table, times, neg_times, energies)
+        clamped = True
+    h, nxt = scratch[0], scratch[1]
+    _forward(g, e_l, e_f, flat, shapes, h, nxt, 4)
+    # a lap never uses more than its budget (the game's energy constraint)
+    return (t_l + nxt[0], t_f + nxt[1], min(max(u_l + nxt[2], 0.0), leader_energy),
+            min(max(u_f + nxt[3], 0.0), follower_energy), clamped)
 
 
 @njit(cache=_CACHE)
@@ -220,17 +249,19 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
 
 
 def constants(frontier_table: tuple[float, float, float, float, float, float], band: tuple[float, float],
-              domain_lo: np.ndarray, domain_hi: np.ndarray, tol: float, max_steps: int) -> np.ndarray:
-    """The kernel's scalars in one array: the frontier table's (smallest budget, inverse step,
+              domain_lo: np.ndarray, domain_hi: np.ndarray, tol: float, max_steps: int,
+              flat_out: float) -> np.ndarray:
+    """The kernels' scalars in one array: the frontier table's (smallest budget, inverse step,
     largest budget, fastest and slowest lap, step), the design's band of free-air time
-    differences, the domain's (gap, leader, follower) bounds, the tolerance and the steps."""
+    differences, the domain's (gap, leader, follower) bounds, the inversion's tolerance and
+    steps, and the flat-out budget (a lap uses no more)."""
     lo, hi = domain_lo, domain_hi
     return np.array([*frontier_table, band[0], band[1], lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], tol,
-                     float(max_steps)], dtype=np.float64)
+                     float(max_steps), flat_out], dtype=np.float64)
 
 
 def scratch_for(shapes: np.ndarray) -> np.ndarray:
-    """Two scratch rows for :func:`residuals`, of the widest layer's width."""
+    """Two scratch rows for :func:`pair_lap`, of the widest layer's width."""
     return np.empty((2, max(3, int(shapes[:, 1].max()))))
 
 
@@ -242,4 +273,4 @@ def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]
     return flat, shapes
 
 
-__all__ = ["constants", "invert", "pack_layers", "residuals", "scratch_for"]
+__all__ = ["constants", "invert", "pack_layers", "pair_lap", "scratch_for"]
