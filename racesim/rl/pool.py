@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lapmodel.errors import InputError
-from racesim.race import Race, RaceSetup
+from racesim.batch import run_races
+from racesim.race import RaceSetup
 from racesim.results import head_to_head
 from strategies.base import Strategy
 from strategies.registry import available, make_strategy
@@ -127,26 +128,23 @@ class Matchup:
         return self.opponent_wins / self.races if self.races else 0.0
 
 
-def race_outcome(setup: RaceSetup, strategies: Sequence[Strategy], seed: int, seat: int
-                 ) -> tuple[int, float]:
-    """One race with the learner in ``seat``: (1 won / -1 lost / 0 neither finished, gap)."""
-    log = Race(setup, strategies, seed).run()
-    duel = head_to_head(log.results, seat, 1 - seat)
-    return duel.score, duel.gap_s if duel.decided else float("nan")
-
-
 def evaluate(setup: RaceSetup, learner: Callable[[], Strategy], member: Member,
              seeds: Sequence[int]) -> Matchup:
-    """The learner against ``member`` on every seed from both seats."""
+    """The learner against ``member`` on every seed from both seats.
+
+    The races run side by side (:func:`racesim.batch.run_races`), so a policy's decisions
+    are asked for in batches; each race is the one it would be alone."""
+    seats = [seat for seat in (0, 1) for _ in seeds]
+    jobs = [(setup, [member.make(), learner()] if seat == 1 else [learner(), member.make()], int(seed))
+            for seat in (0, 1) for seed in seeds]
     wins, losses, by_seat, gaps = 0, 0, [0, 0], []
-    for seat in (0, 1):
-        for seed in seeds:
-            pair = [member.make(), learner()] if seat == 1 else [learner(), member.make()]
-            result, gap = race_outcome(setup, pair, int(seed), seat)
-            wins += result == 1
-            losses += result == -1
-            by_seat[seat] += result == 1
-            if np.isfinite(gap):
-                gaps.append(gap)
+    for seat, log in zip(seats, run_races(jobs), strict=True):
+        duel = head_to_head(log.results, seat, 1 - seat)
+        result, gap = duel.score, duel.gap_s if duel.decided else float("nan")
+        wins += result == 1
+        losses += result == -1
+        by_seat[seat] += result == 1
+        if np.isfinite(gap):
+            gaps.append(gap)
     mean_gap = float(np.mean(gaps)) if gaps else float("nan")
     return Matchup(member.name, 2 * len(seeds), wins, losses, (by_seat[0], by_seat[1]), mean_gap)

@@ -178,10 +178,9 @@ class PolicyStrategy:
         if self.sample:
             return [self.decide(obs) for obs in observations]
         codec = self.policy.codec
-        x = np.empty((len(observations), OBS_DIM))
-        for i, obs in enumerate(observations):
-            x[i] = codec.observe(obs)
-        actions = self.policy.actor.mean_rows(x).tolist()
+        # each row as observe() gives it: float32, then widened for the forward pass
+        x = np.asarray([codec.observe_values(obs) for obs in observations], dtype=np.float32).astype(np.float64)
+        actions = self.policy.actor.mean_rows(x.reshape(len(observations), OBS_DIM)).tolist()
         # np.clip's values on floats (NaN stays NaN), twice as action() and decision() clip
         return [codec.decision_of(min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0), min(max(a2, -1.0), 1.0), obs)
                 for (a0, a1, a2), obs in zip(actions, observations, strict=True)]

@@ -132,6 +132,13 @@ class Codec:
 
     def observe(self, obs: Observation) -> np.ndarray:
         """The scaled observation vector (float32, shape (OBS_DIM,))."""
+        # Clipped before the cast to float32, not after: the same values, since rounding is
+        # monotone and -1, 1 are float32 numbers (and NaN stays NaN either way).
+        return np.asarray(self.observe_values(obs), dtype=np.float32)
+
+    def observe_values(self, obs: Observation) -> list[float]:
+        """:meth:`observe`'s values clipped to [-1, 1], before the cast to float32 (a batch
+        casts its rows at once)."""
         ga, gb = obs.gap_ahead, obs.gap_behind
         if ga is not None and (gb is None or ga <= gb):
             gap = ga  # the nearest rival is ahead: + behind it (observe.py's rule)
@@ -151,9 +158,7 @@ class Codec:
             0.0 if math.isnan(rival) else 2.0 * rival - 1.0,
             1.0 if self.following(obs) else -1.0,
         )
-        # Clipped before the cast to float32, not after: the same values, since rounding is
-        # monotone and -1, 1 are float32 numbers (and NaN stays NaN either way).
-        return np.asarray([min(max(x, -1.0), 1.0) for x in v], dtype=np.float32)
+        return [min(max(x, -1.0), 1.0) for x in v]
 
     # ------------------------------------------------------------------ actions
     def decision(self, action: np.ndarray, obs: Observation) -> Decision:
