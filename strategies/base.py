@@ -53,6 +53,22 @@ def one_update_init(cls: type[T]) -> type[T]:
     return cls
 
 
+def its_own_copy(cls: type[T]) -> type[T]:
+    """Make ``copy.copy`` and ``copy.deepcopy`` of a frozen record of scalars return the record.
+
+    Nothing in it can change, so a copy would only cost: Stable-Baselines3's ``DummyVecEnv``
+    deep-copies every step's infos, and the race environment's carry the observation
+    (field by field, a third of the time SB3 spent collecting a rollout).
+    """
+    def same(self: T, memo: dict | None = None) -> T:
+        return self
+
+    cls.__copy__ = same  # type: ignore[attr-defined]
+    cls.__deepcopy__ = same  # type: ignore[attr-defined]
+    return cls
+
+
+@its_own_copy
 @one_update_init
 @dataclass(frozen=True)
 class Observation:
@@ -90,6 +106,7 @@ class Observation:
     """Own pit stops so far."""
 
 
+@its_own_copy
 @one_update_init
 @dataclass(frozen=True)
 class Decision:
