@@ -198,10 +198,9 @@ class SurrogateLapModel:
         self._cand_t = np.interp(self._cand, self._e_grid, self._t_grid)
         self._x = np.empty((candidates, 3))
         """The sweep's network inputs, a row per candidate (rewritten by every sweep)."""
-        # numba loads only where a surrogate races
         from lapmodel.surrogate import inversion
 
-        self._invert = inversion.invert
+        self._attach_kernels()
         layers = inversion.pack_layers(surrogate._aug)
         free = self.free
         table = (free._e_min, free._inv_step, free._e_top, free._t_fastest, free._t_slowest, free._step)
@@ -211,10 +210,26 @@ class SurrogateLapModel:
         self._kernel = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
         shifts, the frontier's table (times, negated times, budgets) and the folded network."""
-        self._pair_lap = inversion.pair_lap
         self._lap_args = (scalars, *frontier_table, *layers, inversion.scratch_for(layers[1]))
         """The compiled pair lap's arguments after the budgets: the same without the shifts,
         and the scratch rows."""
+
+    def _attach_kernels(self) -> None:
+        # numba loads only where a surrogate races. A pickled dispatcher arrives as a new one
+        # that compiles again (seconds, in every worker process), not one that reads numba's
+        # cache: the kernels travel by name (__getstate__) and are looked up on arrival.
+        from lapmodel.surrogate import inversion
+
+        self._invert, self._pair_lap = inversion.invert, inversion.pair_lap
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_invert"], state["_pair_lap"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._attach_kernels()
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""

@@ -104,6 +104,16 @@ def model(trained):
     return SurrogateLapModel(standin_frontier(), trained[0])
 
 
+def test_a_pickled_lap_model_uses_the_compiled_kernels_it_was_given(model):
+    # a pickled numba dispatcher would arrive as a new one, compiling again in every worker
+    from lapmodel.surrogate import inversion
+
+    copy = pickle.loads(pickle.dumps(model))
+    assert copy._invert is inversion.invert and copy._pair_lap is inversion.pair_lap
+    assert copy.lap(0.6, 0.05, 0.052) == model.lap(0.6, 0.05, 0.052)
+    assert copy.follower_energy_for(0.6, 0.05, -0.4) == model.follower_energy_for(0.6, 0.05, -0.4)
+
+
 def test_far_apart_is_free_air_exactly(model):
     free = FreeAirLapModel(standin_frontier())
     assert isinstance(model, LapModel)
