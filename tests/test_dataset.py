@@ -132,6 +132,22 @@ def test_interrupted_build_resumes_without_duplicates_or_gaps(tmp_path):
     assert report.solved_now == len(more) - len(tasks)
 
 
+def test_every_pending_solve_goes_to_one_map_whatever_the_chunk_size(tmp_path):
+    # a map per chunk would leave workers idle whenever a chunk is smaller than the pool
+    out = tmp_path / "d.parquet"
+    tasks = _tasks(9, 0, 0)
+    calls = []
+
+    def recording_map(fn, items):
+        items = list(items)
+        calls.append(len(items))
+        return map(fn, items)
+
+    build_dataset(out, tasks, StandinSolve(), recording_map, meta=META, chunk_size=1)
+    assert calls == [len(tasks)]
+    assert read_rows(out)[0].num_rows == len(tasks)
+
+
 def _without_timing(table):
     """Rows without the timing column, NaN as None so that equal rows compare equal."""
     rows = table.drop_columns(["solve_time_s"]).to_pylist()

@@ -187,7 +187,8 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
         map_fn: an executor's ``map`` (results in submission order).
         meta: ``physics_hash`` and ``build`` (the design and settings) stored with the rows;
             a resume must match them.
-        chunk_size: solves per chunk file (the most a kill can lose).
+        chunk_size: solves per chunk file (a kill loses at most these, less one, and the solves
+            running).
         on_row: called with each finished row (progress bars).
         retry_failed: solve again the tasks whose rows failed (e.g. after a solver fix);
             the new row replaces the old one.
@@ -205,18 +206,27 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
     parts = _parts_dir(target)
     next_chunk = _next_chunk(parts)
     solved = 0
-    for start in range(0, len(todo), chunk_size):
-        chunk = todo[start:start + chunk_size]
-        rows = []
-        for row in map_fn(solve, chunk):
-            rows.append(row)
-            if on_row is not None:
-                on_row(row)
+    rows: list[dict[str, Any]] = []
+
+    def write_chunk() -> None:
+        nonlocal next_chunk
         table = _with_meta(pa.Table.from_pylist(rows, schema=_schema(meta)), meta)
         _atomic_write(table, parts / f"chunk_{next_chunk:06d}.parquet")
         tables.append(table)
         next_chunk += 1
-        solved += len(rows)
+        rows.clear()
+
+    # one map over every pending task, so each worker always has a solve (a map per chunk
+    # would leave workers idle whenever a chunk is smaller than the pool)
+    for row in map_fn(solve, todo):
+        rows.append(row)
+        solved += 1
+        if on_row is not None:
+            on_row(row)
+        if len(rows) == chunk_size:
+            write_chunk()
+    if rows:
+        write_chunk()
     merged = _merge(tables, meta)
     _atomic_write(merged, target)
     if parts.is_dir():  # every chunk is in the merged file now (a kill before here only repeats the merge)

@@ -59,7 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "the certificate)")
     b.add_argument("--track", default=DEFAULT_TRACK, help=f"circuit name or path to its TOML (default {DEFAULT_TRACK})")
     b.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"car name or path to its TOML (default {DEFAULT_VEHICLE})")
-    b.add_argument("--chunk-size", type=int, default=4, help="solves per chunk file (the most a kill loses)")
+    b.add_argument("--chunk-size", type=int, default=4,
+                   help="solves per chunk file (a kill loses at most these, less one, and the solves running)")
     b.add_argument("--proximal", type=float, default=None,
                    help=f"proximal weight of the best responses, a number in [0, {MAX_PROXIMAL:g}] "
                         "(default: the lap game's)")
