@@ -198,19 +198,19 @@ class SurrogateLapModel:
         self._cand_t = np.interp(self._cand, self._e_grid, self._t_grid)
         self._x = np.empty((candidates, 3))
         """The sweep's network inputs, a row per candidate (rewritten by every sweep)."""
-        from lapmodel.surrogate import inversion
+        from lapmodel.surrogate import kernels
 
         self._attach_kernels()
-        layers = inversion.pack_layers(surrogate._aug)
+        layers = kernels.pack_layers(surrogate._aug)
         free = self.free
         table = (free._e_min, free._inv_step, free._e_top, free._t_fastest, free._t_slowest, free._step)
-        scalars = inversion.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo),
+        scalars = kernels.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo),
                                       np.asarray(self._hi), INVERSION_TOL, _MAX_STEPS, free._flat_out)
         frontier_table = (self._t_grid, -self._t_grid, self._e_grid)
         self._kernel = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
         shifts, the frontier's table (times, negated times, budgets) and the folded network."""
-        self._lap_args = (scalars, *frontier_table, *layers, inversion.scratch_for(layers[1]))
+        self._lap_args = (scalars, *frontier_table, *layers, kernels.scratch_for(layers[1]))
         """The compiled pair lap's arguments after the budgets: the same without the shifts,
         and the scratch rows."""
 
@@ -218,9 +218,9 @@ class SurrogateLapModel:
         # numba loads only where a surrogate races. A pickled dispatcher arrives as a new one
         # that compiles again (seconds, in every worker process), not one that reads numba's
         # cache: the kernels travel by name (__getstate__) and are looked up on arrival.
-        from lapmodel.surrogate import inversion
+        from lapmodel.surrogate import kernels
 
-        self._invert, self._pair_lap = inversion.invert, inversion.pair_lap
+        self._invert, self._pair_lap = kernels.invert, kernels.pair_lap
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -274,7 +274,7 @@ class SurrogateLapModel:
 
         A bracketed root-find on the predicted change, which falls with the follower's budget
         (the training's monotonicity penalty; ``racesim lapmodel validate`` counts the
-        exceptions), compiled as one call (:func:`lapmodel.surrogate.inversion.invert`). The
+        exceptions), compiled as one call (:func:`lapmodel.surrogate.kernels.invert`). The
         domain's two ends and the guesses of :data:`INVERSION_SHIFTS_S`, from the second
         smallest up, until the first whose change is at or below the target closes the bracket
         (the smallest budget only where the second already reaches it); then Anderson-Björck

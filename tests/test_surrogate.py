@@ -106,10 +106,10 @@ def model(trained):
 
 def test_a_pickled_lap_model_uses_the_compiled_kernels_it_was_given(model):
     # a pickled numba dispatcher would arrive as a new one, compiling again in every worker
-    from lapmodel.surrogate import inversion
+    from lapmodel.surrogate import kernels
 
     copy = pickle.loads(pickle.dumps(model))
-    assert copy._invert is inversion.invert and copy._pair_lap is inversion.pair_lap
+    assert copy._invert is kernels.invert and copy._pair_lap is kernels.pair_lap
     assert copy.lap(0.6, 0.05, 0.052) == model.lap(0.6, 0.05, 0.052)
     assert copy.follower_energy_for(0.6, 0.05, -0.4) == model.follower_energy_for(0.6, 0.05, -0.4)
 

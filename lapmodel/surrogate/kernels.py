@@ -1,16 +1,19 @@
-"""The surrogate's inversion, compiled: the follower's budget for a gap-change target.
+"""The surrogate lap model's compiled kernels: a pair's lap and the inversion.
 
-:meth:`lapmodel.transition.SurrogateLapModel.follower_energy_for` asks this module. The race
-asks it at about a third of its car-laps, and in numpy each network row costs a handful of
-calls of about a microsecond each; compiled with numba, the whole root-find (the frontier's
-table look-ups, about six network rows and the bracket's bookkeeping) is one call.
+:class:`lapmodel.transition.SurrogateLapModel` asks :func:`pair_lap` for every lap of two
+cars close together and :func:`invert` for the follower's budget of a gap-change target (at
+about a third of a shipped race's car-laps). In numpy each network row costs a handful of
+calls of about a microsecond each; compiled with numba, each is one call: the frontier's
+table look-ups, the network row by row (one for a lap, about six for the inversion) and the
+bracket's bookkeeping. ``_lap_time`` and ``_energy_for_time`` are the compiled twins of
+:class:`lapmodel.transition.FreeAirLapModel`'s table look-ups, the same arithmetic.
 
-The kernel evaluates the same folded network as :class:`lapmodel.surrogate.model.Surrogate`
+The kernels evaluate the same folded network as :class:`lapmodel.surrogate.model.Surrogate`
 (input and output scalers inside the first and last layers), row by row, so a row's result
-never depends on what else is evaluated. Its sums run in another order than numpy's matrix
-products and its tanh goes through one exp: its residuals differ from numpy's by rounding
-(about 1e-15), far below the root-find's tolerance. The race's laps (:func:`pair_lap`) and
-the inversion use this one network row, so the inversion's root is of the prediction the race uses.
+never depends on what else is evaluated. Their sums run in another order than numpy's matrix
+products and their tanh goes through one exp: the residuals differ from numpy's by rounding
+(about 1e-15), far below the root-find's tolerance. The race's laps and the inversion use
+this one network row, so the inversion's root is of the prediction the race uses.
 """
 
 from __future__ import annotations
