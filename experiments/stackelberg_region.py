@@ -78,6 +78,15 @@ def _table(rows: list[dict]) -> str:
                   f"{lo:.3f}-{hi:.3f}); order changes in {sum(bool(r.get('order_change')) for r in rows)}",
               f"CPU per sample: median {median:.0f} s, mean {statistics.fmean(cpu) if cpu else float('nan'):.0f} s; "
               f"400 samples at the mean: {400 * (statistics.fmean(cpu) if cpu else 0) / 3600:.1f} core-hours"]
+    by_kind: dict[str, float] = {}
+    for r in rows:
+        for h in r.get("history", []):
+            by_kind[h["kind"]] = by_kind.get(h["kind"], 0.0) + h["cpu_s"]
+    if by_kind:  # rows solved before the history was kept have none
+        total = sum(by_kind.values())
+        with_history = sum(1 for r in rows if r.get("history"))
+        lines.append(f"CPU by round kind over the {with_history} rows that keep it: " + ", ".join(
+            f"{kind} {t:.0f} s ({100 * t / total:.0f} %)" for kind, t in sorted(by_kind.items())))
     return "\n".join(lines)
 
 
