@@ -1,8 +1,9 @@
 """One interface for running independent jobs: in this process, a local process pool, or Ray.
 
 Tournaments, advise rollouts and dataset builds hand an :class:`Executor` a picklable
-function and a list of items; results come back in submission order, so a run is
-deterministic whatever the number of workers or the backend. Ray is an optional extra
+function and a list of items; ``map`` gives the results in submission order, so a run is
+deterministic whatever the number of workers or the backend (``as_completed`` gives them as
+they finish, for results that carry their own keys: a dataset's rows). Ray is an optional extra
 (``pip install -e '.[ray]'``): :class:`RayExecutor` starts a lean local instance (no
 dashboard, workers' logs not forwarded) or joins a cluster at ``address``.
 
@@ -38,6 +39,12 @@ class Executor(ABC):
     @abstractmethod
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         """Results of ``fn(item)`` for each item, in order, as they become available."""
+
+    def as_completed(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        """Results of ``fn(item)`` as each finishes (in-process: in order). For jobs whose
+        results carry their own keys (a dataset's rows): a long job does not hold back the
+        ones behind it."""
+        return self.map(fn, items)
 
     def close(self) -> None:  # noqa: B027 (optional hook: in-process has nothing to release)
         """Release workers (no-op in-process)."""
@@ -95,6 +102,11 @@ class ProcessPoolExecutor(Executor):
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         """Submit every item now; yield the results in submission order."""
         return self._pool.map(fn, items)
+
+    def as_completed(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        """Submit every item now; yield each result as its job finishes."""
+        futures = [self._pool.submit(fn, item) for item in items]
+        return (f.result() for f in concurrent.futures.as_completed(futures))
 
     def close(self) -> None:
         """Shut the pool down, cancelling jobs not yet started."""
@@ -176,6 +188,20 @@ class RayExecutor(Executor):
         fn_ref = self._ray.put(fn)
         refs = [remote.remote(fn_ref, item) for item in items]
         return (self._ray.get(ref) for ref in refs)
+
+    def as_completed(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        """Submit every item now; yield each result as its task finishes."""
+        remote: Any = self._ray.remote(num_cpus=1)(_call)
+        fn_ref = self._ray.put(fn)
+        pending = [remote.remote(fn_ref, item) for item in items]
+
+        def finished() -> Iterator[R]:
+            nonlocal pending
+            while pending:
+                done, pending = self._ray.wait(pending, num_returns=1)
+                yield self._ray.get(done[0])
+
+        return finished()
 
     def close(self) -> None:
         """Shut down the Ray instance if this executor started it."""

@@ -157,12 +157,12 @@ def _without_timing(table):
 def test_in_process_and_process_pool_give_the_same_rows(tmp_path):
     tasks = _tasks(12, 4, 2)
     rows = []
-    for i, workers in enumerate((1, 2)):
+    for i, (workers, how) in enumerate(((1, "map"), (2, "map"), (2, "as_completed"))):
         out = tmp_path / f"d{i}.parquet"
         with make_executor(workers) as ex:
-            build_dataset(out, tasks, StandinSolve(fail_every=4), ex.map, meta=META, chunk_size=6)
+            build_dataset(out, tasks, StandinSolve(fail_every=4), getattr(ex, how), meta=META, chunk_size=6)
         rows.append(_without_timing(read_rows(out)[0]))
-    assert rows[0] == rows[1]
+    assert rows[0] == rows[1] == rows[2]
 
 
 def test_resume_with_other_physics_is_refused(tmp_path):

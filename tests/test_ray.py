@@ -38,7 +38,7 @@ def test_ray_build_matches_in_process_and_pool(tmp_path):
                 # the work really ran in Ray worker processes, not in this one
                 pids = set(ex.map(_worker_pid, range(4)))
                 assert pids and _worker_pid(0) not in pids
-            build_dataset(out, tasks, solve, ex.map, meta=META, chunk_size=5)
+            build_dataset(out, tasks, solve, ex.as_completed, meta=META, chunk_size=5)
         results[name] = _rows(out)
     assert not ray.is_initialized()  # the executor shut down the instance it started
     assert results["inproc"] == results["pool"] == results["ray"]

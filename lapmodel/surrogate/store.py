@@ -184,7 +184,8 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
         out: the dataset file (Parquet).
         tasks: every solve of the build (:func:`lapmodel.surrogate.dataset.make_tasks`), in order.
         solve: the solve of one task (picklable for a pool or Ray).
-        map_fn: an executor's ``map`` (results in submission order).
+        map_fn: an executor's ``as_completed`` (or ``map``): rows in any order, the merged
+            file is sorted by sample and repeat.
         meta: ``physics_hash`` and ``build`` (the design and settings) stored with the rows;
             a resume must match them.
         chunk_size: solves per chunk file (a kill loses at most these, less one, and the solves
@@ -217,7 +218,8 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
         rows.clear()
 
     # one map over every pending task, so each worker always has a solve (a map per chunk
-    # would leave workers idle whenever a chunk is smaller than the pool)
+    # would leave workers idle whenever a chunk is smaller than the pool); rows are written
+    # as they finish, so a long solve does not hold the finished ones behind it in memory
     for row in map_fn(solve, todo):
         rows.append(row)
         solved += 1

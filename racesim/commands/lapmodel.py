@@ -210,7 +210,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         todo = todo[:_count(args.max_solves, "--max-solves")]
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
             _progress(len(todo), _SOLVES[args.method]) as on_row:
-        report = build_dataset(out, tasks, solve, ex.map, meta=meta, chunk_size=args.chunk_size,
+        report = build_dataset(out, tasks, solve, ex.as_completed, meta=meta, chunk_size=args.chunk_size,
                                on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
     table, _ = read_rows(report.path)
     statuses = dict(sorted(Counter(table["status"].to_pylist()).items()))
