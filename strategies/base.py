@@ -57,8 +57,9 @@ def its_own_copy(cls: type[T]) -> type[T]:
     """Make ``copy.copy`` and ``copy.deepcopy`` of a frozen record of scalars return the record.
 
     Nothing in it can change, so a copy would only cost: Stable-Baselines3's ``DummyVecEnv``
-    deep-copies every step's infos, and the race environment's carry the observation
-    (field by field, a third of the time SB3 spent collecting a rollout).
+    deep-copies every step's infos, and the race environment's carry the observation (copied
+    field by field, about 6 % of the time SB3 spent collecting a rollout:
+    ``benchmarks/train_envs.py``, 227 against 214 µs a decision).
     """
     def same(self: T, memo: dict | None = None) -> T:
         return self
