@@ -207,7 +207,7 @@ class SurrogateLapModel:
         scalars = kernels.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo),
                                       np.asarray(self._hi), INVERSION_TOL, _MAX_STEPS, free._flat_out)
         frontier_table = (self._t_grid, -self._t_grid, self._e_grid)
-        self._kernel = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers)
+        self._invert_args = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
         shifts, the frontier's table (times, negated times, budgets) and the folded network."""
         self._lap_args = (scalars, *frontier_table, *layers, kernels.scratch_for(layers[1]))
@@ -288,7 +288,7 @@ class SurrogateLapModel:
         """
         if gap > self._hi[0]:
             return self.free.follower_energy_for(gap, leader_energy, gap_change)
-        e, flag = self._invert(gap, leader_energy, gap_change, *self._kernel)
+        e, flag = self._invert(gap, leader_energy, gap_change, *self._invert_args)
         return e, flag == 1
 
 
