@@ -93,3 +93,14 @@ def test_oracle_trace_draws_the_regret_of_a_trace_file(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         oracle_trace.main(["--plot", str(png)])
     assert exc.value.code == 2
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (("42",), "samples"),
+    (("1000001", "--tol", "2"), "--tol"),
+])
+def test_stackelberg_solve_counts_bad_input(args, field):
+    done = run_script("stackelberg_solve_counts.py", *args)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
