@@ -114,6 +114,36 @@ def test_a_pickled_lap_model_uses_the_compiled_kernels_it_was_given(model):
     assert copy.follower_energy_for(0.6, 0.05, -0.4) == model.follower_energy_for(0.6, 0.05, -0.4)
 
 
+def _numpy_lap(m: SurrogateLapModel, gap: float, e_l0: float, e_f0: float) -> tuple:
+    """The pair's lap as the docstring states it, with numpy's batch-1 residuals."""
+    lo, hi, free = m._lo, m._hi, m.free
+    g = max(gap, lo[0])
+    e_l, e_f = min(max(e_l0, lo[1]), hi[1]), min(max(e_f0, lo[2]), hi[2])
+    (t_l, u_l), (t_f, u_f) = free.free_lap(e_l0), free.free_lap(e_f0)
+    clamped = g != gap or e_l != e_l0 or e_f != e_f0
+    dt = free._lap_time(max(e_f, free._e_min)) - free._lap_time(max(e_l, free._e_min)) if clamped else t_f - t_l
+    lo_dt, hi_dt = m.surrogate.dt_free_s
+    if not lo_dt <= dt <= hi_dt:
+        e_f = free.follower_energy_for(0.0, e_l, lo_dt if dt < lo_dt else hi_dt)[0]
+        clamped = True
+    r = m.surrogate.residual_one(g, e_l, e_f).tolist()
+    return (t_l + r[0], t_f + r[1], min(max(u_l + r[2], 0.0), e_l0), min(max(u_f + r[3], 0.0), e_f0), clamped)
+
+
+def test_the_compiled_pair_lap_is_the_numpy_lap(model):
+    rng = np.random.default_rng(7)
+    clamped = 0
+    for _ in range(3000):
+        gap, e_l, e_f = rng.uniform(-0.3, model._hi[0]), rng.uniform(0.02, 0.1), rng.uniform(0.02, 0.12)
+        out = model.lap(gap, e_l, e_f)
+        want = _numpy_lap(model, gap, e_l, e_f)
+        got = (*out.lap_time, *out.energy_used)
+        assert np.allclose(got, want[:4], rtol=0, atol=1e-9) and out.clamped == want[4]
+        assert out.gap_after == gap + out.lap_time[1] - out.lap_time[0]
+        clamped += want[4]
+    assert 0 < clamped < 3000  # both branches were tried
+
+
 def test_far_apart_is_free_air_exactly(model):
     free = FreeAirLapModel(standin_frontier())
     assert isinstance(model, LapModel)
