@@ -202,15 +202,19 @@ class SurrogateLapModel:
 
         self._attach_kernels()
         layers = kernels.pack_layers(surrogate._aug)
+        classifier = kernels.pack_layers(surrogate._clf_aug)
         free = self.free
         table = (free._e_min, free._inv_step, free._e_top, free._t_fastest, free._t_slowest, free._step)
         scalars = kernels.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo),
                                       np.asarray(self._hi), INVERSION_TOL, _MAX_STEPS, free._flat_out)
         frontier_table = (self._t_grid, -self._t_grid, self._e_grid)
-        self._invert_args = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers)
+        self._invert_args = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers,
+                             *classifier)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
-        shifts, the frontier's table (times, negated times, budgets) and the folded network."""
-        self._lap_args = (scalars, *frontier_table, *layers, kernels.scratch_for(layers[1]))
+        shifts, the frontier's table (times, negated times, budgets), the folded regressor and
+        classifier (no layers in one part)."""
+        self._lap_args = (scalars, *frontier_table, *layers, *classifier,
+                          kernels.scratch_for(layers[1], classifier[1]))
         """The compiled pair lap's arguments after the budgets: the same without the shifts,
         and the scratch rows."""
 

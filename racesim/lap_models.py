@@ -1,9 +1,15 @@
 """The race's lap model, chosen by ``race.lap_model`` in the scenario.
 
 * ``"free"``: the frontier alone (no interaction).
-* ``"surrogate"``: the shipped neural surrogate of the Nash lap, on the race's frontier.
-* ``"nash"``: every interacting lap solved as the Nash game (slow, cached on disk under
-  :func:`lapmodel.frontier.cache_dir`), budgets for gap targets from the surrogate.
+* ``"surrogate"``: the shipped neural surrogate (of :data:`lapmodel.surrogate.model.SHIPPED_METHOD`'s
+  laps), on the race's frontier.
+* ``"follower"``: the surrogate of the follower's answer to the leader's single-car lap.
+* ``"nash"``: every interacting lap solved exactly as the follower surrogate's dataset solved
+  its samples (slow, cached on disk under :func:`lapmodel.frontier.cache_dir`), budgets for
+  gap targets from that surrogate.
+* ``"stackelberg"``: every interacting lap solved exactly as the leader-follower lap (the car
+  ahead commits, the car behind answers; minutes a lap, cached on disk the same way), budgets
+  for gap targets from the shipped surrogate's inversion.
 
 The surrogate is refused, with the reason, when the race's car or track is not the one it
 was trained for, or when the physics it was trained with has changed since.
@@ -23,18 +29,26 @@ if TYPE_CHECKING:
     from lapmodel.surrogate.model import Surrogate
 
 
-def load_checked_surrogate(scenario: Scenario) -> Surrogate:
-    """The shipped surrogate, after checking it fits the scenario's track, car and physics.
+EXACT_METHOD = {"nash": "follower", "stackelberg": "stackelberg"}
+"""The dataset method whose solve answers each interacting lap of an exact lap model."""
+SURROGATE_OF = {"surrogate": None, "follower": "follower", "nash": "follower", "stackelberg": None}
+"""The shipped surrogate a lap model races or takes its budgets from, by method (None: the
+one ``lap_model = "surrogate"`` races)."""
+
+
+def load_checked_surrogate(scenario: Scenario, method: str | None = None) -> Surrogate:
+    """A shipped surrogate (``method``'s, or the one ``"surrogate"`` races), after checking
+    it fits the scenario's track, car and physics.
 
     Raises:
         InputError: the scenario's vehicle or track is not the surrogate's (naming both).
         ArtifactError: the weights are missing or unreadable, or the physics changed.
     """
     from lapmodel.surrogate.dataset import dataset_physics_hash
-    from lapmodel.surrogate.model import load_surrogate
+    from lapmodel.surrogate.model import SHIPPED_METHOD, load_surrogate
 
     race = scenario.race
-    s = load_surrogate()
+    s = load_surrogate(method=method or SHIPPED_METHOD)
     meta = s.meta
     for i, car in enumerate(scenario.cars):
         if car.vehicle not in (None, meta.get("vehicle")):
@@ -65,9 +79,10 @@ def refuse_missing_surrogate(scenario: Scenario) -> None:
     race = scenario.race
     if race.lap_model == "free":
         return
-    from lapmodel.surrogate.model import load_surrogate
+    from lapmodel.surrogate.model import SHIPPED_METHOD, load_surrogate
 
-    trained_on = track_id(str(load_surrogate().meta.get("track")))  # a name, or a path for a dataset built from one
+    method = SURROGATE_OF[race.lap_model] or SHIPPED_METHOD
+    trained_on = track_id(str(load_surrogate(method=method).meta.get("track")))  # a name, or a path for a dataset built from one
     circuit = track_id(race.track)
     if circuit != trained_on:
         raise InputError(f"{scenario.source}: race.lap_model: {race.lap_model!r} needs a surrogate of "
@@ -82,20 +97,19 @@ def make_lap_model(scenario: Scenario, frontier: Frontier, *, nash_fallback: boo
     Args:
         scenario: the validated scenario.
         frontier: the race's free-air frontier.
-        nash_fallback: with "nash", a lap whose game does not solve takes the surrogate's
-            lap (flagged as clamped) instead of stopping the race.
+        nash_fallback: with "nash" or "stackelberg", a lap whose game does not solve takes
+            the surrogate's lap (flagged as clamped) instead of stopping the race.
     """
     kind = scenario.race.lap_model
     if kind == "free":
         return FreeAirLapModel(frontier)
-    s = load_checked_surrogate(scenario)
+    s = load_checked_surrogate(scenario, SURROGATE_OF[kind])
     surrogate = SurrogateLapModel(frontier, s)
-    if kind == "surrogate":
+    if kind not in EXACT_METHOD:
         return surrogate
     from lapmodel.surrogate.dataset import NashSolve, dataset_physics_hash
 
-    race, ds = scenario.race, float(s.meta["ds"])
-    method = str(s.meta.get("method", "ibr"))
+    race, ds, method = scenario.race, float(s.meta["ds"]), EXACT_METHOD[kind]
     h = dataset_physics_hash(race.track, race.vehicle, ds, method)
     solve = NashSolve(race.track, race.vehicle, ds, method)
     return NashLapModel(frontier, solve, cache_dir() / f"nash_laps_{h[:16]}", gap_min=float(s.x_lo[0]),

@@ -44,7 +44,7 @@ from lapmodel.errors import InputError
 from racesim.state import RaceState, parse_state
 
 MIN_CARS, MAX_CARS = 2, 20
-LAP_MODELS = ("free", "surrogate", "nash")
+LAP_MODELS = ("free", "surrogate", "follower", "nash", "stackelberg")
 MAX_LAPS = 1000
 """A 24-hour race at Zandvoort is about 900 laps. Memory and set-up time grow with the laps
 (ζ's table): 1000 laps of the paper's race take about 0.5 GB and half a minute."""
@@ -82,7 +82,8 @@ class RaceSpec(Checked):
     vehicle: str = DEFAULT_VEHICLE
     seed: Annotated[int, non_negative] = 0
     lap_model: Annotated[str, one_of(*LAP_MODELS)] = "free"
-    """"free" (the frontier, no interaction), "surrogate" or "nash" (racesim/lap_models.py)."""
+    """"free" (the frontier, no interaction), "surrogate", "follower", "nash" or "stackelberg"
+    (racesim/lap_models.py)."""
 
 
 @dataclass(frozen=True)

@@ -140,7 +140,7 @@ def prepare_cached(scenario: Scenario) -> RaceSetup:
     """
     from racesim.race_setup import RaceSetup, prepare  # lazy: a replay needs only tracks
 
-    if not enabled() or scenario.race.lap_model == "nash":
+    if not enabled() or scenario.race.lap_model in ("nash", "stackelberg"):  # their caches are on disk already
         return prepare(scenario)
     try:
         key = setup_key(scenario)

@@ -60,3 +60,23 @@ class StandinStackelberg:
                 "order_change": bool(row["gap_after_s"] < 0), "commitment": "single-car",
                 "follower_regret_s": 0.0, "leader_gain_best_s": -0.5, "follower_violation": 1e-6,
                 "pool_size": 3, "rounds": 3}
+
+
+@dataclass(frozen=True)
+class StandinJump:
+    """Stackelberg stand-in rows whose outcome jumps where the follower passes: where the
+    smooth stand-in's follower ends ahead, it gains ``jump_s`` more (the leader's defence
+    beaten) and the leader loses a fifth of that, so the gap at the line drops by 1.2 ×
+    ``jump_s`` across the boundary."""
+
+    jump_s: float = 0.5
+    fail_every: int = 0
+
+    def __call__(self, task: Task) -> dict:
+        row = StandinStackelberg(self.fail_every)(task)
+        if row["status"] != "solved" or not row["order_change"]:
+            return row
+        tl = row["lap_time_leader_s"] + 0.2 * self.jump_s
+        tf = row["lap_time_follower_s"] - self.jump_s
+        return {**row, "lap_time_leader_s": tl, "lap_time_follower_s": tf,
+                "gap_after_s": task.gap_s + tf - tl}

@@ -90,7 +90,7 @@ def test_a_frontier_with_a_negative_pit_loss_is_refused():
 
 
 def test_a_hand_edited_surrogate_scaler_is_refused(tmp_path):
-    src = ROOT / "lapmodel/data/surrogate/zandvoort_inmotion"
+    src = ROOT / "lapmodel/data/surrogate/zandvoort_inmotion_follower"
     doc = json.loads(src.with_suffix(".json").read_text())
     (tmp_path / "s.safetensors").write_bytes(src.with_suffix(".safetensors").read_bytes())
     doc["y_std"][0] *= 100.0
@@ -106,7 +106,7 @@ def test_a_hand_edited_surrogate_scaler_is_refused(tmp_path):
 def test_surrogate_weights_swapped_under_their_sidecar_are_refused(tmp_path):
     from safetensors.numpy import load_file, save_file
 
-    src = ROOT / "lapmodel/data/surrogate/zandvoort_inmotion"
+    src = ROOT / "lapmodel/data/surrogate/zandvoort_inmotion_follower"
     (tmp_path / "s.json").write_text(src.with_suffix(".json").read_text())
     tensors = load_file(str(src.with_suffix(".safetensors")))
     tensors["layer0.bias"] = tensors["layer0.bias"] + 1e-3

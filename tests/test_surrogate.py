@@ -433,7 +433,7 @@ def test_race_refuses_a_surrogate_of_another_car_or_physics(trained, monkeypatch
                              "cars": [{"name": "A", "strategy": "constant"}, {"name": "B", "strategy": "constant"}]})
 
     def serve(meta):
-        monkeypatch.setattr(surrogate_module, "load_surrogate", lambda stem=None: dataclasses.replace(s, meta=meta))
+        monkeypatch.setattr(surrogate_module, "load_surrogate", lambda stem=None, method=None: dataclasses.replace(s, meta=meta))
 
     serve({"vehicle": "othercar", "track": "zandvoort", "ds": 20.0, "dataset_physics_hash": "p" * 64})
     with pytest.raises(InputError, match="race.vehicle: the surrogate was trained for 'othercar'"):

@@ -24,11 +24,20 @@ at least this far from zero (two t_min of the collision ellipse): the pass-or-no
 at 0 and a smooth model cannot be sharp there."""
 
 
-def predict_rows(s: Surrogate, table: pa.Table) -> dict[str, np.ndarray]:
-    """Predicted outcomes of each row, on the rows' own free-air laps (clamped like the race)."""
+def predict_rows(s: Surrogate, table: pa.Table, order: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Predicted outcomes of each row, on the rows' own free-air laps (clamped like the race).
+
+    With ``order`` (bool per row, the follower passes), a surrogate in two parts answers on
+    that order's branch instead of the one its classifier picks.
+    """
     cols = table.to_pydict()
     x = np.column_stack([np.asarray(cols[k], float) for k in ("gap_s", "leader_energy", "follower_energy")])
-    r = s.residuals(np.clip(x, s.x_lo, s.x_hi))
+    xc = np.clip(x, s.x_lo, s.x_hi)
+    if order is not None and s.two_part:
+        both = s.branches(xc)
+        r = np.where(np.asarray(order)[:, None], both[:, 4:], both[:, :4])
+    else:
+        r = s.residuals(xc)
     t_l = np.asarray(cols["free_lap_time_leader_s"], float) + r[:, 0]
     t_f = np.asarray(cols["free_lap_time_follower_s"], float) + r[:, 1]
     return {"lap_time_leader_s": t_l, "lap_time_follower_s": t_f,
@@ -125,7 +134,33 @@ def inversion_check(model: SurrogateLapModel, gaps: np.ndarray, leader_energies:
     return out
 
 
-def validation_report(s: Surrogate, table: pa.Table) -> dict[str, float | int]:
+def exact_order(table: pa.Table) -> np.ndarray:
+    """Whether each row's order at the line changed: ``order_change``, or the gap's sign."""
+    if "order_change" in table.column_names:
+        return np.asarray(table["order_change"].to_pylist(), dtype=bool)
+    return np.asarray(table["gap_after_s"].to_pylist(), dtype=float) < 0.0
+
+
+def order_figures(s: Surrogate, test: pa.Table, pred_gap: np.ndarray) -> dict[str, float | int]:
+    """How well the order at the line is predicted on the test rows: accuracy, balanced
+    accuracy (the mean of each order's recall, over the orders the rows hold), the count of
+    rows whose order changes, and the gap's error with the regressor on the exact order's
+    branch (the regression alone, apart from the classifier's mistakes)."""
+    exact = exact_order(test)
+    if s.two_part:
+        x = np.column_stack([np.asarray(test[k].to_pylist(), float) for k in ("gap_s", "leader_energy", "follower_energy")])
+        pred = s.passes(np.clip(x, s.x_lo, s.x_hi))
+    else:
+        pred = pred_gap < 0.0
+    recalls = [float(np.mean(pred[exact == k] == k)) for k in (False, True) if np.any(exact == k)]
+    given = predict_rows(s, test, order=exact)["gap_after_s"] - np.asarray(test["gap_after_s"].to_pylist(), float)
+    return {"order_accuracy": float(np.mean(pred == exact)),
+            "order_balanced_accuracy": float(np.mean(recalls)),
+            "n_test_order_change": int(exact.sum()),
+            "heldout_rmse_gap_given_order_s": float(np.sqrt(np.mean(given**2)))}
+
+
+def validation_report(s: Surrogate, table: pa.Table) -> dict[str, float | int | str]:
     """The held-out figures on the test design, and the dataset's counts."""
     cols = table.to_pydict()
     status, split, rep = cols["status"], cols["split"], cols["repeat"]
@@ -133,8 +168,8 @@ def validation_report(s: Surrogate, table: pa.Table) -> dict[str, float | int]:
     train_n = sum(1 for i in range(table.num_rows) if status[i] == "solved" and split[i] == "train" and rep[i] == 0)
     test = table.take(pa.array(test_idx, type=pa.int64()))
     noise, n_rep = repeat_noise(table)
-    out: dict[str, float | int] = {
-        "n_train": train_n, "n_test": len(test_idx),
+    out: dict[str, float | int | str] = {
+        "method": str(s.meta.get("method", "ibr")), "two_part": s.two_part, "n_train": train_n, "n_test": len(test_idx),
         "n_failed": sum(1 for v in status if v != "solved"), "n_rows": table.num_rows,
         "repeat_solve_noise_s": noise, "n_repeated": n_rep,
     }
@@ -156,5 +191,6 @@ def validation_report(s: Surrogate, table: pa.Table) -> dict[str, float | int]:
         "free_air_rmse_gap_s": float(np.sqrt(np.mean(
             (np.asarray(test["free_lap_time_follower_s"].to_pylist()) - np.asarray(test["free_lap_time_leader_s"].to_pylist())
              + np.asarray(test["gap_s"].to_pylist()) - exact["gap_after_s"]) ** 2))),
+        **order_figures(s, test, pred["gap_after_s"]),
     })
     return out

@@ -8,9 +8,12 @@ table look-ups, the network row by row (one for a lap, about six for the inversi
 bracket's bookkeeping. ``_lap_time`` and ``_energy_for_time`` are the compiled twins of
 :class:`lapmodel.transition.FreeAirLapModel`'s table look-ups, the same arithmetic.
 
-The kernels evaluate the same folded network as :class:`lapmodel.surrogate.model.Surrogate`
+The kernels evaluate the same folded networks as :class:`lapmodel.surrogate.model.Surrogate`
 (input and output scalers inside the first and last layers), row by row, so a row's result
-never depends on what else is evaluated. Their sums run in another order than numpy's matrix
+never depends on what else is evaluated. A surrogate in two parts adds its order classifier:
+its logit picks the regressor's branch at every row, and the inversion finds where it changes
+sign before it looks for the target on either side (:func:`invert`). One in one part passes an
+empty classifier (no layers). Their sums run in another order than numpy's matrix
 products and their tanh goes through one exp: the residuals differ from numpy's by rounding
 (about 1e-15), far below the root-find's tolerance. The race's laps and the inversion use
 this one network row, so the inversion's root is of the prediction the race uses.
@@ -70,9 +73,9 @@ def _tanh(x: float) -> float:
 
 @njit(cache=_CACHE, fastmath={"reassoc"})
 def _forward(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray, h: np.ndarray,
-             nxt: np.ndarray, n_last: int) -> None:
-    """The network's first ``n_last`` outputs (residuals, s and battery fraction) at one row,
-    into ``nxt``.
+             nxt: np.ndarray, first: int, n_last: int) -> None:
+    """The network's outputs ``first`` to ``first + n_last - 1`` (residuals, s and battery
+    fraction, or the classifier's logit) at one row, into ``nxt[:n_last]``.
 
     ``flat`` holds the folded layers one after the other, each (outputs, inputs + 1) in
     row-major order (an output's weights together, its bias last); ``shapes`` their (inputs,
@@ -83,52 +86,76 @@ def _forward(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndar
     n_layers = shapes.shape[0]
     for k in range(n_layers):
         n_in, n_out = shapes[k, 0], shapes[k, 1]
-        n_used = n_last if k == n_layers - 1 else n_out
+        last = k == n_layers - 1
+        j0 = first if last else 0
+        n_used = n_last if last else n_out
         for j in range(n_used):
-            row = off + j * (n_in + 1)
+            row = off + (j0 + j) * (n_in + 1)
             acc = 0.0
             for i in range(n_in):
                 acc += h[i] * flat[row + i]
             nxt[j] = acc + flat[row + n_in]
-        if k < n_layers - 1:
+        if not last:
             for j in range(n_out):
                 h[j] = _tanh(nxt[j])
         off += (n_in + 1) * n_out
 
 
 @njit(cache=_CACHE)
-def _residual_gap(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray,
-                  h: np.ndarray, nxt: np.ndarray) -> float:
-    """The network's follower residual minus its leader residual (outputs 1 and 0), s."""
-    _forward(g, e_l, e_f, flat, shapes, h, nxt, 2)
-    return nxt[1] - nxt[0]
+def _branch(g: float, e_l: float, e_f: float, clf: np.ndarray, clf_shapes: np.ndarray, h: np.ndarray,
+            nxt: np.ndarray) -> int:
+    """The regressor's first output of the order the classifier predicts at this row: 4 where
+    the follower passes (logit > 0), else 0; always 0 without a classifier."""
+    if clf_shapes.shape[0] == 0:
+        return 0
+    _forward(g, e_l, e_f, clf, clf_shapes, h, nxt, 0, 1)
+    return 4 if nxt[0] > 0.0 else 0
+
+
+@njit(cache=_CACHE)
+def _band_budget(e: float, t_ref: float, table: np.ndarray, times: np.ndarray, neg_times: np.ndarray,
+                 energies: np.ndarray) -> float:
+    """Follower budget ``e`` moved inside the design's band of free-air time differences
+    around the leader's ``t_ref`` (the networks' input)."""
+    t = _lap_time(e, table, times)
+    lo_t, hi_t = t_ref + table[6], t_ref + table[7]
+    if lo_t <= t <= hi_t:
+        return e
+    return _energy_for_time(lo_t if t < lo_t else hi_t, table, times, neg_times, energies)
 
 
 @njit(cache=_CACHE)
 def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, table: np.ndarray,
                times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
-               shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray) -> float:
-    """The predicted gap change of follower budget ``e``: its own free-air lap plus the
-    residuals at the budget moved inside the design's band around ``t_ref``."""
-    t = _lap_time(e, table, times)
-    lo_t, hi_t = t_ref + table[6], t_ref + table[7]
-    if lo_t <= t <= hi_t:
-        e_in = e
-    else:
-        e_in = _energy_for_time(lo_t if t < lo_t else hi_t, table, times, neg_times, energies)
-    return t - t_lead + _residual_gap(g, e_l, e_in, flat, shapes, h, nxt)
+               shapes: np.ndarray, h: np.ndarray, nxt: np.ndarray, first: int) -> float:
+    """The predicted gap change of follower budget ``e`` on the regressor's branch from output
+    ``first``: its own free-air lap plus the residuals at the budget moved inside the band."""
+    e_in = _band_budget(e, t_ref, table, times, neg_times, energies)
+    _forward(g, e_l, e_in, flat, shapes, h, nxt, first, 2)
+    return _lap_time(e, table, times) - t_lead + nxt[1] - nxt[0]
+
+
+@njit(cache=_CACHE)
+def _logit_at(e: float, g: float, e_l: float, t_ref: float, table: np.ndarray, times: np.ndarray,
+              neg_times: np.ndarray, energies: np.ndarray, clf: np.ndarray, clf_shapes: np.ndarray,
+              h: np.ndarray, nxt: np.ndarray) -> float:
+    """The classifier's logit at follower budget ``e`` (moved inside the band as for the residuals)."""
+    _forward(g, e_l, _band_budget(e, t_ref, table, times, neg_times, energies), clf, clf_shapes, h, nxt, 0, 1)
+    return nxt[0]
 
 
 @njit(cache=_CACHE)
 def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np.ndarray, times: np.ndarray,
              neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray, shapes: np.ndarray,
+             clf: np.ndarray, clf_shapes: np.ndarray,
              scratch: np.ndarray) -> tuple[float, float, float, float, bool]:
     """A pair's lap at a gap inside the domain's largest: (leader's and follower's lap time,
     their energies used, clamped), as ``lapmodel.transition.SurrogateLapModel.lap`` states it.
 
     The free-air laps of the budgets as given, plus the residuals at the inputs clamped into
     the domain, with the follower's budget moved onto the design's band of free-air time
-    differences where it lies outside."""
+    differences where it lies outside; in two parts, on the branch of the order the classifier
+    predicts there."""
     e_min, t_fastest, t_slowest, flat_out = table[0], table[3], table[4], table[16]
     g = table[8] if gap < table[8] else gap
     e_l = min(max(leader_energy, table[10]), table[11])
@@ -152,7 +179,8 @@ def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np
             e_f = _energy_for_time(target, table, times, neg_times, energies)
         clamped = True
     h, nxt = scratch[0], scratch[1]
-    _forward(g, e_l, e_f, flat, shapes, h, nxt, 4)
+    first = _branch(g, e_l, e_f, clf, clf_shapes, h, nxt)
+    _forward(g, e_l, e_f, flat, shapes, h, nxt, first, 4)
     # a lap never uses more than its budget (the game's energy constraint)
     return (t_l + nxt[0], t_f + nxt[1], min(max(u_l + nxt[2], 0.0), leader_energy),
             min(max(u_f + nxt[3], 0.0), follower_energy), clamped)
@@ -161,15 +189,90 @@ def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np
 @njit(cache=_CACHE)
 def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarray, shifts: np.ndarray,
            times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
-           shapes: np.ndarray) -> tuple[float, int]:
+           shapes: np.ndarray, clf: np.ndarray, clf_shapes: np.ndarray) -> tuple[float, int]:
     """The follower's budget whose predicted change is ``gap_change``, and a flag: 0 found,
-    1 clamped to an end of the domain with the target strictly beyond it, 2 at an end exactly.
+    1 clamped (the target lies beyond what the budgets reach, or in the jump without needing a
+    pass), 2 at an end of the domain exactly.
 
     ``table`` holds the scalars (:func:`constants`), ``times``, ``neg_times`` and ``energies``
-    the free-air frontier's table, ``flat`` and ``shapes`` the network (:func:`pack_layers`).
+    the free-air frontier's table, ``flat`` and ``shapes`` the regressor and ``clf`` and
+    ``clf_shapes`` the classifier (:func:`pack_layers`; no layers for a surrogate in one part).
     The gap and the leader's budget are clamped into the domain for the residuals.
 
-    The bracket comes from the domain's ends and the budgets whose free-air laps are
+    In one part, the root of the smooth prediction (:func:`_root_on`) over the domain. In two
+    parts the prediction jumps down where the classifier's logit turns positive (more budget,
+    the follower passes). Where the logit changes sign across the domain, the budget where it
+    does is found to the tolerance (Illinois steps on the logit), so the largest budget that
+    keeps the order, ``a``, and the smallest that passes, ``b``, lie within it of each other. A
+    target the staying branch reaches at ``a`` is sought on it below ``a``, one the passing
+    branch reaches at ``b`` on it above ``b``. A target in between lies in the jump: one that
+    needs a pass (the gap plus the target below zero) gets ``b``, the least budget that passes;
+    one that keeps the order gets ``a``, flagged, the closest the follower comes without passing.
+    """
+    g = min(max(gap, table[8]), table[9])
+    e_l = min(max(leader_energy, table[10]), table[11])
+    lo, hi, tol = table[12], table[13], table[14]
+    t_lead = _lap_time(max(leader_energy, table[0]), table, times)
+    t_ref = _lap_time(max(e_l, table[0]), table, times)
+    width = 3
+    for k in range(shapes.shape[0]):
+        width = max(width, shapes[k, 1])
+    for k in range(clf_shapes.shape[0]):
+        width = max(width, clf_shapes[k, 1])
+    h, nxt = np.empty(width), np.empty(width)
+    if clf_shapes.shape[0] == 0:
+        return _root_on(lo, hi, 0, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
+                        energies, flat, shapes, h, nxt)
+    la = _logit_at(lo, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt)
+    lb = _logit_at(hi, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt)
+    if la > 0.0 or lb <= 0.0:  # one order across the domain
+        return _root_on(lo, hi, 4 if la > 0.0 else 0, g, e_l, gap_change, t_lead, t_ref, table, shifts,
+                        times, neg_times, energies, flat, shapes, h, nxt)
+    a, b = lo, hi
+    side = 0
+    for _ in range(int(table[15])):
+        if b - a <= tol:
+            break
+        e = a - la * (b - a) / (lb - la)
+        if not a < e < b:
+            e = 0.5 * (a + b)
+        le = _logit_at(e, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt)
+        if le > 0.0:
+            if side == 1:
+                la *= 0.5
+            b, lb, side = e, le, 1
+        else:
+            if side == -1:
+                lb *= 0.5
+            a, la, side = e, le, -1
+    while b - a > tol:  # the Illinois steps ran out: bisect the rest
+        e = 0.5 * (a + b)
+        if _logit_at(e, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt) > 0.0:
+            b = e
+        else:
+            a = e
+    c_stay = _change_at(a, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 0)
+    if gap_change >= c_stay:
+        return _root_on(lo, a, 0, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
+                        energies, flat, shapes, h, nxt)
+    c_pass = _change_at(b, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 4)
+    if gap_change <= c_pass:
+        return _root_on(b, hi, 4, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
+                        energies, flat, shapes, h, nxt)
+    if gap + gap_change < 0.0:
+        return b, 0
+    return a, 1
+
+
+@njit(cache=_CACHE)
+def _root_on(lo: float, hi: float, first: int, g: float, e_l: float, gap_change: float, t_lead: float,
+             t_ref: float, table: np.ndarray, shifts: np.ndarray, times: np.ndarray, neg_times: np.ndarray,
+             energies: np.ndarray, flat: np.ndarray, shapes: np.ndarray, h: np.ndarray,
+             nxt: np.ndarray) -> tuple[float, int]:
+    """The budget in [lo, hi] whose change on the branch from output ``first`` is the target,
+    and :func:`invert`'s flag (1 or 2 at an end).
+
+    The bracket comes from the interval's ends and the budgets whose free-air laps are
     ``shifts`` seconds slower than the target asks (sorted, each once): the first of them
     whose change is at or below the target closes it, evaluated from the second up (the
     smallest budget only where the second already reaches the target). Then Anderson-Björck
@@ -177,15 +280,7 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
     estimated from the slope through the last two evaluations, or the bracket is at most the
     tolerance.
     """
-    g = min(max(gap, table[8]), table[9])
-    e_l = min(max(leader_energy, table[10]), table[11])
-    lo, hi, tol, max_steps = table[12], table[13], table[14], int(table[15])
-    t_lead = _lap_time(max(leader_energy, table[0]), table, times)
-    t_ref = _lap_time(max(e_l, table[0]), table, times)
-    width = 3
-    for k in range(shapes.shape[0]):
-        width = max(width, shapes[k, 1])
-    h, nxt = np.empty(width), np.empty(width)
+    tol, max_steps = table[14], int(table[15])
     n = 2 + shifts.shape[0]
     pts = np.empty(n)
     pts[0], pts[1] = lo, hi
@@ -199,7 +294,7 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
     # reaches the target (the change falls with the budget)
     for i in range(1, pts.shape[0]):
         c = _change_at(pts[i], g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
-                       h, nxt) - gap_change
+                       h, nxt, first) - gap_change
         if c <= 0.0:
             k, fb = i, c
             break
@@ -208,7 +303,7 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
         return hi, 1
     if k == 1:
         fa = _change_at(lo, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
-                        h, nxt) - gap_change
+                        h, nxt, first) - gap_change
         if fa <= 0.0:  # the target at or above the smallest budget's change
             return lo, 1 if fa < 0.0 else 2
     if fb == 0.0:
@@ -223,7 +318,7 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
         if not a < e < b:  # rounding at the ends of a tiny bracket
             e = 0.5 * (a + b)
         fe = _change_at(e, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
-                        h, nxt) - gap_change
+                        h, nxt, first) - gap_change
         if fe == 0.0:
             break
         # the distance to the root, from the slope through the last two evaluations
@@ -263,14 +358,18 @@ def constants(frontier_table: tuple[float, float, float, float, float, float], b
                      float(max_steps), flat_out], dtype=np.float64)
 
 
-def scratch_for(shapes: np.ndarray) -> np.ndarray:
-    """Two scratch rows for :func:`pair_lap`, of the widest layer's width."""
-    return np.empty((2, max(3, int(shapes[:, 1].max()))))
+def scratch_for(*shapes: np.ndarray) -> np.ndarray:
+    """Two scratch rows for :func:`pair_lap`, of the widest layer's width among the networks."""
+    width = max([3] + [int(s[:, 1].max()) for s in shapes if s.shape[0]])
+    return np.empty((2, width))
 
 
 def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The folded layers (each (inputs + 1, outputs), bias last) as the kernel's flat array
-    (each layer transposed: an output's weights together) and shapes."""
+    (each layer transposed: an output's weights together) and shapes; no layers give an empty
+    array and no shapes (a surrogate's classifier when it is in one part)."""
+    if not layers:
+        return np.zeros(0), np.zeros((0, 2), dtype=np.int64)
     flat = np.concatenate([np.ascontiguousarray(np.asarray(m, dtype=np.float64).T).ravel() for m in layers])
     shapes = np.array([[m.shape[0] - 1, m.shape[1]] for m in layers], dtype=np.int64)
     return flat, shapes

@@ -16,6 +16,13 @@ predicted gap change does not fall by at least ``monotone_margin`` s per unit of
 the square of the shortfall. The race still enforces the property at inversion (a
 cumulative minimum); the penalty makes the network itself satisfy it, which
 ``racesim lapmodel validate`` counts on a dense grid.
+
+A Stackelberg dataset trains a surrogate in two parts (:func:`train_two_part`): a classifier
+of ``order_change`` (balanced logistic loss, so the rarer order counts as much, and a penalty
+on a logit that falls with the follower's budget: more energy never stops a pass) and a
+regressor whose two branches each fit the rows of their own order, each with the gap-change
+penalty above over the whole domain (either branch must invert wherever the classifier may
+place the boundary).
 """
 
 from __future__ import annotations
@@ -49,6 +56,9 @@ class TrainConfig:
             curve alone falls by ~700 s per unit here).
         restarts: fits from different initial weights (same split); the one with the lowest
             validation loss (plus penalty) is kept.
+        classifier_hidden: hidden widths of a two-part surrogate's order classifier.
+        classifier_monotone_weight: weight of its penalty on a logit that falls with the
+            follower's budget (squared fall, logit units).
     """
 
     hidden: tuple[int, ...] = (32, 32)
@@ -63,13 +73,14 @@ class TrainConfig:
     monotone_step: float = 2e-4
     monotone_margin: float = 40.0
     restarts: int = 5
+    classifier_hidden: tuple[int, ...] = (16, 16)
+    classifier_monotone_weight: float = 10.0
 
 
 def training_arrays(table: pa.Table, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(sample ids, inputs (n, 3), residual targets (n, 4)) of the solved first solves of ``split``."""
     cols = table.to_pydict()
-    keep = [i for i, (s, r, sp) in enumerate(zip(cols["status"], cols["repeat"], cols["split"], strict=True))
-            if s == "solved" and r == 0 and sp == split]
+    keep = _kept(cols, split)
 
     def col(name: str) -> np.ndarray:
         return np.asarray(cols[name], dtype=float)[keep]
@@ -81,6 +92,22 @@ def training_arrays(table: pa.Table, split: str) -> tuple[np.ndarray, np.ndarray
                          col("energy_used_leader") - col("free_energy_used_leader"),
                          col("energy_used_follower") - col("free_energy_used_follower")])
     return ids, x, y
+
+
+def _kept(cols: dict, split: str) -> list[int]:
+    return [i for i, (s, r, sp) in enumerate(zip(cols["status"], cols["repeat"], cols["split"], strict=True))
+            if s == "solved" and r == 0 and sp == split]
+
+
+def order_labels(table: pa.Table, split: str) -> np.ndarray:
+    """Whether the order at the line changed (bool, n) for the rows of :func:`training_arrays`:
+    the ``order_change`` column, or without one (a dataset of another method) the sign of the
+    gap at the line."""
+    cols = table.to_pydict()
+    keep = _kept(cols, split)
+    if "order_change" in cols:
+        return np.asarray([bool(cols["order_change"][i]) for i in keep])
+    return np.asarray(cols["gap_after_s"], dtype=float)[keep] < 0.0
 
 
 LapTimeFn = Callable[[np.ndarray], np.ndarray]
@@ -213,3 +240,145 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     sidecar = {**(meta or {}), "training": report}
     dt = (float(domain["dt_free_s"][0]), float(domain["dt_free_s"][1]))
     return Surrogate(weights, x_lo, x_hi, y_mean, y_std, dt, sidecar), report
+
+
+def _mlp(sizes: tuple[int, ...], seed: int):  # noqa: ANN202 - torch is imported lazily
+    import torch
+
+    torch.manual_seed(seed)
+    layers: list[torch.nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(torch.nn.Linear(sizes[i], sizes[i + 1], dtype=torch.float64))
+        if i < len(sizes) - 2:
+            layers.append(torch.nn.Tanh())
+    return torch.nn.Sequential(*layers)
+
+
+def _numpy_layers(net) -> tuple[tuple[np.ndarray, np.ndarray], ...]:  # noqa: ANN001
+    import torch
+
+    linear = [m for m in net if isinstance(m, torch.nn.Linear)]
+    return tuple((m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in linear)
+
+
+def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainConfig(),
+                   meta: dict | None = None, lap_time: LapTimeFn | None = None) -> tuple[Surrogate, dict]:
+    """Fit a surrogate in two parts (:mod:`lapmodel.surrogate.model`): the order classifier and
+    the regressor with a branch per order, on the dataset's training rows.
+
+    The split by sample id, the scalers, the epochs, the learning-rate schedule and the
+    restarts are those of :func:`train_surrogate`; each branch's outputs are standardised
+    over its own order's rows. The classifier and the regressor are fitted apart, each keeping
+    its epoch of lowest validation loss (plus penalty).
+
+    Raises:
+        ArtifactError: too few solved training rows, or rows of one order only.
+    """
+    import torch
+
+    torch.set_num_threads(1)
+    ids, x, y = training_arrays(table, "train")
+    passed = order_labels(table, "train")
+    if len(ids) < 8:
+        raise ArtifactError(f"dataset: only {len(ids)} solved training rows; need at least 8 to train")
+    if passed.all() or not passed.any():
+        raise ArtifactError(f"dataset: all {len(ids)} solved training rows {'change' if passed.all() else 'keep'} "
+                            "the order; a surrogate in two parts needs rows of both")
+    order = np.random.default_rng(config.seed).permutation(np.unique(ids))
+    n_val = max(1, int(round(config.val_fraction * len(order))))
+    val_ids = set(order[:n_val].tolist())
+    is_val = np.array([i in val_ids for i in ids])
+    x_lo = np.array([domain["gap_s"][0], domain["leader_energy"][0], domain["follower_energy"][0]], float)
+    x_hi = np.array([domain["gap_s"][1], domain["leader_energy"][1], domain["follower_energy"][1]], float)
+    y_mean, y_std = np.zeros(8), np.ones(8)
+    for k, rows in enumerate((~passed & ~is_val, passed & ~is_val)):
+        use = rows if rows.sum() >= 2 else ~is_val   # a branch with almost no rows borrows the scale
+        y_mean[4 * k:4 * k + 4] = y[use].mean(axis=0)
+        y_std[4 * k:4 * k + 4] = np.maximum(y[use].std(axis=0), 1e-9)
+    xs = (x - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
+    ys = np.where(passed[:, None], (y - y_mean[4:]) / y_std[4:], (y - y_mean[:4]) / y_std[:4])
+    mono = lap_time is not None
+    t = torch.tensor
+    xt, yt, pt = t(xs[~is_val]), t(ys[~is_val]), t(passed[~is_val])
+    xv, yv, pv = t(xs[is_val]), t(ys[is_val]), t(passed[is_val])
+    mid_t, half_t = t(0.5 * (x_hi + x_lo)), t(0.5 * (x_hi - x_lo))
+    need = -config.monotone_margin * config.monotone_step
+
+    def pick(out: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+        return torch.where(p[:, None], out[:, 4:], out[:, :4])
+
+    def pairs(rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        assert lap_time is not None
+        c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points, config.monotone_step, rng)
+        return (t(c1) - mid_t) / half_t, (t(c2) - mid_t) / half_t, t(dtf)
+
+    def regressor_penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        o1, o2 = net(c[0]), net(c[1])
+        total = torch.tensor(0.0, dtype=torch.float64)
+        for k in (0, 4):   # each branch's gap change falls with the follower's budget
+            rise = (c[2] + y_std[k + 1] * (o2[:, k + 1] - o1[:, k + 1])
+                    - y_std[k] * (o2[:, k] - o1[:, k]))
+            short = torch.relu(rise - need) / config.monotone_step
+            total = total + config.monotone_weight * torch.mean((short / 100.0) ** 2)
+        return total
+
+    def classifier_penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        fall = torch.relu(net(c[0])[:, 0] - net(c[1])[:, 0])
+        return config.classifier_monotone_weight * torch.mean(fall ** 2)
+
+    n_pass = float(passed[~is_val].sum())
+    pos_weight = t((len(pt) - n_pass) / max(n_pass, 1.0))
+    bce = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+
+    def fit(sizes: tuple[int, ...], seed: int, data_loss, penalty):  # noqa: ANN001, ANN202
+        net = _mlp(sizes, seed)
+        opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
+        best, best_state = float("inf"), None
+        rng = np.random.default_rng(seed + 1)
+        c = None
+        pen = torch.tensor(0.0)
+        for epoch in range(config.epochs):
+            opt.zero_grad()
+            loss = data_loss(net, xt, yt, pt)
+            if mono:
+                if epoch % config.monotone_redraw == 0:
+                    c = pairs(rng)
+                pen = penalty(net, c)
+                loss = loss + pen
+            loss.backward()
+            opt.step()
+            sched.step()
+            if epoch % 20 == 0 or epoch == config.epochs - 1:
+                with torch.no_grad():
+                    val = float(data_loss(net, xv, yv, pv)) + float(pen.detach())
+                if val < best:
+                    best, best_state = val, {k: v.clone() for k, v in net.state_dict().items()}
+        if best_state is None:
+            raise ArtifactError(f"training: no finite validation loss in {config.epochs} epochs (seed {seed})")
+        net.load_state_dict(best_state)
+        return net, best
+
+    def regression_loss(net, xb, yb, pb):  # noqa: ANN001, ANN202
+        return torch.mean((pick(net(xb), pb) - yb) ** 2)
+
+    def classification_loss(net, xb, yb, pb):  # noqa: ANN001, ANN202
+        return bce(net(xb)[:, 0], pb.to(torch.float64))
+
+    regs = [fit((3, *config.hidden, 8), config.seed + 1000 * k, regression_loss, regressor_penalty)
+            for k in range(config.restarts)]
+    clfs = [fit((3, *config.classifier_hidden, 1), config.seed + 1000 * k + 500, classification_loss,
+                classifier_penalty) for k in range(config.restarts)]
+    reg, reg_best = min(regs, key=lambda f: f[1])
+    clf, clf_best = min(clfs, key=lambda f: f[1])
+    with torch.no_grad():
+        train_accuracy = float(((clf(xt)[:, 0] > 0) == pt).double().mean())
+    report = {"n_train": int((~is_val).sum()), "n_val": int(is_val.sum()),
+              "n_train_order_change": int(passed[~is_val].sum()),
+              "best_val_mse_scaled": reg_best, "best_val_bce": clf_best,
+              "train_order_accuracy": train_accuracy, "epochs": config.epochs, "hidden": list(config.hidden),
+              "classifier_hidden": list(config.classifier_hidden), "seed": config.seed,
+              "restarts": config.restarts, "monotone_weight": config.monotone_weight if mono else 0.0}
+    sidecar = {**(meta or {}), "training": report}
+    dt = (float(domain["dt_free_s"][0]), float(domain["dt_free_s"][1]))
+    return (Surrogate(_numpy_layers(reg), x_lo, x_hi, y_mean, y_std, dt, sidecar, _numpy_layers(clf)), report)

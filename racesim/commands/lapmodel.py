@@ -24,8 +24,9 @@ if TYPE_CHECKING:
     from lapmodel.surrogate.dataset import Design, NashSolve, Task
     from lapmodel.surrogate.model import Surrogate
 
-SHIPPED_DATASET = "zandvoort_inmotion_follower.parquet"
-"""The shipped dataset in ``lapmodel/data/datasets/``."""
+SHIPPED_DATASET = "zandvoort_inmotion_{method}.parquet"
+"""A shipped dataset in ``lapmodel/data/datasets/``, by its method (the one a shipped surrogate
+of that method was trained on)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -74,8 +75,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.set_defaults(func=cmd_build)
 
     t = lsub.add_parser("train-surrogate", help="fit the surrogate MLP to a dataset",
-                        description="Fit the follower-response MLP to a dataset's solved rows and "
-                                    "write its weights with a sidecar of its scaler and provenance.")
+                        description="Fit the surrogate to a dataset's solved rows and write its weights "
+                                    "with a sidecar of its scaler and provenance: one MLP of the lap's "
+                                    "residuals, or for a Stackelberg dataset two parts, a classifier of "
+                                    "the order at the line and a residual branch per order.")
     t.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     t.add_argument("--out", required=True, help="weights stem: writes STEM.safetensors and STEM.json")
     t.add_argument("--epochs", type=int, default=TrainDefault("epochs"), help="full passes over the training rows")
@@ -179,14 +182,17 @@ def _count(value: int | str, flag: str, minimum: int = 0, maximum: int | None = 
     return value
 
 
-def dataset_path(given: str | None = None) -> Path:
-    """The dataset file ``given`` (a ``--dataset`` argument), else the shipped one
-    (``lapmodel/data/datasets/``)."""
+def dataset_path(given: str | None = None, method: str | None = None) -> Path:
+    """The dataset file ``given`` (a ``--dataset`` argument), else the shipped one of
+    ``method`` (``lapmodel/data/datasets/``; by default that of the surrogate the race uses)."""
     from importlib import resources
+
+    from lapmodel.surrogate.model import SHIPPED_METHOD
 
     if given:
         return Path(given)
-    return Path(str(resources.files("lapmodel"))) / "data" / "datasets" / SHIPPED_DATASET
+    name = SHIPPED_DATASET.format(method=method or SHIPPED_METHOD)
+    return Path(str(resources.files("lapmodel"))) / "data" / "datasets" / name
 
 
 _SOLVES = {"ibr": "Nash solves", "follower": "follower responses", "stackelberg": "Stackelberg solves"}
@@ -282,9 +288,11 @@ def _progress(total: int, what: str = "Nash solves") -> Iterator[Callable[[dict]
             progress.update(bar, advance=1, fails=fails[0])
             if not progress.console.is_terminal:
                 task = progress.tasks[0]
-                eta = task.time_remaining
+                # rich's own estimate looks at the last 30 s only, and solves take minutes
+                done = max(task.completed, 1.0)
+                eta = (task.elapsed or 0.0) / done * (total - task.completed)
                 print(f"[{int(task.completed)}/{total}] id {row['sample_id']} repeat {row['repeat']} "
-                      f"{row['status']} {row['solve_time_s']:.0f} s, eta {eta or float('nan'):.0f} s", flush=True)
+                      f"{row['status']} {row['solve_time_s']:.0f} s, eta {eta:.0f} s", flush=True)
 
         yield on_row
 
@@ -300,7 +308,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate.model import surrogate_to_files
     from lapmodel.surrogate.store import check_rows_match_build, read_rows
-    from lapmodel.surrogate.train import train_surrogate
+    from lapmodel.surrogate.train import train_surrogate, train_two_part
 
     config = train_config(args)
     stem = _named_stem(args.out)
@@ -318,7 +326,10 @@ def cmd_train(args: argparse.Namespace) -> int:
                   "dataset_physics_hash": meta.get("physics_hash"), "dataset": path.name}
     # the race's free-air frontier: the monotonicity penalty is on the gap change it predicts
     frontier = load_frontier(build.get("track") or DEFAULT_TRACK, build.get("vehicle") or DEFAULT_VEHICLE)
-    surrogate, report = train_surrogate(table, domain, config, provenance, lap_time=frontier.lap_times_at)
+    # the Stackelberg lap's outcome jumps where the follower passes: a classifier places the
+    # jump, a smooth branch per order fits each side (lapmodel/surrogate/model.py)
+    fit = train_two_part if provenance["method"] == "stackelberg" else train_surrogate
+    surrogate, report = fit(table, domain, config, provenance, lap_time=frontier.lap_times_at)
     files = surrogate_to_files(surrogate, stem)
     report = {**report, "files": [str(f) for f in files]}
     print(json.dumps(report, indent=None if args.json else 1))
@@ -371,9 +382,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     plots = check_out_dir(args.plots, "--plots") if args.plots is not None else None
     surrogate = load_surrogate(args.weights)
-    path = dataset_path(args.dataset)
+    path = dataset_path(args.dataset, surrogate.meta.get("method"))
     table, meta = read_rows(path)
     check_rows_match_build(table, meta, str(path))  # as train-surrogate checks it
+    d_method, s_method = meta.get("build", {}).get("method", "ibr"), surrogate.meta.get("method", "ibr")
+    if d_method != s_method:
+        raise InputError(f"{path}: build.method: the dataset holds {d_method!r} laps, the surrogate was "
+                         f"trained on {s_method!r} laps; pass the dataset it was trained on (--dataset)")
     if meta.get("physics_hash") != surrogate.meta.get("dataset_physics_hash"):
         raise InputError(f"{path}: physics_hash: the surrogate was trained on another dataset "
                          f"({str(surrogate.meta.get('dataset_physics_hash'))[:12]} vs {str(meta.get('physics_hash'))[:12]})")
