@@ -296,6 +296,34 @@ class SurrogateLapModel:
         return e, flag == 1
 
 
+CACHE_PHYSICS = "physics.json"
+"""The file of an exact lap model's cache directory that names the physics of its laps."""
+
+
+def check_cache_physics(cache_dir: Path, physics_hash: str) -> None:
+    """Refuse a cache directory of laps solved with other physics; mark a new one.
+
+    Raises:
+        InputError: ``physics.json`` names another hash (one line naming the file).
+    """
+    import json
+
+    from lapmodel.errors import InputError
+
+    marker = cache_dir / CACHE_PHYSICS
+    if marker.is_file():
+        try:
+            held = json.loads(marker.read_text(encoding="utf-8")).get("physics_hash")
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError) as exc:
+            discard_cached(marker, f"cannot read it ({exc})")
+        else:
+            if held == physics_hash:
+                return
+            raise InputError(f"{marker}: physics_hash: the cache holds laps solved with other physics "
+                             f"({str(held)[:12]} vs {physics_hash[:12]}); name another cache directory")
+    write_text(json.dumps({"physics_hash": physics_hash}) + "\n", marker)
+
+
 class NashLapModel:
     """The exact lap model: each interacting lap solved as the Nash game, cached on disk.
 
@@ -308,12 +336,17 @@ class NashLapModel:
     model's lap flagged as clamped and is counted in ``failures``. Gaps below ``gap_min``
     are solved at ``gap_min`` and flagged. Budgets for a gap-change target come from
     ``inverse`` (the surrogate, or free air): inverting exact solves would cost dozens.
+
+    With ``physics_hash`` (the solves' :func:`lapmodel.surrogate.dataset.dataset_physics_hash`),
+    the cache directory holds it in ``physics.json``, and a directory that holds another
+    hash is refused (its laps were solved with other physics).
     """
 
     def __init__(self, frontier: Frontier, solve: Callable[[Task], dict[str, Any]],
                  cache_dir: str | Path, *, gap_min: float = 0.15,
                  gap_max: float = 2.5, inverse: LapModel | None = None,
-                 fallback: LapModel | None = None, decimals: tuple[int, int, int] = (3, 4, 4)) -> None:
+                 fallback: LapModel | None = None, decimals: tuple[int, int, int] = (3, 4, 4),
+                 physics_hash: str | None = None) -> None:
         self.free = FreeAirLapModel(frontier)
         self.solve = solve
         self.cache_dir = Path(cache_dir)
@@ -322,6 +355,8 @@ class NashLapModel:
         self.fallback = fallback
         self.decimals = decimals
         self.solves = self.hits = self.failures = 0
+        if physics_hash is not None:
+            check_cache_physics(self.cache_dir, physics_hash)
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""

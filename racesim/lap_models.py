@@ -114,4 +114,4 @@ def make_lap_model(scenario: Scenario, frontier: Frontier, *, nash_fallback: boo
     solve = NashSolve(race.track, race.vehicle, ds, method)
     return NashLapModel(frontier, solve, cache_dir() / f"nash_laps_{h[:16]}", gap_min=float(s.x_lo[0]),
                         gap_max=float(s.x_hi[0]), inverse=surrogate,
-                        fallback=surrogate if nash_fallback else None)
+                        fallback=surrogate if nash_fallback else None, physics_hash=h)

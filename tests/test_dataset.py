@@ -323,3 +323,26 @@ def test_a_stackelberg_file_without_its_game_columns_is_refused(tmp_path):
     pq.write_table(table, out)
     with pytest.raises(ArtifactError, match="columns: missing leader"):
         read_rows(out)
+
+
+def test_a_focus_box_takes_its_share_and_leaves_the_default_design_alone():
+    import dataclasses
+
+    def points(design):
+        return np.array([[t.gap_s, t.leader_energy, t.follower_energy]
+                         for t in make_tasks(design, standin_lap_time, 400, 200, 0, 3)])
+
+    plain, none = points(Design()), points(Design(focus_share=0.0, focus_gap_s=(0.2, 0.5)))
+    assert np.array_equal(plain, none)  # without a share the box changes nothing
+    d = Design(focus_share=0.5)
+    x = points(d)
+    inside = ((x[:, 0] <= d.focus_gap_s[1]) & (x[:, 1] >= d.focus_leader_energy[0])
+              & (x[:, 1] <= d.focus_leader_energy[1]))
+    base = ((plain[:, 0] <= d.focus_gap_s[1]) & (plain[:, 1] >= d.focus_leader_energy[0])
+            & (plain[:, 1] <= d.focus_leader_energy[1]))
+    assert inside.mean() > base.mean() + 0.3   # half the samples drawn in the box (0.5 + 0.5 × base)
+    assert np.all(x[:, 0] >= d.gap_s[0]) and np.all(x[:, 1] <= d.leader_energy[1])
+    with pytest.raises(InputError, match="focus_gap_s"):
+        dataclasses.replace(d, focus_gap_s=(0.1, 3.0))
+    with pytest.raises(InputError, match="focus_share"):
+        Design(focus_share=1.5)

@@ -24,6 +24,7 @@ failed solve is a row with its status.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -65,6 +66,13 @@ class Design:
         dt_free_s: (lo, hi) free-air lap-time difference follower minus leader, s.
         gap_power: gaps are ``lo + (hi - lo) * u ** gap_power``: > 1 puts more samples close
             up, where the slipstream and the overtake make the outcome change fastest.
+        focus_share: the share of samples drawn from the focus box instead of the whole
+            domain (0: none). A sample's box is drawn apart from its point, so each box's
+            points keep their design's spread.
+        focus_gap_s, focus_leader_energy, focus_dt_free_s: the focus box, inside the domain:
+            where the race's interacting laps lie (in the paper's race on the follower
+            surrogate: gaps 0.15-0.3 s, leaders at 6-7.5 %, followers 1-3.4 s slower in free
+            air; attacks faster), with margins.
     """
 
     gap_s: tuple[float, float] = (0.15, 2.5)
@@ -72,9 +80,26 @@ class Design:
     follower_energy: tuple[float, float] = (0.03, 0.11)
     dt_free_s: tuple[float, float] = (-4.0, 3.0)
     gap_power: float = 1.5
+    focus_share: float = 0.0
+    focus_gap_s: tuple[float, float] = (0.15, 1.0)
+    focus_leader_energy: tuple[float, float] = (0.05, 0.08)
+    focus_dt_free_s: tuple[float, float] = (-1.0, 5.0)
+
+    def focus(self) -> Design:
+        """The focus box as a design of its own."""
+        lo, hi = self.dt_free_s
+        return dataclasses.replace(self, gap_s=self.focus_gap_s, leader_energy=self.focus_leader_energy,
+                                   dt_free_s=(max(lo, self.focus_dt_free_s[0]), min(hi, self.focus_dt_free_s[1])),
+                                   focus_share=0.0)
 
     def __post_init__(self) -> None:
-        for name in ("gap_s", "leader_energy", "follower_energy", "dt_free_s"):
+        if not 0.0 <= self.focus_share <= 1.0:
+            raise InputError(f"design: focus_share: must lie in [0, 1], got {self.focus_share!r}")
+        for name, outer in (("focus_gap_s", "gap_s"), ("focus_leader_energy", "leader_energy")):
+            (lo, hi), (o_lo, o_hi) = getattr(self, name), getattr(self, outer)
+            if not o_lo <= lo < hi <= o_hi:
+                raise InputError(f"design: {name}: must lie inside {outer} {(o_lo, o_hi)!r}, got {(lo, hi)!r}")
+        for name in ("gap_s", "leader_energy", "follower_energy", "dt_free_s", "focus_dt_free_s"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                 raise InputError(f"design: {name}: need lo < hi, got {(lo, hi)!r}")
@@ -111,8 +136,14 @@ def budget_for_dt(lap_time: LapTimeFn, e_lead: np.ndarray, dt: np.ndarray, lo: f
     return 0.5 * (a + b)
 
 
-def design_points(design: Design, unit: np.ndarray, lap_time: LapTimeFn) -> np.ndarray:
-    """Map points of the unit cube (n, 3) to (gap, leader budget, follower budget)."""
+def design_points(design: Design, unit: np.ndarray, lap_time: LapTimeFn,
+                  in_focus: np.ndarray | None = None) -> np.ndarray:
+    """Map points of the unit cube (n, 3) to (gap, leader budget, follower budget); the rows
+    ``in_focus`` (bool, n) into the design's focus box."""
+    if in_focus is not None and np.any(in_focus):
+        out = design_points(design, unit, lap_time)
+        out[in_focus] = design_points(design.focus(), np.asarray(unit)[in_focus], lap_time)
+        return out
     u = np.asarray(unit, dtype=float)
     g_lo, g_hi = design.gap_s
     gap = g_lo + (g_hi - g_lo) * u[:, 0] ** design.gap_power
@@ -141,13 +172,14 @@ def make_tasks(design: Design, lap_time: LapTimeFn, n_train: int, n_test: int, n
             raise InputError(f"--{name.replace('_', '-')}: must be an integer >= 0, got {n!r}")
     if n_repeat > n_train:
         raise InputError(f"--repeats: at most --samples ({n_train}), got {n_repeat}")
-    seeds = np.random.SeedSequence(int(seed)).spawn(2)
+    seeds = np.random.SeedSequence(int(seed)).spawn(3)
     with warnings.catch_warnings():  # Sobol balance warnings for counts that are no power of 2
         warnings.simplefilter("ignore")
         unit_train = qmc.Sobol(3, scramble=True, seed=np.random.default_rng(seeds[0])).random(n_train)
     unit_test = np.random.default_rng(seeds[1]).random((n_test, 3))
-    train = design_points(design, unit_train, lap_time) if n_train else np.zeros((0, 3))
-    test = design_points(design, unit_test, lap_time) if n_test else np.zeros((0, 3))
+    focus = np.random.default_rng(seeds[2]).random(n_train + n_test) < design.focus_share
+    train = design_points(design, unit_train, lap_time, focus[:n_train]) if n_train else np.zeros((0, 3))
+    test = design_points(design, unit_test, lap_time, focus[n_train:]) if n_test else np.zeros((0, 3))
     keyed: list[tuple[float, int, Task]] = []
     for i, x in enumerate(train):
         keyed.append(((i + 0.5) / n_train, 0, Task(i, 0, "train", *map(float, x))))

@@ -58,6 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "stackelberg: the leader-follower lap (the car ahead commits, the car behind answers; "
                         "lapmodel/nash/lap_stackelberg.py, certified; rows add the leader, order_change and "
                         "the certificate)")
+    b.add_argument("--dt-band", default=None, metavar="LO,HI",
+                   help="the design's band of free-air lap-time differences follower minus leader, s "
+                        "(default -4,3: the follower dataset's)")
+    b.add_argument("--gap-power", type=float, default=None,
+                   help="gaps are lo + (hi - lo) u^P: above 1, more samples close up (default 1.5)")
+    b.add_argument("--focus", type=float, default=None, metavar="SHARE",
+                   help="share of samples drawn from the design's focus box, where the race's interacting "
+                        "laps lie (gaps 0.15-1 s, leaders 5-8 %%, followers -1..+5 s slower in free air; "
+                        "default 0)")
     b.add_argument("--track", default=DEFAULT_TRACK, help=f"circuit name or path to its TOML (default {DEFAULT_TRACK})")
     b.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"car name or path to its TOML (default {DEFAULT_VEHICLE})")
     b.add_argument("--chunk-size", type=int, default=4,
@@ -228,7 +237,7 @@ def cmd_build(args: argparse.Namespace) -> int:
 def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[str, Any]]:
     """(tasks, solve, meta) of a build from the command's arguments (checked)."""
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate.dataset import Design, NashSolve, dataset_physics_hash, make_tasks
+    from lapmodel.surrogate.dataset import NashSolve, dataset_physics_hash, make_tasks
     from lapmodel.track.circuit import load_track
     from lapmodel.track.lookup import is_track_file
     from lapmodel.vehicle import load_vehicle
@@ -245,7 +254,7 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
         raise InputError(f"--ds: must be a positive number of metres, got {args.ds}")
     track = load_track(args.track, args.ds)
     vehicle = load_vehicle(args.vehicle)
-    design = Design()
+    design = _design_of(args)
     # the design's free-air band comes from the frontier on the game's own grid
     frontier = load_frontier(track, vehicle, args.ds)
     tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
@@ -267,6 +276,30 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
                       "track": track_arg, "vehicle": vehicle.name, "method": args.method,
                       "nash_overrides": dict(overrides)}}
     return tasks, solve, meta
+
+
+def _design_of(args: argparse.Namespace) -> Design:
+    """The sampling design: :class:`Design`'s defaults, with ``--dt-band``, ``--gap-power`` and ``--focus``."""
+    from lapmodel.surrogate.dataset import Design
+
+    changes: dict[str, Any] = {}
+    if args.dt_band is not None:
+        try:
+            lo, hi = (float(v) for v in str(args.dt_band).split(","))
+        except ValueError:
+            raise InputError(f"--dt-band: expected LO,HI in seconds, got {args.dt_band!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InputError(f"--dt-band: need finite LO < HI, got {args.dt_band!r}")
+        changes["dt_free_s"] = (lo, hi)
+    if args.gap_power is not None:
+        if not (math.isfinite(args.gap_power) and 0.2 <= args.gap_power <= 5.0):
+            raise InputError(f"--gap-power: must be a number in [0.2, 5], got {args.gap_power}")
+        changes["gap_power"] = float(args.gap_power)
+    if args.focus is not None:
+        if not 0.0 <= args.focus <= 1.0:  # NaN fails too
+            raise InputError(f"--focus: must be a share in [0, 1], got {args.focus}")
+        changes["focus_share"] = float(args.focus)
+    return Design(**changes)
 
 
 @contextlib.contextmanager
