@@ -355,8 +355,20 @@ class NashLapModel:
         self.fallback = fallback
         self.decimals = decimals
         self.solves = self.hits = self.failures = 0
+        self.physics_hash = physics_hash
         if physics_hash is not None:
             check_cache_physics(self.cache_dir, physics_hash)
+
+    def use_cache(self, cache_dir: str | Path) -> None:
+        """Keep the solved laps in ``cache_dir`` instead (checked as at construction)."""
+        self.cache_dir = Path(cache_dir)
+        if self.physics_hash is not None:
+            check_cache_physics(self.cache_dir, self.physics_hash)
+
+    def cache_path(self, gap: float, leader_energy: float, follower_energy: float) -> Path:
+        """The cache file of a lap at these inputs, rounded to :attr:`decimals`."""
+        d = self.decimals
+        return self.cache_dir / f"lap_{gap:.{d[0]}f}_{leader_energy:.{d[1]}f}_{follower_energy:.{d[2]}f}.json"
 
     def free_lap(self, energy: float) -> tuple[float, float]:
         """(lap time s, energy used) of a free-air lap with budget ``energy``."""
@@ -373,7 +385,7 @@ class NashLapModel:
         from lapmodel.digest import check as check_digest
         from lapmodel.surrogate.dataset import Task
 
-        path = self.cache_dir / f"lap_{gap:.{self.decimals[0]}f}_{e_l:.{self.decimals[1]}f}_{e_f:.{self.decimals[2]}f}.json"
+        path = self.cache_path(gap, e_l, e_f)
         if path.is_file():
             try:
                 row = json.loads(path.read_text(encoding="utf-8"))

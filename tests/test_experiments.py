@@ -104,3 +104,12 @@ def test_stackelberg_solve_counts_bad_input(args, field):
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+def test_stackelberg_race_check_bad_input(tmp_path):
+    (tmp_path / "physics.json").write_text('{"physics_hash": "' + "0" * 64 + '"}\n')
+    for args, field in ((("--races", "0"), "--races"), (("--cache", str(tmp_path), "--max-solves", "0"), "physics_hash")):
+        done = run_script("stackelberg_race_check.py", *args)
+        assert done.returncode == 2, done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr

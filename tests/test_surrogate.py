@@ -450,3 +450,21 @@ def test_race_refuses_a_surrogate_of_another_car_or_physics(trained, monkeypatch
     good = dataset_physics_hash("zandvoort", "inmotion", 20.0)
     serve({"vehicle": "inmotion", "track": "zandvoort", "ds": 20.0, "dataset_physics_hash": good})
     assert load_checked_surrogate(sc).meta["dataset_physics_hash"] == good
+
+
+def test_an_exact_lap_cache_of_other_physics_is_refused(tmp_path):
+    from lapmodel.errors import InputError
+    from lapmodel.transition import NashLapModel
+
+    m = NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "c", physics_hash="a" * 64)
+    assert json.loads((tmp_path / "c" / "physics.json").read_text()) == {"physics_hash": "a" * 64}
+    NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "c", physics_hash="a" * 64)  # the same: kept
+    with pytest.raises(InputError, match="physics.json: physics_hash"):
+        NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "c", physics_hash="b" * 64)
+    other = NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "d", physics_hash="b" * 64)
+    with pytest.raises(InputError, match="physics_hash"):
+        other.use_cache(tmp_path / "c")
+    assert m.cache_path(0.4, 0.06, 0.062).name == "lap_0.400_0.0600_0.0620.json"
+    (tmp_path / "c" / "physics.json").write_text("{damaged")
+    NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "c", physics_hash="b" * 64)  # healed
+    assert "b" * 64 in (tmp_path / "c" / "physics.json").read_text()
