@@ -93,6 +93,22 @@ def test_log_std_can_be_set_per_action():
     assert std.tolist() == pytest.approx([-0.5, -2.0, -1.5])
 
 
+def test_learning_leaves_nothing_in_the_temp_directory(tmp_path, monkeypatch):
+    import tempfile
+
+    from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+    from racesim.rl.train import make_model
+    from strategies.registry import make_strategy
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    setup = setup_for(scenario_dict(laps=6))
+    cfg = train_config_from_dict({"train": {"scenario": "unused.toml"}, "ppo": {"n_steps": 32, "batch_size": 32,
+                                                                              "n_epochs": 1}})
+    env = PoolRaceEnv(RaceParallelEnv(setup), lambda rng: ("zeta", make_strategy("zeta")))
+    make_model(cfg, env).learn(total_timesteps=32)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []  # SB3 would leave one
+
+
 def test_cli_train_with_a_bad_file_exits_2(tmp_path, capsys):
     from racesim.cli import main
 

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
@@ -77,6 +78,9 @@ def make_model(cfg: TrainConfig, env: PoolRaceEnv | VecEnv) -> PPO:
                 batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=cfg.reward.gamma,
                 gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
                 policy_kwargs=kwargs, seed=cfg.train.seed, device="cpu", verbose=0)
+    # SB3's own logger, with no outputs asked for, still makes an empty SB3-<time> directory
+    # in the temp directory at every learn(): a logger of no outputs makes none
+    model.set_logger(Logger(None, []))
     if p.log_std_init_by_action:
         with torch.no_grad():
             model.policy.log_std.copy_(torch.tensor(p.log_std_init_by_action, dtype=model.policy.log_std.dtype))
