@@ -382,6 +382,7 @@ def test_cli_train_and_validate(cli_dataset, tmp_path, capsys):
     (["build-dataset", "--samples", "2", "--method", "stackelbreg", "--out", "{tmp}/x.parquet"], "--method"),
     (["build-dataset", "--samples", "2", "--dt-band", "3,-4", "--out", "{tmp}/x.parquet"], "--dt-band"),
     (["build-dataset", "--samples", "2", "--dt-band", "a", "--out", "{tmp}/x.parquet"], "--dt-band"),
+    (["build-dataset", "--samples", "2", "--gap-band", "0,2", "--out", "{tmp}/x.parquet"], "--gap-band"),
     (["build-dataset", "--samples", "2", "--gap-power", "nan", "--out", "{tmp}/x.parquet"], "--gap-power"),
     (["build-dataset", "--samples", "2", "--method", "stackelberg", "--proximal", "0.1", "--out",
       "{tmp}/x.parquet"], "--proximal"),

@@ -58,6 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "stackelberg: the leader-follower lap (the car ahead commits, the car behind answers; "
                         "lapmodel/nash/lap_stackelberg.py, certified; rows add the leader, order_change and "
                         "the certificate)")
+    b.add_argument("--gap-band", default=None, metavar="LO,HI",
+                   help="the design's gaps at the line, s (default 0.15,2.5); beyond HI a lap is free air")
     b.add_argument("--dt-band", default=None, metavar="LO,HI",
                    help="the design's band of free-air lap-time differences follower minus leader, s "
                         "(default -4,3: the follower dataset's)")
@@ -279,18 +281,23 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
 
 
 def _design_of(args: argparse.Namespace) -> Design:
-    """The sampling design: :class:`Design`'s defaults, with ``--dt-band``, ``--gap-power`` and ``--focus``."""
+    """The sampling design: :class:`Design`'s defaults, with ``--gap-band``, ``--dt-band``,
+    ``--gap-power`` and ``--focus``."""
     from lapmodel.surrogate.dataset import Design
 
     changes: dict[str, Any] = {}
-    if args.dt_band is not None:
+    for flag, value, field in (("--gap-band", args.gap_band, "gap_s"), ("--dt-band", args.dt_band, "dt_free_s")):
+        if value is None:
+            continue
         try:
-            lo, hi = (float(v) for v in str(args.dt_band).split(","))
+            lo, hi = (float(v) for v in str(value).split(","))
         except ValueError:
-            raise InputError(f"--dt-band: expected LO,HI in seconds, got {args.dt_band!r}") from None
+            raise InputError(f"{flag}: expected LO,HI in seconds, got {value!r}") from None
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise InputError(f"--dt-band: need finite LO < HI, got {args.dt_band!r}")
-        changes["dt_free_s"] = (lo, hi)
+            raise InputError(f"{flag}: need finite LO < HI, got {value!r}")
+        if field == "gap_s" and not lo > 0:
+            raise InputError(f"{flag}: LO must be above 0 (a car behind on the same line), got {value!r}")
+        changes[field] = (lo, hi)
     if args.gap_power is not None:
         if not (math.isfinite(args.gap_power) and 0.2 <= args.gap_power <= 5.0):
             raise InputError(f"--gap-power: must be a number in [0.2, 5], got {args.gap_power}")
