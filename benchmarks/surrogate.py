@@ -14,7 +14,9 @@ run ζ by default, so the figure is the lap model's cost: the scenario's own str
 
 ``--weights random`` times a network of the shipped shape (3-32-32-4) with seeded random
 weights over the design's domain: the cost depends only on the shapes, so this measures
-the speed even where no trained surrogate is shipped.
+the speed even where no trained surrogate is shipped. ``--weights random2`` times a surrogate
+in two parts of the Stackelberg shapes (the regressor 3-32-32-8 and the order classifier
+3-16-16-1, whose boundary crosses the domain), so the inversion also finds the jump.
 """
 
 from __future__ import annotations
@@ -95,24 +97,36 @@ def _grid_inversion(model: SurrogateLapModel, gap: float, leader_energy: float, 
     return float(np.interp(-gap_change, -change, cand[:lo])), False
 
 
-def _random_surrogate():
+def _random_surrogate(two_part: bool = False):
     from lapmodel.surrogate.dataset import Design
     from lapmodel.surrogate.model import Surrogate
 
     rng, d = np.random.default_rng(0), Design()
-    sizes = (3, 32, 32, 4)
-    weights = tuple((rng.normal(0, 0.3, (sizes[i + 1], sizes[i])), rng.normal(0, 0.1, sizes[i + 1]))
-                    for i in range(3))
+
+    def layers(sizes):
+        return tuple((rng.normal(0, 0.3, (sizes[i + 1], sizes[i])), rng.normal(0, 0.1, sizes[i + 1]))
+                     for i in range(len(sizes) - 1))
+
     lo = np.array([d.gap_s[0], d.leader_energy[0], d.follower_energy[0]])
     hi = np.array([d.gap_s[1], d.leader_energy[1], d.follower_energy[1]])
     # small residuals (ms, 1e-5) so the race stays a race
-    return Surrogate(weights, lo, hi, np.zeros(4), np.array([1e-3, 1e-3, 1e-5, 1e-5]), d.dt_free_s,
-                     {"track": "zandvoort", "vehicle": "inmotion"})
+    std = np.array([1e-3, 1e-3, 1e-5, 1e-5] * (2 if two_part else 1))
+    classifier = ()
+    if two_part:  # a logit that rises with the follower's budget, crossing zero mid-domain
+        classifier = layers((3, 16, 16, 1))
+        (w0, b0), mid, (w2, b2) = classifier
+        w0 = w0.copy()
+        w0[:, 2] = np.abs(w0[:, 2]) + 1.0
+        w2 = np.abs(w2)
+        classifier = ((w0, b0), (np.abs(mid[0]), mid[1]), (w2, b2 - float(w2.sum()) * 0.2))
+    return Surrogate(layers((3, 32, 32, 8 if two_part else 4)), lo, hi, np.zeros(len(std)), std, d.dt_free_s,
+                     {"track": "zandvoort", "vehicle": "inmotion"}, classifier)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--weights", default=None, help="surrogate stem (default: the shipped one)")
+    ap.add_argument("--weights", default=None,
+                    help="surrogate stem (default: the shipped one), or random / random2 (module docstring)")
     ap.add_argument("--calls", type=int, default=20000, help="calls per timed batch")
     ap.add_argument("--races", type=int, default=30, help="races per timed batch")
     ap.add_argument("--repeats", type=int, default=5, help="timed batches (best is reported)")
@@ -121,11 +135,14 @@ def main() -> None:
                          "policy's inference; 'scenario': the scenario's own strategies)")
     args = ap.parse_args()
 
-    s = _random_surrogate() if args.weights == "random" else load_surrogate(args.weights)
+    s = (_random_surrogate(args.weights == "random2") if args.weights in ("random", "random2")
+         else load_surrogate(args.weights))
     frontier = load_frontier(s.meta.get("track") or "zandvoort", s.meta.get("vehicle") or "inmotion")
     sur, free = SurrogateLapModel(frontier, s), FreeAirLapModel(frontier)
     n, r = args.calls, args.repeats
     layers = [int(s.weights[0][0].shape[1])] + [int(w.shape[0]) for w, _ in s.weights]
+    if s.two_part:
+        layers = f"{layers} with the order classifier {[3] + [int(w.shape[0]) for w, _ in s.classifier]}"
     fwd = _best_us(lambda: s.residual_one(0.5, 0.06, 0.061), n, r)
     lap_s = _best_us(lambda: sur.lap(0.5, 0.06, 0.061), n, r)
     lap_f = _best_us(lambda: free.lap(0.5, 0.06, 0.061), n, r)

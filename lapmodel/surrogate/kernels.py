@@ -26,6 +26,9 @@ import math
 import numpy as np
 from numba import njit
 
+BOUNDARY_COARSE = 1e-3
+"""The classifier's boundary is first found to this share of the follower's budget range; only
+a target between the two branches' changes at its ends has it found to the tolerance."""
 _CACHE = True
 """numba keeps the compiled kernels beside this file (``__pycache__``), so a process
 compiles them once per installation, not at every start."""
@@ -145,6 +148,17 @@ def _logit_at(e: float, g: float, e_l: float, t_ref: float, table: np.ndarray, t
 
 
 @njit(cache=_CACHE)
+def residual_row(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray, clf: np.ndarray,
+                 clf_shapes: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> None:
+    """The four residuals at one row (inputs inside the domain), of the order the classifier
+    predicts in two parts, into ``out``: :meth:`lapmodel.surrogate.model.Surrogate.residual_one`."""
+    h, nxt = scratch[0], scratch[1]
+    first = _branch(g, e_l, e_f, clf, clf_shapes, h, nxt)
+    _forward(g, e_l, e_f, flat, shapes, h, nxt, first, 4)
+    out[0], out[1], out[2], out[3] = nxt[0], nxt[1], nxt[2], nxt[3]
+
+
+@njit(cache=_CACHE)
 def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np.ndarray, times: np.ndarray,
              neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray, shapes: np.ndarray,
              clf: np.ndarray, clf_shapes: np.ndarray,
@@ -202,10 +216,11 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
     In one part, the root of the smooth prediction (:func:`_root_on`) over the domain. In two
     parts the prediction jumps down where the classifier's logit turns positive (more budget,
     the follower passes). Where the logit changes sign across the domain, the budget where it
-    does is found to the tolerance (Illinois steps on the logit), so the largest budget that
-    keeps the order, ``a``, and the smallest that passes, ``b``, lie within it of each other. A
-    target the staying branch reaches at ``a`` is sought on it below ``a``, one the passing
-    branch reaches at ``b`` on it above ``b``. A target in between lies in the jump: one that
+    does is bracketed (Illinois steps on the logit) by ``a``, the largest budget found that keeps
+    the order, and ``b``, the smallest that passes: first to :data:`BOUNDARY_COARSE` of the budget
+    range, then, only for a target between the branches' changes at those two, to the
+    tolerance. A target the staying branch reaches at ``a`` is sought on it below ``a``, one the
+    passing branch reaches at ``b`` on it above ``b``. A target in between lies in the jump: one that
     needs a pass (the gap plus the target below zero) gets ``b``, the least budget that passes;
     one that keeps the order gets ``a``, flagged, the closest the follower comes without passing.
     """
@@ -228,10 +243,35 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
     if la > 0.0 or lb <= 0.0:  # one order across the domain
         return _root_on(lo, hi, 4 if la > 0.0 else 0, g, e_l, gap_change, t_lead, t_ref, table, shifts,
                         times, neg_times, energies, flat, shapes, h, nxt)
-    a, b = lo, hi
+    # the boundary first to a coarse tolerance: a target that a branch reaches beyond it needs
+    # it no finer; only one between the two ends' changes has it refined
+    for width in ((hi - lo) * BOUNDARY_COARSE, tol):
+        a, b, la, lb = _boundary(lo, hi, la, lb, width, g, e_l, t_ref, table, times, neg_times, energies,
+                                 clf, clf_shapes, h, nxt)
+        c_stay = _change_at(a, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 0)
+        if gap_change >= c_stay:
+            return _root_on(lo, a, 0, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
+                            energies, flat, shapes, h, nxt)
+        c_pass = _change_at(b, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 4)
+        if gap_change <= c_pass:
+            return _root_on(b, hi, 4, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
+                            energies, flat, shapes, h, nxt)
+        lo, hi = a, b  # the refinement starts from the coarse bracket
+    if gap + gap_change < 0.0:
+        return b, 0
+    return a, 1
+
+
+@njit(cache=_CACHE)
+def _boundary(a: float, b: float, la: float, lb: float, width: float, g: float, e_l: float, t_ref: float,
+              table: np.ndarray, times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray,
+              clf: np.ndarray, clf_shapes: np.ndarray, h: np.ndarray,
+              nxt: np.ndarray) -> tuple[float, float, float, float]:
+    """The bracket [a, b] (logit(a) <= 0 < logit(b), values la, lb) narrowed to ``width`` by
+    Illinois steps on the logit, then bisection if the steps run out."""
     side = 0
     for _ in range(int(table[15])):
-        if b - a <= tol:
+        if b - a <= width:
             break
         e = a - la * (b - a) / (lb - la)
         if not a < e < b:
@@ -245,23 +285,14 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
             if side == -1:
                 lb *= 0.5
             a, la, side = e, le, -1
-    while b - a > tol:  # the Illinois steps ran out: bisect the rest
+    while b - a > width:
         e = 0.5 * (a + b)
-        if _logit_at(e, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt) > 0.0:
-            b = e
+        le = _logit_at(e, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt)
+        if le > 0.0:
+            b, lb = e, le
         else:
-            a = e
-    c_stay = _change_at(a, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 0)
-    if gap_change >= c_stay:
-        return _root_on(lo, a, 0, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
-                        energies, flat, shapes, h, nxt)
-    c_pass = _change_at(b, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 4)
-    if gap_change <= c_pass:
-        return _root_on(b, hi, 4, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
-                        energies, flat, shapes, h, nxt)
-    if gap + gap_change < 0.0:
-        return b, 0
-    return a, 1
+            a, la = e, le
+    return a, b, la, lb
 
 
 @njit(cache=_CACHE)
@@ -375,4 +406,4 @@ def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]
     return flat, shapes
 
 
-__all__ = ["constants", "invert", "pack_layers", "pair_lap", "scratch_for"]
+__all__ = ["constants", "invert", "pack_layers", "pair_lap", "residual_row", "scratch_for"]

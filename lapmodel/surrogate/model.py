@@ -14,7 +14,8 @@ regressor of the residuals for each order (:data:`OUTPUTS` if the order is kept,
 :data:`OUTPUTS` if the follower passes), each smooth; the classifier picks the branch, so the
 prediction jumps exactly where it says the order changes.
 
-Inference is plain numpy (``tanh`` layers, preallocated): no torch on the race path. The
+Inference needs no torch: batches of rows in numpy, one row (the race's laps) compiled with
+numba (:mod:`lapmodel.surrogate.kernels`). The
 artifact is a safetensors file of the weights (loads without executing code) beside a JSON
 sidecar with the architecture, the scalers, the input domain and the physics hash of the
 dataset that trained it. Training is in :mod:`lapmodel.surrogate.train` (torch).
@@ -74,12 +75,11 @@ class Surrogate:
     dt_free_s: tuple[float, float]
     meta: dict[str, Any]
     classifier: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
-    # Derived in __post_init__: the folded layers and the batch-1 buffers.
+    # Derived in __post_init__: the folded layers, the one-row output buffer.
     _aug: tuple[np.ndarray, ...] = field(init=False, repr=False)
     _clf_aug: tuple[np.ndarray, ...] = field(init=False, repr=False)
-    _bufs: tuple[np.ndarray, ...] = field(init=False, repr=False)
-    _views: tuple[np.ndarray, ...] = field(init=False, repr=False)
     _out: np.ndarray = field(init=False, repr=False)
+    _row: tuple | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n_in = self.weights[0][0].shape[1]
@@ -97,13 +97,10 @@ class Surrogate:
                                     f"got {c_in} and {c_out}")
         aug = _fold(self.weights, self.x_lo, self.x_hi, self.y_mean, self.y_std)
         clf = _fold(self.classifier, self.x_lo, self.x_hi, np.zeros(1), np.ones(1)) if self.classifier else ()
-        # the batch-1 path works in preallocated buffers: two numpy calls per layer
-        bufs = [np.ones(len(INPUTS) + 1)] + [np.ones(m.shape[1] + 1) for m in aug[:-1]]
         object.__setattr__(self, "_aug", aug)
         object.__setattr__(self, "_clf_aug", clf)
-        object.__setattr__(self, "_bufs", tuple(bufs))
-        object.__setattr__(self, "_views", tuple(b[:-1] for b in bufs[1:]))
-        object.__setattr__(self, "_out", np.empty(n_out))
+        object.__setattr__(self, "_out", np.empty(len(OUTPUTS)))
+        object.__setattr__(self, "_row", None)  # the compiled row and its packed layers, at first use
 
     @property
     def two_part(self) -> bool:
@@ -111,8 +108,9 @@ class Surrogate:
         return bool(self.classifier)
 
     def __getstate__(self) -> dict[str, Any]:
-        """The fields alone: the buffers' views into each other do not survive a pickle
-        (each view would arrive as an array of its own), so they are derived again."""
+        """The fields alone: the folded layers are derived again on arrival, and the compiled
+        row is looked up by name at its first use (a pickled numba dispatcher would compile
+        again in every process)."""
         return {f.name: getattr(self, f.name) for f in fields(self) if f.init}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -145,25 +143,23 @@ class Surrogate:
         return self.order_logit(x) > 0.0
 
     def residual_one(self, gap: float, e_lead: float, e_follow: float) -> np.ndarray:
-        """Residuals (4,) of one lap: the batch-1 path of the race.
+        """Residuals (4,) of one lap: the race's one-row path, compiled
+        (:func:`lapmodel.surrogate.kernels.residual_row`, the row the race's laps use).
 
-        Works in preallocated buffers (numpy's ``out=``), so the returned array is
-        overwritten by the next call: read it at once. Not for concurrent threads.
+        Writes into a preallocated buffer, so the returned array is overwritten by the next
+        call: read it at once. Not for concurrent threads.
         """
-        x = self._bufs[0]
-        x[0], x[1], x[2] = gap, e_lead, e_follow
-        dot, tanh = np.dot, np.tanh
-        h = x
-        for m, view, full in zip(self._aug[:-1], self._views, self._bufs[1:], strict=True):
-            dot(h, m, out=view)
-            tanh(view, out=view)
-            h = full
+        if self._row is None:
+            from lapmodel.surrogate import kernels
+
+            flat, shapes = kernels.pack_layers(self._aug)
+            clf, clf_shapes = kernels.pack_layers(self._clf_aug)
+            object.__setattr__(self, "_row", (kernels.residual_row, flat, shapes, clf, clf_shapes,
+                                              kernels.scratch_for(shapes, clf_shapes)))
+        row, flat, shapes, clf, clf_shapes, scratch = self._row
         out = self._out
-        dot(h, self._aug[-1], out=out)
-        if not self.classifier:
-            return out
-        k = len(OUTPUTS)
-        return out[k:] if self.order_logit(x[None, :-1])[0] > 0.0 else out[:k]
+        row(gap, e_lead, e_follow, flat, shapes, clf, clf_shapes, scratch, out)
+        return out
 
 
 def _check_chain(weights: tuple[tuple[np.ndarray, np.ndarray], ...]) -> None:
