@@ -149,14 +149,15 @@ class Surrogate:
         Writes into a preallocated buffer, so the returned array is overwritten by the next
         call: read it at once. Not for concurrent threads.
         """
-        if self._row is None:
+        compiled = self._row
+        if compiled is None:
             from lapmodel.surrogate import kernels
 
             flat, shapes = kernels.pack_layers(self._aug)
             clf, clf_shapes = kernels.pack_layers(self._clf_aug)
-            object.__setattr__(self, "_row", (kernels.residual_row, flat, shapes, clf, clf_shapes,
-                                              kernels.scratch_for(shapes, clf_shapes)))
-        row, flat, shapes, clf, clf_shapes, scratch = self._row
+            compiled = (kernels.residual_row, flat, shapes, clf, clf_shapes, kernels.scratch_for(shapes, clf_shapes))
+            object.__setattr__(self, "_row", compiled)
+        row, flat, shapes, clf, clf_shapes, scratch = compiled
         out = self._out
         row(gap, e_lead, e_follow, flat, shapes, clf, clf_shapes, scratch, out)
         return out
