@@ -22,7 +22,8 @@ of ``order_change`` (balanced logistic loss, so the rarer order counts as much, 
 on a logit that falls with the follower's budget: more energy never stops a pass) and a
 regressor whose two branches each fit the rows of their own order, each with the gap-change
 penalty above over the whole domain (either branch must invert wherever the classifier may
-place the boundary).
+place the boundary), and a penalty on a passing branch above the staying one at the same
+inputs (so the prediction jumps down where the classifier turns, wherever that is).
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ class TrainConfig:
         classifier_hidden: hidden widths of a two-part surrogate's order classifier.
         classifier_monotone_weight: weight of its penalty on a logit that falls with the
             follower's budget (squared fall, logit units).
+        branch_order_weight: weight of the two-part regressor's penalty on a passing branch
+            whose gap change lies above the staying branch's at the same inputs (squared
+            excess, s): where the classifier turns to a pass, the prediction may only jump down.
     """
 
     hidden: tuple[int, ...] = (32, 32)
@@ -75,6 +79,7 @@ class TrainConfig:
     restarts: int = 5
     classifier_hidden: tuple[int, ...] = (16, 16)
     classifier_monotone_weight: float = 10.0
+    branch_order_weight: float = 100.0
 
 
 def training_arrays(table: pa.Table, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -320,7 +325,10 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
                     - y_std[k] * (o2[:, k] - o1[:, k]))
             short = torch.relu(rise - need) / config.monotone_step
             total = total + config.monotone_weight * torch.mean((short / 100.0) ** 2)
-        return total
+        # passing never gives a larger gap change than staying behind at the same inputs, so
+        # the jump where the classifier turns is downwards wherever it places it
+        change = [y_mean[k + 1] + y_std[k + 1] * o1[:, k + 1] - y_mean[k] - y_std[k] * o1[:, k] for k in (0, 4)]
+        return total + config.branch_order_weight * torch.mean(torch.relu(change[1] - change[0]) ** 2)
 
     def classifier_penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
         fall = torch.relu(net(c[0])[:, 0] - net(c[1])[:, 0])
