@@ -111,6 +111,8 @@ def test_interrupted_build_resumes_without_duplicates_or_gaps(tmp_path):
     parts = sorted((tmp_path / "d.parquet.parts").glob("chunk_*.parquet"))
     assert len(parts) == 3 and sum(pq.read_metadata(p).num_rows for p in parts) == 12
     assert not list(tmp_path.glob("**/*.tmp"))
+    with pytest.raises(ArtifactError, match="not merged yet.*--max-solves 0"):
+        read_rows(out)
     again = []
 
     def counting_map(fn, chunk):

@@ -115,6 +115,10 @@ def read_rows(path: str | Path, physics_hash: str | None = None) -> tuple[pa.Tab
     """
     p = Path(path)
     if not p.is_file():
+        parts = p.with_name(p.name + ".parts")
+        if parts.is_dir() and any(parts.glob("*.parquet")):
+            raise ArtifactError(f"{p}: dataset not merged yet: its finished solves are in {parts}/; the build's "
+                                "command with --max-solves 0 merges them")
         raise ArtifactError(f"{p}: dataset not found")
     table, meta = _read_checked(p)
     if physics_hash is not None and meta.get("physics_hash") != physics_hash:

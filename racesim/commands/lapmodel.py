@@ -96,6 +96,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--hidden", default=TrainDefault("hidden"), help="hidden layer widths, comma-separated")
     t.add_argument("--seed", type=int, default=TrainDefault("seed"),
                    help="seed of the initial weights and the shuffles")
+    t.add_argument("--parts", type=int, choices=(1, 2), default=None,
+                   help="1: one MLP of the residuals; 2: an order classifier and a residual branch per order "
+                        "(default: 2 for a Stackelberg dataset, else 1)")
     t.add_argument("--json", action="store_true", help="print the training report as JSON")
     t.set_defaults(func=cmd_train)
 
@@ -368,7 +371,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     frontier = load_frontier(build.get("track") or DEFAULT_TRACK, build.get("vehicle") or DEFAULT_VEHICLE)
     # the Stackelberg lap's outcome jumps where the follower passes: a classifier places the
     # jump, a smooth branch per order fits each side (lapmodel/surrogate/model.py)
-    fit = train_two_part if provenance["method"] == "stackelberg" else train_surrogate
+    parts = args.parts or (2 if provenance["method"] == "stackelberg" else 1)
+    fit = train_two_part if parts == 2 else train_surrogate
     surrogate, report = fit(table, domain, config, provenance, lap_time=frontier.lap_times_at)
     files = surrogate_to_files(surrogate, stem)
     report = {**report, "files": [str(f) for f in files]}
