@@ -156,6 +156,10 @@ def test_cli_trains_two_parts_and_refuses_a_dataset_of_another_method(jump_data,
                  "--epochs", "200", "--hidden", "16,16", "--json"]) == 0
     capsys.readouterr()
     assert load_surrogate(stem).two_part
+    assert main(["lapmodel", "train-surrogate", "--dataset", str(path), "--out", str(tmp_path / "one"),
+                 "--epochs", "50", "--hidden", "8,8", "--parts", "1"]) == 0
+    capsys.readouterr()
+    assert not load_surrogate(tmp_path / "one").two_part
     other = tmp_path / "follower.parquet"
     build_dataset(other, make_tasks(Design(), standin_lap_time, 10, 4, 0, 0), StandinSolve(), map,
                   meta={"physics_hash": dataset_physics_hash("zandvoort", "inmotion", 20.0, "follower"),
