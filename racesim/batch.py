@@ -154,7 +154,11 @@ def answer_all(requests: Sequence[DecisionRequest]) -> None:
     for group in groups.values():
         strategy = group[0].owner.strategy  # type: ignore[attr-defined]  # any of one key decides alike
         try:
-            decisions = list(strategy.decide_batch([r.obs for r in group]))
+            of = getattr(strategy, "decide_batch_of", None)
+            if of is not None:  # each row with its own strategy (its own rng)
+                decisions = list(of([r.owner.strategy for r in group], [r.obs for r in group]))  # type: ignore[attr-defined]
+            else:
+                decisions = list(strategy.decide_batch([r.obs for r in group]))
             if len(decisions) != len(group):
                 raise ValueError(f"decide_batch returned {len(decisions)} decisions for {len(group)} observations")
         except BaseException as exc:  # a strategy's bug retires its cars, never the batch

@@ -180,6 +180,10 @@ class BatchStrategy(Strategy, Protocol):
     None, is asked row by row with ``decide``. Each decision must be the one ``decide``
     would give for its observation, whatever the batch (the race gives the same bytes alone
     or in a batch).
+
+    A strategy whose decisions also depend on its own state (a sampling policy draws from its
+    car's rng) may offer ``decide_batch_of(strategies, observations)`` instead, called with each
+    observation's own strategy, all of one key.
     """
 
     def batch_key(self) -> Hashable | None:

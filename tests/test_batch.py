@@ -48,8 +48,10 @@ def test_a_scenario_gives_the_same_races_alone_and_in_a_batch(path):
     scenario = load_scenario(SCENARIOS / path)
     setup = prepare_cached(scenario)
     seats = [lambda: make_strategies(scenario)]
-    if scenario.state is None and setup.info.frontier.physics_hash == load_policy(POLICY[4:]).physics_hash:
-        # batched in every seat, where the policy was trained (it refuses other circuits' physics)
+    policy = load_policy(POLICY[4:])
+    if (scenario.state is None and setup.info.frontier.physics_hash == policy.physics_hash
+            and policy.codec.matches(setup.info) is None):
+        # batched in every seat, where the policy was trained (it refuses other physics and races)
         seats.append(lambda: [make_strategy(POLICY) for _ in scenario.cars])
     jobs = [(setup, make(), seed) for make in seats for seed in (1, 2, 3)]
     alone = [Race(setup, make(), seed).run() for make in seats for seed in (1, 2, 3)]

@@ -315,3 +315,55 @@ def test_racesim_train_runs_writes_its_outputs_and_resumes(tmp_path, capsys):
     assert main(["train", str(tmp_path / "train.toml"), "--out", str(out), "--json", "--timesteps", "300"]) == 0
     second = json.loads(capsys.readouterr().out)
     assert 300 <= second["timesteps"] < first["timesteps"] + 200       # continued, not restarted
+
+
+def test_the_opponents_policies_answer_in_batches_and_training_sees_the_same_races(tmp_path, monkeypatch):
+    """PoolVecEnv against SB3's DummyVecEnv of Monitor-wrapped races: with the same actions,
+    the same observations, rewards, ends and episode records, while a sampling policy in the
+    pool is asked for several races' decisions in one call."""
+    from ppo_fixtures import constant_policy
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+    from racesim.rl.vec_env import PoolVecEnv
+    from strategies.ppo.spaces import Codec
+
+    setup = setup_for(scenario_dict(laps=6, noise=(0.2, 0.1)))
+    codec = Codec.for_race(setup.info)
+    path = constant_policy(tmp_path / "frozen", (0.2, 0.0, 0.1), codec, setup.info.frontier.physics_hash, log_std=-1.0)
+    pool = OpponentPool([Member("zeta", "zeta"), Member("pool-1", f"ppo:{path}?sample")], 0.1)
+    pool.win_rates["zeta"] = 0.2   # mostly the frozen policy
+    rows = []
+    real = PolicyStrategy.decide_batch_of
+
+    def counted(self, strategies, observations):
+        rows.append(len(observations))
+        return real(self, strategies, observations)
+
+    monkeypatch.setattr(PolicyStrategy, "decide_batch_of", counted)
+
+    def envs(wrap):
+        return [lambda: wrap(PoolRaceEnv(RaceParallelEnv(setup, None, codec), pool.sample)) for _ in range(4)]
+
+    batched, plain = PoolVecEnv(envs(lambda e: e)), DummyVecEnv(envs(Monitor))
+    batched.seed(3)
+    plain.seed(3)
+    assert np.array_equal(batched.reset(), plain.reset())
+    rng = np.random.default_rng(0)
+    episodes = 0
+    for _ in range(60):
+        actions = rng.uniform(-1.0, 1.0, (4, 3)).astype(np.float32)
+        batched.step_async(actions)
+        plain.step_async(actions)
+        (oa, ra, da, ia), (ob, rb, db, ib) = batched.step_wait(), plain.step_wait()
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(da, db)
+        for a, b in zip(ia, ib, strict=True):
+            assert ("episode" in a) == ("episode" in b)
+            if "episode" in a:
+                episodes += 1
+                assert (a["episode"]["r"], a["episode"]["l"]) == (b["episode"]["r"], b["episode"]["l"])
+                assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+    assert episodes >= 8
+    batched_rows = rows[:]
+    assert max(batched_rows) > 1   # the frozen policy answered several races at once

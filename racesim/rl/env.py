@@ -31,7 +31,7 @@ from gymnasium.utils import env_checker
 from pettingzoo import ParallelEnv
 
 from lapmodel.errors import InputError
-from racesim.batch import DecisionRequest
+from racesim.batch import DecisionRequest, QueuedStrategy, answer_all, batch_key
 from racesim.race import CarStanding, Race, RaceSetup
 from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, sparse
 from strategies.base import CarInfo, Observation, RaceInfo, Strategy
@@ -79,6 +79,12 @@ class RaceParallelEnv(ParallelEnv):
 
     Reset options: ``"strategies"``: {car name: Strategy} for cars driven in-race (not by an
     agent); ``"race_seed"``: the race's seed (default: drawn from the env's generator).
+
+    With :attr:`defer_opponents` set (by :class:`racesim.rl.vec_env.PoolVecEnv`), an in-race
+    car whose strategy decides in batches (:func:`racesim.batch.batch_key`) opens requests in
+    :attr:`opponent_inbox` instead, and the split steps (``begin_*``) return with them open for
+    the caller to answer, together with other races' (then :meth:`resume`). Otherwise such a
+    request is answered at once, row by row, and a race is the same either way.
     """
 
     # render_fps: a lap a frame; declared so Gymnasium's checks know the render rate
@@ -101,6 +107,9 @@ class RaceParallelEnv(ParallelEnv):
         self._act_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self._rng = np.random.default_rng()
         self._inbox: list[AgentRequest] = []
+        self.defer_opponents = False
+        self.opponent_inbox: list[DecisionRequest] = []
+        """Open requests of in-race strategies that decide in batches (deferred mode)."""
 
     def observation_space(self, agent: str) -> gym.spaces.Box:
         """The scaled observation (strategies.ppo.spaces); the same object every call."""
@@ -114,6 +123,12 @@ class RaceParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         """Start a race; returns observations and infos of every agent."""
+        self.begin_reset(seed, options)
+        self._answer_opponents()
+        return self.end_reset()
+
+    def begin_reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        """:meth:`reset` up to the first open request (an agent's, or in deferred mode an opponent's)."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         options = options or {}
@@ -125,23 +140,40 @@ class RaceParallelEnv(ParallelEnv):
         if race_seed is None:
             race_seed = int(self._rng.integers(2**31 - 1))
         self._inbox = []
+        self.opponent_inbox = []
         outside = {a: OutsideStrategy(a, self._inbox) for a in self.possible_agents if a not in fixed}
-        strategies = [fixed.get(a) or outside[a] for a in self.possible_agents]
-        self.race = Race(self.setup, strategies, int(race_seed))
-        for s in outside.values():
-            s.env = self.race.env
+        seats: list[Any] = []
+        for a in self.possible_agents:
+            if a in outside:
+                seats.append(outside[a])
+                continue
+            key = batch_key(fixed[a]) if self.defer_opponents else None
+            seats.append(fixed[a] if key is None else QueuedStrategy(fixed[a], key, self.opponent_inbox))
+        self.race = Race(self.setup, seats, int(race_seed))
+        for seat in seats:
+            if isinstance(seat, OutsideStrategy | QueuedStrategy):
+                seat.env = self.race.env
         self.agents = list(outside)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._phi: dict[str, float | None] = dict.fromkeys(self.agents)  # None: not yet acted
         self._obs = {a: np.zeros(OBS_DIM, np.float32) for a in self.agents}
         self._done = False
         self._advance()
+
+    def end_reset(self) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        """:meth:`reset`'s observations and infos, once no opponent's request is open."""
         self._settle()
         return dict(self._obs), self._infos()
 
     def step(self, actions: dict[str, np.ndarray]
              ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
         """Answer the open request with its agent's action; run to the next one (or the end)."""
+        self.begin_step(actions)
+        self._answer_opponents()
+        return self.end_step()
+
+    def begin_step(self, actions: dict[str, np.ndarray]) -> None:
+        """:meth:`step` up to the next open request (an agent's, or in deferred mode an opponent's)."""
         if self.race is None or self._done:
             raise RuntimeError("step() called before reset() or after the race ended")
         request = self._inbox[0]
@@ -151,6 +183,10 @@ class RaceParallelEnv(ParallelEnv):
         self._inbox.pop(0)
         request.answer(self.codec.decision(actions[request.agent], request.obs))
         self._advance()
+
+    def end_step(self) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool],
+                                dict[str, dict]]:
+        """:meth:`step`'s results, once no opponent's request is open."""
         rewards = self._settle()
         terminated: dict[str, bool] = dict.fromkeys(self.agents, self._done)
         truncated: dict[str, bool] = dict.fromkeys(self.agents, False)
@@ -159,6 +195,17 @@ class RaceParallelEnv(ParallelEnv):
         if self._done:
             self.agents = []
         return obs, rewards, terminated, truncated, infos
+
+    def resume(self) -> None:
+        """Go on after the open opponents' requests were answered (deferred mode)."""
+        self.opponent_inbox.clear()
+        self._advance()
+
+    def _answer_opponents(self) -> None:
+        """Answer open opponents' requests here, a batch of this race's own (deferred mode alone)."""
+        while self.opponent_inbox:
+            answer_all(self.opponent_inbox)
+            self.resume()
 
     def render(self) -> str | None:
         """The race now, one line per car (``"ansi"``); None without a render mode."""
@@ -171,9 +218,10 @@ class RaceParallelEnv(ParallelEnv):
         """Step the simulation until a request is open or nothing is left to happen."""
         race = self._running()
         env = race.env
-        while not self._inbox and env.peek() != float("inf"):
+        inbox, others = self._inbox, self.opponent_inbox
+        while not inbox and not others and env.peek() != float("inf"):
             env.step()
-        if not self._inbox:
+        if not inbox and not others:
             race.run()  # the queue is empty: this only classifies the finish
             self._done = True
 
@@ -279,6 +327,12 @@ class PoolRaceEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict]:
         """Draw seat, opponent and race seed; run to the learner's first lap start."""
+        self.begin_reset(seed=seed, options=options)
+        self.parallel._answer_opponents()
+        return self.end_reset()
+
+    def begin_reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        """:meth:`reset` up to the first open request (:meth:`RaceParallelEnv.begin_reset`)."""
         super().reset(seed=seed)
         options = options or {}
         rng = self.np_random
@@ -287,14 +341,27 @@ class PoolRaceEnv(gym.Env):
         agents = self.parallel.possible_agents
         self._ego = agents[seat]
         race_seed = options.get("race_seed", int(rng.integers(2**31 - 1)))
-        obs, infos = self.parallel.reset(options={"strategies": {agents[1 - seat]: strategy},
-                                                  "race_seed": race_seed})
+        self.parallel.begin_reset(options={"strategies": {agents[1 - seat]: strategy}, "race_seed": race_seed})
         self._meta = {"seat": seat, "opponent": name, "race_seed": race_seed}
+
+    def end_reset(self) -> tuple[np.ndarray, dict]:
+        """:meth:`reset`'s observation and info, once no opponent's request is open."""
+        obs, infos = self.parallel.end_reset()
         return obs[self._ego], {**infos[self._ego], **self._meta}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One lap start of the learner."""
-        obs, rew, term, trunc, infos = self.parallel.step({self._ego: action})
+        self.begin_step(action)
+        self.parallel._answer_opponents()
+        return self.end_step()
+
+    def begin_step(self, action: np.ndarray) -> None:
+        """:meth:`step` up to the next open request (:meth:`RaceParallelEnv.begin_step`)."""
+        self.parallel.begin_step({self._ego: action})
+
+    def end_step(self) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """:meth:`step`'s results, once no opponent's request is open."""
+        obs, rew, term, trunc, infos = self.parallel.end_step()
         return (obs[self._ego], float(rew[self._ego]), bool(term[self._ego]), bool(trunc[self._ego]),
                 {**infos[self._ego], **self._meta})
 

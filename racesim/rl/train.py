@@ -28,8 +28,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import VecEnv
 
 from racesim.race import RaceSetup, prepare
 from racesim.rl import checkpoint as ckpt
@@ -37,6 +36,7 @@ from racesim.rl.config import TrainConfig
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.networks import HeadsPolicy, architecture, export_actor
 from racesim.rl.pool import Matchup, Member, OpponentPool, evaluate
+from racesim.rl.vec_env import PoolVecEnv
 from racesim.scenario import load_scenario
 from strategies.ppo.policy import PolicyFile, PolicyStrategy, actor_from_arrays, save_policy
 from strategies.ppo.spaces import Codec
@@ -60,12 +60,13 @@ class TrainResult:
 
 
 def make_env(cfg: TrainConfig, setup: RaceSetup, codec: Codec, pool: OpponentPool) -> VecEnv:
-    """``n_envs`` pool environments side by side in one process (SB3's DummyVecEnv): SB3
-    asks its policy for every environment's decision in one call. Each environment draws
-    its own seats, opponents and seeds (SB3 seeds environment ``i`` with ``seed + i``). Each
-    is wrapped in SB3's Monitor, as SB3 wraps a single environment, for the episode rewards."""
-    return DummyVecEnv([lambda: Monitor(PoolRaceEnv(RaceParallelEnv(setup, cfg.reward, codec), pool.sample))
-                        for _ in range(cfg.ppo.n_envs)])
+    """``n_envs`` pool environments side by side in one process (:class:`PoolVecEnv`): SB3
+    asks its policy for every environment's decision in one call, and the opponents' policies
+    are asked in batches across the environments. Each environment draws its own seats,
+    opponents and seeds (SB3 seeds environment ``i`` with ``seed + i``); the episode rewards
+    are recorded as SB3's Monitor records them."""
+    return PoolVecEnv([lambda: PoolRaceEnv(RaceParallelEnv(setup, cfg.reward, codec), pool.sample)
+                       for _ in range(cfg.ppo.n_envs)])
 
 
 def make_model(cfg: TrainConfig, env: PoolRaceEnv | VecEnv) -> PPO:

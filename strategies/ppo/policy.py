@@ -167,10 +167,28 @@ class PolicyStrategy:
             return self.policy.codec.decision(self.action(obs), obs)
         return self.decide_batch([obs])[0]
 
-    def batch_key(self) -> tuple[str, int] | None:
-        """Strategies of one key decide any observation alike: the deterministic ones of one
-        loaded policy. A sampling one draws from its own car's rng, so it has none."""
-        return None if self.sample else ("ppo", id(self.policy))
+    def batch_key(self) -> tuple[str, int, bool]:
+        """Strategies of one loaded policy and mode are decided together: the deterministic
+        ones alike (:meth:`decide_batch`), the sampling ones each with its own car's rng
+        (:meth:`decide_batch_of`)."""
+        return ("ppo", id(self.policy), self.sample)
+
+    def decide_batch_of(self, strategies: Sequence[PolicyStrategy],
+                        observations: Sequence[Observation]) -> list[Decision]:
+        """The decisions of ``strategies`` (all of this one's key) at their observations: one
+        padded forward pass for the means; a sampling strategy then draws its row's noise from
+        its own rng, as :meth:`action` does."""
+        if not self.sample:
+            return self.decide_batch(observations)
+        codec = self.policy.codec
+        x = np.asarray([codec.observe_values(obs) for obs in observations], dtype=np.float32).astype(np.float64)
+        means = self.policy.actor.mean_rows(x.reshape(len(observations), OBS_DIM))
+        out = []
+        for s, mean, obs in zip(strategies, means, observations, strict=True):
+            if s._rng is None:  # sampled before any race: a fixed stream
+                s._rng = np.random.default_rng(0)
+            out.append(codec.decision(np.clip(mean + s._std * s._rng.standard_normal(mean.shape), -1.0, 1.0), obs))
+        return out
 
     def decide_batch(self, observations: Sequence[Observation]) -> list[Decision]:
         """The decisions of many cars' lap starts at once (deterministic policies only): one
