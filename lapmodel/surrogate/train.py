@@ -168,12 +168,7 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     ids, x, y = training_arrays(table, "train")
     if len(ids) < 8:
         raise ArtifactError(f"dataset: only {len(ids)} solved training rows; need at least 8 to train")
-    order = np.random.default_rng(config.seed).permutation(np.unique(ids))
-    n_val = max(1, int(round(config.val_fraction * len(order))))
-    val_ids = set(order[:n_val].tolist())
-    is_val = np.array([i in val_ids for i in ids])
-    x_lo = np.array([domain["gap_s"][0], domain["leader_energy"][0], domain["follower_energy"][0]], float)
-    x_hi = np.array([domain["gap_s"][1], domain["leader_energy"][1], domain["follower_energy"][1]], float)
+    is_val, x_lo, x_hi = _split_and_box(ids, domain, config)
     y_mean = y[~is_val].mean(axis=0)
     y_std = np.maximum(y[~is_val].std(axis=0), 1e-9)
     xs = (x - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
@@ -187,14 +182,7 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     need = -config.monotone_margin * config.monotone_step
 
     def fit(init_seed: int) -> tuple[torch.nn.Sequential, float, list[tuple[int, float, float]]]:
-        torch.manual_seed(init_seed)
-        sizes = (3, *config.hidden, 4)
-        layers: list[torch.nn.Module] = []
-        for i in range(len(sizes) - 1):
-            layers.append(torch.nn.Linear(sizes[i], sizes[i + 1], dtype=torch.float64))
-            if i < len(sizes) - 2:
-                layers.append(torch.nn.Tanh())
-        net = torch.nn.Sequential(*layers)
+        net = _mlp((3, *config.hidden, 4), init_seed)
         opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
         best = float("inf")
@@ -236,8 +224,7 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     # validation losses compare like with like; the lowest is kept
     fits = [fit(config.seed + 1000 * k) for k in range(config.restarts)]
     net, best, history = min(fits, key=lambda f: f[1])
-    linear = [m for m in net if isinstance(m, torch.nn.Linear)]
-    weights = tuple((m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in linear)
+    weights = _numpy_layers(net)
     report = {"n_train": int((~is_val).sum()), "n_val": int(is_val.sum()), "best_val_mse_scaled": best,
               "final_train_mse_scaled": history[-1][1], "epochs": config.epochs, "hidden": list(config.hidden),
               "seed": config.seed, "restarts": config.restarts,
@@ -245,6 +232,17 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     sidecar = {**(meta or {}), "training": report}
     dt = (float(domain["dt_free_s"][0]), float(domain["dt_free_s"][1]))
     return Surrogate(weights, x_lo, x_hi, y_mean, y_std, dt, sidecar), report
+
+
+def _split_and_box(ids: np.ndarray, domain: dict, config: TrainConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(validation mask by sample id, seeded; the input box's lo and hi) of the training rows."""
+    order = np.random.default_rng(config.seed).permutation(np.unique(ids))
+    n_val = max(1, int(round(config.val_fraction * len(order))))
+    val_ids = set(order[:n_val].tolist())
+    is_val = np.array([i in val_ids for i in ids])
+    x_lo = np.array([domain["gap_s"][0], domain["leader_energy"][0], domain["follower_energy"][0]], float)
+    x_hi = np.array([domain["gap_s"][1], domain["leader_energy"][1], domain["follower_energy"][1]], float)
+    return is_val, x_lo, x_hi
 
 
 def _mlp(sizes: tuple[int, ...], seed: int):  # noqa: ANN202 - torch is imported lazily
@@ -289,12 +287,7 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     if passed.all() or not passed.any():
         raise ArtifactError(f"dataset: all {len(ids)} solved training rows {'change' if passed.all() else 'keep'} "
                             "the order; a surrogate in two parts needs rows of both")
-    order = np.random.default_rng(config.seed).permutation(np.unique(ids))
-    n_val = max(1, int(round(config.val_fraction * len(order))))
-    val_ids = set(order[:n_val].tolist())
-    is_val = np.array([i in val_ids for i in ids])
-    x_lo = np.array([domain["gap_s"][0], domain["leader_energy"][0], domain["follower_energy"][0]], float)
-    x_hi = np.array([domain["gap_s"][1], domain["leader_energy"][1], domain["follower_energy"][1]], float)
+    is_val, x_lo, x_hi = _split_and_box(ids, domain, config)
     y_mean, y_std = np.zeros(8), np.ones(8)
     for k, rows in enumerate((~passed & ~is_val, passed & ~is_val)):
         use = rows if rows.sum() >= 2 else ~is_val   # a branch with almost no rows borrows the scale
