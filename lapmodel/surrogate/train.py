@@ -181,44 +181,23 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     std_fl = torch.tensor(y_std[1]), torch.tensor(y_std[0])
     need = -config.monotone_margin * config.monotone_step
 
+    def draw(rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
+        assert lap_time is not None
+        c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points, config.monotone_step, rng)
+        return (torch.tensor(c1) - mid_t) / half_t, (torch.tensor(c2) - mid_t) / half_t, torch.tensor(dtf)
+
+    def penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        o1, o2 = net(c[0]), net(c[1])
+        rise = c[2] + std_fl[0] * (o2[:, 1] - o1[:, 1]) - std_fl[1] * (o2[:, 0] - o1[:, 0])
+        short = torch.relu(rise - need) / config.monotone_step   # s per unit of budget
+        return config.monotone_weight * torch.mean((short / 100.0) ** 2)
+
+    def mse(net: torch.nn.Module, xb: torch.Tensor, yb: torch.Tensor) -> torch.Tensor:
+        return torch.mean((net(xb) - yb) ** 2)
+
     def fit(init_seed: int) -> tuple[torch.nn.Sequential, float, list[tuple[int, float, float]]]:
-        net = _mlp((3, *config.hidden, 4), init_seed)
-        opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
-        best = float("inf")
-        best_state: dict[str, torch.Tensor] | None = None
-        history: list[tuple[int, float, float]] = []
-        rng = np.random.default_rng(init_seed + 1)
-        penalty = torch.tensor(0.0)
-        for epoch in range(config.epochs):
-            opt.zero_grad()
-            loss = torch.mean((net(xt) - yt) ** 2)
-            if mono and lap_time is not None:
-                if epoch % config.monotone_redraw == 0:
-                    c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points,
-                                                    config.monotone_step, rng)
-                    c1t, c2t = (torch.tensor(c1) - mid_t) / half_t, (torch.tensor(c2) - mid_t) / half_t
-                    dtft = torch.tensor(dtf)
-                o1, o2 = net(c1t), net(c2t)
-                rise = dtft + std_fl[0] * (o2[:, 1] - o1[:, 1]) - std_fl[1] * (o2[:, 0] - o1[:, 0])
-                short = torch.relu(rise - need) / config.monotone_step   # s per unit of budget
-                penalty = config.monotone_weight * torch.mean((short / 100.0) ** 2)
-                loss = loss + penalty
-            loss.backward()
-            opt.step()
-            sched.step()
-            if epoch % 20 == 0 or epoch == config.epochs - 1:
-                with torch.no_grad():
-                    val = float(torch.mean((net(xv) - yv) ** 2))
-                history.append((epoch, float(loss.detach()), val))
-                val += float(penalty.detach())   # keep an epoch that fits AND is monotone
-                if val < best:
-                    best, best_state = val, {k: v.clone() for k, v in net.state_dict().items()}
-        if best_state is None:
-            raise ArtifactError(f"training: no finite validation loss in {config.epochs} epochs "
-                                f"(initial seed {init_seed})")
-        net.load_state_dict(best_state)
-        return net, best, history
+        return _fit(_mlp((3, *config.hidden, 4), init_seed), config, init_seed, mse, penalty if mono else None,
+                    draw, (xt, yt), (xv, yv))
 
     # restarts differ only in the initial weights (the split is config.seed's), so their
     # validation losses compare like with like; the lowest is kept
@@ -255,6 +234,45 @@ def _mlp(sizes: tuple[int, ...], seed: int):  # noqa: ANN202 - torch is imported
         if i < len(sizes) - 2:
             layers.append(torch.nn.Tanh())
     return torch.nn.Sequential(*layers)
+
+
+def _fit(net, config: TrainConfig, seed: int, data_loss, penalty, draw, train: tuple, val: tuple):  # noqa: ANN001, ANN202
+    """Full-batch AdamW with a cosine schedule from ``net``'s initial weights: (the net at the
+    epoch of lowest validation loss plus penalty, that loss, the history (epoch, training
+    loss, validation loss) every 20 epochs). ``penalty(net, c)`` (None: off) is on collocation
+    points ``c = draw(rng)``, drawn again every ``config.monotone_redraw`` epochs."""
+    import torch
+
+    opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
+    best = float("inf")
+    best_state: dict[str, torch.Tensor] | None = None
+    history: list[tuple[int, float, float]] = []
+    rng = np.random.default_rng(seed + 1)
+    c = None
+    pen = torch.tensor(0.0)
+    for epoch in range(config.epochs):
+        opt.zero_grad()
+        loss = data_loss(net, *train)
+        if penalty is not None:
+            if epoch % config.monotone_redraw == 0:
+                c = draw(rng)
+            pen = penalty(net, c)
+            loss = loss + pen
+        loss.backward()
+        opt.step()
+        sched.step()
+        if epoch % 20 == 0 or epoch == config.epochs - 1:
+            with torch.no_grad():
+                v = float(data_loss(net, *val))
+            history.append((epoch, float(loss.detach()), v))
+            v += float(pen.detach())   # keep an epoch that fits AND meets its penalties
+            if v < best:
+                best, best_state = v, {k: t.clone() for k, t in net.state_dict().items()}
+    if best_state is None:
+        raise ArtifactError(f"training: no finite validation loss in {config.epochs} epochs (initial seed {seed})")
+    net.load_state_dict(best_state)
+    return net, best, history
 
 
 def _numpy_layers(net) -> tuple[tuple[np.ndarray, np.ndarray], ...]:  # noqa: ANN001
@@ -331,47 +349,22 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     pos_weight = t((len(pt) - n_pass) / max(n_pass, 1.0))
     bce = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
 
-    def fit(sizes: tuple[int, ...], seed: int, data_loss, penalty):  # noqa: ANN001, ANN202
-        net = _mlp(sizes, seed)
-        opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=config.epochs)
-        best, best_state = float("inf"), None
-        rng = np.random.default_rng(seed + 1)
-        c = None
-        pen = torch.tensor(0.0)
-        for epoch in range(config.epochs):
-            opt.zero_grad()
-            loss = data_loss(net, xt, yt, pt)
-            if mono:
-                if epoch % config.monotone_redraw == 0:
-                    c = pairs(rng)
-                pen = penalty(net, c)
-                loss = loss + pen
-            loss.backward()
-            opt.step()
-            sched.step()
-            if epoch % 20 == 0 or epoch == config.epochs - 1:
-                with torch.no_grad():
-                    val = float(data_loss(net, xv, yv, pv)) + float(pen.detach())
-                if val < best:
-                    best, best_state = val, {k: v.clone() for k, v in net.state_dict().items()}
-        if best_state is None:
-            raise ArtifactError(f"training: no finite validation loss in {config.epochs} epochs (seed {seed})")
-        net.load_state_dict(best_state)
-        return net, best
-
     def regression_loss(net, xb, yb, pb):  # noqa: ANN001, ANN202
         return torch.mean((pick(net(xb), pb) - yb) ** 2)
 
     def classification_loss(net, xb, yb, pb):  # noqa: ANN001, ANN202
         return bce(net(xb)[:, 0], pb.to(torch.float64))
 
+    def fit(sizes: tuple[int, ...], seed: int, data_loss, penalty):  # noqa: ANN001, ANN202
+        return _fit(_mlp(sizes, seed), config, seed, data_loss, penalty if mono else None, pairs,
+                    (xt, yt, pt), (xv, yv, pv))
+
     regs = [fit((3, *config.hidden, 8), config.seed + 1000 * k, regression_loss, regressor_penalty)
             for k in range(config.restarts)]
     clfs = [fit((3, *config.classifier_hidden, 1), config.seed + 1000 * k + 500, classification_loss,
                 classifier_penalty) for k in range(config.restarts)]
-    reg, reg_best = min(regs, key=lambda f: f[1])
-    clf, clf_best = min(clfs, key=lambda f: f[1])
+    reg, reg_best, _ = min(regs, key=lambda f: f[1])
+    clf, clf_best, _ = min(clfs, key=lambda f: f[1])
     with torch.no_grad():
         train_accuracy = float(((clf(xt)[:, 0] > 0) == pt).double().mean())
     report = {"n_train": int((~is_val).sum()), "n_val": int(is_val.sum()),
