@@ -251,6 +251,24 @@ def test_show_dataset_counts_statuses_and_plots(tmp_path, capsys):
     assert sum(doc["statuses"].values()) == doc["rows"] == 18
     assert doc["statuses"]["error: Maximum_Iterations_Exceeded"] == 6  # ids 0, 4, 8, 1000000 and id 0 repeated twice
     assert (tmp_path / "m.png").stat().st_size > 5_000
+    assert "order_change" not in doc
+
+
+def test_show_dataset_counts_a_stackelberg_builds_order_changes(tmp_path, capsys):
+    import json
+
+    from lap_standin import StandinStackelberg
+
+    from racesim.cli import main
+
+    out = tmp_path / "d.parquet"
+    build_dataset(out, _tasks(12, 4, 1), StandinStackelberg(fail_every=4), map,
+                  meta={**META, "build": {"method": "stackelberg"}})
+    table, _ = read_rows(out)
+    assert main(["lapmodel", "show-dataset", "--dataset", str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    solved = [r for r in table.to_pylist() if r["status"] == "solved"]
+    assert doc["order_change"] == sum(r["order_change"] for r in solved) and doc["rounds"] == {"median": 3.0, "max": 3}
 
 
 @pytest.mark.slow

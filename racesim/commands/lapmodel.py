@@ -409,7 +409,13 @@ def cmd_show(args: argparse.Namespace) -> int:
                                                                                 strict=True)).items())},
            "solve_time_s": {"solved_median": float(np.median(times[solved])) if solved.any() else None,
                             "failed_median": float(np.median(times[~solved])) if (~solved).any() else None,
-                            "total": float(times.sum())}}
+                            "total": float(times.sum()),
+                            "mean": float(times.mean()) if len(times) else None}}
+    if "order_change" in cols:  # a Stackelberg dataset: how often the order changed, the search's rounds
+        done = [i for i, st in enumerate(cols["status"]) if st == "solved"]
+        rounds = [cols["rounds"][i] for i in done]
+        out["order_change"] = sum(bool(cols["order_change"][i]) for i in done)
+        out["rounds"] = {"median": float(np.median(rounds)), "max": int(max(rounds))} if rounds else None
     if plot is not None:
         from lapmodel.surrogate.plots import write_dataset_map
 
