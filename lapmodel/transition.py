@@ -177,7 +177,9 @@ class SurrogateLapModel:
     outside the trained domain are clamped into it for the residual (the free-air part
     stays exact) and flagged; a gap beyond the domain's largest (past the interaction
     horizon) is a free-air lap, not flagged. ``follower_energy_for`` inverts the model by a
-    bracketed root-find on the predicted gap change (a handful of network rows).
+    bracketed root-find on the predicted gap change (a handful of network rows). A surrogate in
+    two parts answers each lap on the branch of the order its classifier predicts, and the
+    inversion follows the jump where that order changes (:func:`lapmodel.surrogate.kernels.invert`).
 
     Args:
         frontier: the race's free-air frontier.
