@@ -8,6 +8,11 @@ is active, SIGINT and SIGTERM set a flag (and raise ``KeyboardInterrupt`` as usu
 cuts the solve short), and every solve calls :func:`raise_if_interrupted` right after
 IPOPT returns, so the interrupt reaches the command and nothing is stored from the solve.
 
+A signal that lands while C code runs a Python callback (numba compiling a kernel calls
+back into llvmlite) raises the ``KeyboardInterrupt`` inside the callback, where the C
+caller swallows it and Python prints it as "Exception ignored". Within the block such an
+interrupt is not printed: it is raised again a moment later (SIGALRM), from Python code.
+
 >>> user_interrupted()
 False
 """
@@ -16,9 +21,11 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import FrameType
+from typing import Any
 
 _received: list[int] = []
 """Signals received while :func:`stop_on_signals` was active (the process's own record)."""
@@ -44,14 +51,32 @@ def raise_if_interrupted() -> None:
         raise KeyboardInterrupt
 
 
+_REDELIVER_S = 0.01
+"""How long after a swallowed interrupt it is raised again: long enough to leave the callback."""
+
+
 def _on_signal(signum: int, frame: FrameType | None) -> None:
     _received.append(signum)
     raise KeyboardInterrupt
 
 
+def _on_redelivery(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt  # the user's signal is on record already
+
+
+def _unraisable_hook(previous: Callable[[Any], object]) -> Callable[[Any], None]:
+    def hook(unraisable: Any) -> None:  # sys.UnraisableHookArgs
+        if _received and issubclass(unraisable.exc_type, KeyboardInterrupt):
+            signal.setitimer(signal.ITIMER_REAL, _REDELIVER_S)  # again, once out of the callback
+            return
+        previous(unraisable)
+    return hook
+
+
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[None]:
-    """Within the block, SIGINT and SIGTERM record themselves and raise KeyboardInterrupt.
+    """Within the block, SIGINT and SIGTERM record themselves and raise KeyboardInterrupt
+    (again, if C code swallowed it in a callback).
 
     Outside the main thread (where Python cannot install handlers) it does nothing. The
     previous handlers and an empty record are restored on exit.
@@ -60,10 +85,15 @@ def stop_on_signals() -> Iterator[None]:
         yield
         return
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, _on_redelivery)
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable_hook(previous_hook)
     _received.clear()
     try:
         yield
     finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        sys.unraisablehook = previous_hook
         for s, handler in previous.items():
             signal.signal(s, handler)
         _received.clear()

@@ -70,6 +70,20 @@ def test_a_signal_during_a_best_response_to_a_mixture_is_an_interrupt():
     timer.join()
 
 
+def test_a_signal_inside_a_c_callback_is_raised_again_outside_it_and_not_printed(capsys):
+    """numba compiling a kernel calls back into Python from C: an interrupt raised there is
+    swallowed by the C caller; the user's Ctrl-C must still stop the command, quietly."""
+    import ctypes
+
+    callback = ctypes.CFUNCTYPE(None)(lambda: os.kill(os.getpid(), signal.SIGINT))
+    with stop_on_signals():
+        with pytest.raises(KeyboardInterrupt):
+            callback()
+            time.sleep(5)  # the interrupt comes back here, a moment after the callback
+        assert interrupt_signal() == signal.SIGINT
+    assert "Exception ignored" not in capsys.readouterr().err
+
+
 def test_a_keyboard_interrupt_raised_by_code_is_not_the_users():
     with stop_on_signals():
         try:
