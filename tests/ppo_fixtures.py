@@ -15,7 +15,7 @@ ARCH = {"trunk": [8], "head_hidden": 4, "activation": "tanh", "n_actions": ACT_D
 def constant_policy(path: Path, action, codec: Codec, physics_hash: str, log_std: float = -1.0) -> Path:
     """A policy file whose mean action is ``action`` everywhere (zero output weights, bias = action)."""
     rng = np.random.default_rng(0)
-    arrays = {"trunk.0.weight": rng.normal(size=(8, OBS_DIM)).astype(np.float32),
+    arrays = {"trunk.0.weight": rng.normal(size=(8, codec.obs_dim)).astype(np.float32),
               "trunk.0.bias": np.zeros(8, np.float32),
               "log_std": np.full(ACT_DIM, log_std, np.float32)}
     for j in range(ACT_DIM):
@@ -23,5 +23,5 @@ def constant_policy(path: Path, action, codec: Codec, physics_hash: str, log_std
         arrays[f"head.{j}.0.bias"] = np.zeros(4, np.float32)
         arrays[f"head.{j}.1.weight"] = np.zeros((1, 4), np.float32)
         arrays[f"head.{j}.1.bias"] = np.array([action[j]], np.float32)
-    weights, _ = save_policy(path, arrays, ARCH, codec, physics_hash, {"test": True})
+    weights, _ = save_policy(path, arrays, {**ARCH, "obs_dim": codec.obs_dim}, codec, physics_hash, {"test": True})
     return weights

@@ -17,6 +17,7 @@ from racesim_fixtures import Constant, scenario_dict, setup_for
 from racesim.cli import main
 from racesim.race import prepare
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+from lapmodel.errors import ArtifactError
 from racesim.scenario import load_scenario
 from strategies.base import Decision, Observation
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
@@ -66,6 +67,24 @@ def test_observation_vector_is_the_papers_list_scaled(setup):
                                rival_energy_estimate=math.nan, pit_stops_delta=-9))
     assert ahead[2] < 0 and ahead[7] == 0.0 and ahead[6] == -1.0 and ahead[8] == -1.0
     assert np.all(np.abs(ahead) <= 1)
+
+
+def test_the_affordable_pace_is_the_budget_each_lap_left_could_spend_without_charging(setup):
+    paper, codec = Codec.for_race(setup.info), Codec.for_race(setup.info, pace=True)
+    assert (paper.obs_dim, codec.obs_dim) == (OBS_DIM, OBS_DIM + 1) and codec.obs_names[-1] == "affordable_pace"
+    lo, hi = codec.energy_bounds
+    v = codec.observe(_obs(energy=0.6, laps_remaining=7))
+    assert v.shape == (codec.obs_dim,) and np.array_equal(v[:OBS_DIM], paper.observe(_obs(energy=0.6, laps_remaining=7)))
+    pace = (0.6 - codec.reserve) / 7
+    assert v[OBS_DIM] == pytest.approx(2 * (pace - lo) / (hi - lo) - 1, abs=1e-6)
+    assert codec.observe(_obs(energy=0.3, laps_remaining=30))[OBS_DIM] == -1.0   # must charge again
+    assert codec.observe(_obs(energy=0.9, laps_remaining=1))[OBS_DIM] == 1.0     # flat out and more
+    assert Codec.from_dict(codec.to_dict(), "t") == codec and Codec.from_dict(paper.to_dict(), "t") == paper
+    old = paper.to_dict()
+    del old["pace"]  # a policy's sidecar from before the pace: the paper's nine components
+    assert Codec.from_dict(old, "t") == paper
+    with pytest.raises(ArtifactError, match="pace: must be true or false"):
+        Codec.from_dict({**old, "pace": "yes"}, "t")
 
 
 def test_actions_map_to_bounded_decisions(setup):

@@ -16,7 +16,7 @@ from racesim.race import Race
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.networks import HeadsPolicy, SeparateHeads, architecture, export_actor
 from strategies.ppo.policy import actor_from_arrays, load_policy, load_policy_strategy
-from strategies.ppo.spaces import Codec
+from strategies.ppo.spaces import OBS_DIM, Codec
 from strategies.registry import make_strategy
 
 
@@ -53,7 +53,7 @@ def test_numpy_actor_matches_the_torch_policy(setup):
     with torch.no_grad():  # make the heads non-trivial (SB3 initialises outputs near zero)
         for p in pol.action_net.parameters():
             p.add_(0.3 * torch.randn_like(p))
-    actor = actor_from_arrays(export_actor(pol), architecture(pol), "test")
+    actor = actor_from_arrays(export_actor(pol), architecture(pol), "test", OBS_DIM)
     x = np.random.default_rng(0).uniform(-1, 1, (32, 9)).astype(np.float32)
     with torch.no_grad():
         want = pol.get_distribution(torch.as_tensor(x)).distribution.mean.numpy()
@@ -106,6 +106,41 @@ def test_damaged_weights_and_missing_arrays_are_refused(tmp_path, setup):
         load_policy(tmp_path / "r")
     with pytest.raises(ArtifactError, match="unknown option"):
         load_policy_strategy(f"{good}?fast")
+
+
+def test_a_policy_that_observes_the_pace_races_batched_and_alone_alike(tmp_path, setup):
+    from racesim.batch import run_races
+
+    codec = Codec.for_race(setup.info, pace=True)
+    rng = np.random.default_rng(5)
+    policy = _policy_with_random_weights(tmp_path / "pace", codec, rng)
+    strategies = lambda: [load_policy_strategy(str(policy)), make_strategy("zeta")]  # noqa: E731
+    alone = [Race(setup, strategies(), seed=s).run().lap_table() for s in (1, 2, 3)]
+    batched = [log.lap_table() for log in run_races([(setup, strategies(), s) for s in (1, 2, 3)])]
+    assert all(a.equals(b) for a, b in zip(alone, batched, strict=True))
+    doc = json.loads(policy.with_suffix(".json").read_text())
+    assert doc["codec"]["pace"] is True and doc["architecture"]["obs_dim"] == OBS_DIM + 1
+    doc["codec"]["pace"] = False  # a sidecar whose codec observes fewer components than the weights take
+    policy.with_suffix(".json").write_text(json.dumps(stamp(doc)))
+    with pytest.raises(ArtifactError, match=f"expected obs_dim {OBS_DIM}, 3 actions, tanh; got {OBS_DIM + 1}"):
+        load_policy(policy)
+
+
+def _policy_with_random_weights(path, codec, rng):
+    from ppo_fixtures import ARCH
+
+    from strategies.ppo.policy import save_policy
+
+    d = codec.obs_dim
+    arrays = {"trunk.0.weight": rng.normal(size=(8, d)).astype(np.float32), "trunk.0.bias": np.zeros(8, np.float32),
+              "log_std": np.full(3, -1.0, np.float32)}
+    for j in range(3):
+        arrays[f"head.{j}.0.weight"] = rng.normal(size=(4, 8)).astype(np.float32)
+        arrays[f"head.{j}.0.bias"] = np.zeros(4, np.float32)
+        arrays[f"head.{j}.1.weight"] = rng.normal(size=(1, 4)).astype(np.float32)
+        arrays[f"head.{j}.1.bias"] = np.zeros(1, np.float32)
+    weights, _ = save_policy(path, arrays, {**ARCH, "obs_dim": d}, codec, "synthetic", {})
+    return weights
 
 
 def test_a_policy_made_with_other_physics_is_refused_at_the_start(tmp_path, setup):
@@ -195,7 +230,7 @@ def test_the_race_path_of_a_policy_is_the_plain_pass_to_rounding(setup, which):
         with torch.no_grad():
             for p in pol.action_net.parameters():
                 p.add_(0.3 * torch.randn_like(p))
-        actor = actor_from_arrays(export_actor(pol), architecture(pol), "test")
+        actor = actor_from_arrays(export_actor(pol), architecture(pol), "test", OBS_DIM)
         x = np.random.default_rng(3).uniform(-1, 1, (2000, 9)).astype(np.float32)
         np.testing.assert_allclose(actor.mean_rows(x), actor.mean(x), rtol=0, atol=1e-12)
         return

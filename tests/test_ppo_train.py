@@ -70,6 +70,7 @@ def test_the_shipped_training_file_is_valid():
     ({"train": {"scenario": "x"}, "ppo": {"n_steps": 64, "batch_size": 128}}, "ppo.batch_size"),
     ({"train": {"scenario": "x"}, "ppo": {"n_steps": 64, "n_envs": 2, "batch_size": 256}}, "ppo.batch_size"),
     ({"train": {"scenario": "x"}, "ppo": {"n_envs": 0}}, "ppo.n_envs"),
+    ({"train": {"scenario": "x"}, "observations": {"pace": 1}}, "observations.pace: must be a boolean"),
     ({"train": {"scenario": "x"}, "ppo": {"log_std_init_by_action": [-1.0, -2.0]}},
      "ppo.log_std_init_by_action: must list one value per action"),
     ({"train": {"scenario": "x"}, "ppo": {"log_std_init_by_action": ["wide", 0, 0]}},
@@ -169,6 +170,20 @@ def test_training_resumes_from_its_checkpoint(tiny_run):
     assert result.timesteps >= 3500 and result.timesteps - first.timesteps < 1000
     steps = [r["timesteps"] for r in pq.read_table(out / "curves.parquet").to_pylist()]
     assert steps[: len(steps) - 1] == sorted(steps[: len(steps) - 1]) and steps[-1] == result.timesteps
+
+
+def test_a_policy_trained_to_observe_the_pace_keeps_it_in_its_file(tmp_path):
+    setup = setup_for(scenario_dict(laps=6))
+    cfg = train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": 1, "total_timesteps": 256},
+        "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+        "observations": {"pace": True},
+        "pool": {"strategies": ["zeta"], "eval_interval": 10_000},
+    })
+    train(cfg, tmp_path, setup=setup)
+    policy = load_policy(tmp_path / "policy")
+    assert policy.codec.pace and policy.codec.obs_dim == 10
+    evaluate(setup, lambda: PolicyStrategy(policy), Member("zeta", "zeta"), [1])  # it races
 
 
 class _Retires:

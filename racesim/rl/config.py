@@ -92,6 +92,14 @@ class ActionSpec(Checked):
 
 
 @dataclass(frozen=True)
+class ObservationSpec(Checked):
+    """``[observations]``: what the policy sees beyond the paper's observation (strategies.ppo.spaces)."""
+
+    pace: bool = False
+    """The affordable pace: the budget each lap left could spend without charging again."""
+
+
+@dataclass(frozen=True)
 class PoolSpec(Checked):
     """``[pool]``: opponents, evaluation and the stopping rule."""
 
@@ -112,6 +120,7 @@ class TrainConfig(Checked):
     ppo: PPOSpec = field(default_factory=PPOSpec)
     reward: RewardConfig = field(default_factory=RewardConfig)
     actions: ActionSpec = field(default_factory=ActionSpec)
+    observations: ObservationSpec = field(default_factory=ObservationSpec)
     pool: PoolSpec = field(default_factory=PoolSpec)
     source: str = "<dict>"
 

@@ -35,7 +35,7 @@ from racesim.batch import DecisionRequest, QueuedStrategy, answer_all, batch_key
 from racesim.race import CarStanding, Race, RaceSetup
 from racesim.rl.reward import RewardConfig, finishing_gap, potential, shaping, sparse
 from strategies.base import CarInfo, Observation, RaceInfo, Strategy
-from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+from strategies.ppo.spaces import ACT_DIM, Codec
 
 
 class AgentRequest(DecisionRequest):
@@ -103,7 +103,7 @@ class RaceParallelEnv(ParallelEnv):
         self.possible_agents = [c.name for c in cars]
         self.agents: list[str] = []
         self.race: Race | None = None
-        self._obs_space = gym.spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
+        self._obs_space = gym.spaces.Box(-1.0, 1.0, (self.codec.obs_dim,), np.float32)
         self._act_space = gym.spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self._rng = np.random.default_rng()
         self._inbox: list[AgentRequest] = []
@@ -156,7 +156,7 @@ class RaceParallelEnv(ParallelEnv):
         self.agents = list(outside)
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._phi: dict[str, float | None] = dict.fromkeys(self.agents)  # None: not yet acted
-        self._obs = {a: np.zeros(OBS_DIM, np.float32) for a in self.agents}
+        self._obs = {a: np.zeros(self.codec.obs_dim, np.float32) for a in self.agents}
         self._done = False
         self._advance()
 

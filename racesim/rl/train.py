@@ -91,7 +91,7 @@ def make_model(cfg: TrainConfig, env: PoolRaceEnv | VecEnv) -> PPO:
 def learner_strategy(model: PPO, codec: Codec, physics_hash: str) -> Callable[[], PolicyStrategy]:
     """Fresh deterministic numpy strategies of the learner as it is now."""
     net = _heads(model)
-    actor = actor_from_arrays(export_actor(net), architecture(net), "<learner>")
+    actor = actor_from_arrays(export_actor(net), architecture(net), "<learner>", codec.obs_dim)
     policy = PolicyFile("<learner>", actor, codec, physics_hash, {})
     return lambda: PolicyStrategy(policy)
 
@@ -227,7 +227,8 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
         setup = prepare(load_scenario(cfg.scenario_path))
     a = cfg.actions
     codec = Codec.for_race(setup.info, gap_change_s=a.gap_change_s,
-                           pit_threshold_delta=a.pit_threshold_delta, charge_delta=a.charge_delta)
+                           pit_threshold_delta=a.pit_threshold_delta, charge_delta=a.charge_delta,
+                           pace=cfg.observations.pace)
     trainer = _Trainer(cfg, out, setup, codec)
     model = make_model(cfg, make_env(cfg, setup, codec, trainer.pool))
     trainer.restore(model)

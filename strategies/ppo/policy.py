@@ -27,7 +27,7 @@ from lapmodel.digest import check as check_digest
 from lapmodel.errors import ArtifactError
 from lapmodel.files import jsonable, write_text, write_via
 from strategies.base import CarInfo, Decision, Observation, RaceInfo
-from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+from strategies.ppo.spaces import ACT_DIM, Codec
 
 PAD_ROWS = 4
 """Every forward pass a race asks of a policy has a multiple of this many rows (a batch is
@@ -182,7 +182,7 @@ class PolicyStrategy:
             return self.decide_batch(observations)
         codec = self.policy.codec
         x = np.asarray([codec.observe_values(obs) for obs in observations], dtype=np.float32).astype(np.float64)
-        means = self.policy.actor.mean_rows(x.reshape(len(observations), OBS_DIM))
+        means = self.policy.actor.mean_rows(x.reshape(len(observations), codec.obs_dim))
         out = []
         for s, mean, obs in zip(strategies, means, observations, strict=True):
             if s._rng is None:  # sampled before any race: a fixed stream
@@ -198,7 +198,7 @@ class PolicyStrategy:
         codec = self.policy.codec
         # each row as observe() gives it: float32, then widened for the forward pass
         x = np.asarray([codec.observe_values(obs) for obs in observations], dtype=np.float32).astype(np.float64)
-        actions = self.policy.actor.mean_rows(x.reshape(len(observations), OBS_DIM)).tolist()
+        actions = self.policy.actor.mean_rows(x.reshape(len(observations), codec.obs_dim)).tolist()
         # np.clip's values on floats (NaN stays NaN), twice as action() and decision() clip
         return [codec.decision_of(min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0), min(max(a2, -1.0), 1.0), obs)
                 for (a0, a1, a2), obs in zip(actions, observations, strict=True)]
@@ -308,16 +308,17 @@ def _read(path: str | Path, weights: Path, sidecar: Path) -> PolicyFile:
     check_digest(doc, str(sidecar))
     arrays = load_stamped_arrays(weights, doc, sidecar.name, unreadable="not a safetensors file: {exc}",
                                  remedy="restore the pair or train again")
-    actor = actor_from_arrays(arrays, doc.get("architecture"), str(weights))
     codec = Codec.from_dict(doc.get("codec") or {}, str(sidecar))
+    actor = actor_from_arrays(arrays, doc.get("architecture"), str(weights), codec.obs_dim)
     physics = doc.get("physics_hash")
     if not isinstance(physics, str) or not physics:
         raise ArtifactError(f"{sidecar}: physics_hash: missing, got {physics!r}")
     return PolicyFile(str(weights), actor, codec, physics, dict(doc.get("meta") or {}))
 
 
-def actor_from_arrays(arrays: dict[str, np.ndarray], arch: Any, source: str) -> NumpyActor:
-    """Check the arrays against the declared architecture and assemble the actor."""
+def actor_from_arrays(arrays: dict[str, np.ndarray], arch: Any, source: str, want_obs_dim: int) -> NumpyActor:
+    """Check the arrays against the declared architecture (and the codec's ``want_obs_dim``
+    components) and assemble the actor."""
     if not isinstance(arch, dict):
         raise ArtifactError(f"{source}: architecture: missing in the sidecar")
     try:
@@ -325,8 +326,8 @@ def actor_from_arrays(arrays: dict[str, np.ndarray], arch: Any, source: str) -> 
         hidden, n_act, obs_dim = int(arch["head_hidden"]), int(arch["n_actions"]), int(arch["obs_dim"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ArtifactError(f"{source}: architecture: unusable ({type(exc).__name__}: {exc})") from None
-    if (obs_dim, n_act, arch.get("activation")) != (OBS_DIM, ACT_DIM, "tanh"):
-        raise ArtifactError(f"{source}: architecture: expected obs_dim {OBS_DIM}, {ACT_DIM} actions, tanh; "
+    if (obs_dim, n_act, arch.get("activation")) != (want_obs_dim, ACT_DIM, "tanh"):
+        raise ArtifactError(f"{source}: architecture: expected obs_dim {want_obs_dim}, {ACT_DIM} actions, tanh; "
                             f"got {obs_dim}, {n_act}, {arch.get('activation')!r}")
 
     def take(name: str, shape: tuple[int, ...]) -> np.ndarray:

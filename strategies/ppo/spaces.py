@@ -15,10 +15,19 @@ paper's O(k) (de Vries et al., Sec. IV "Observations"):
     6  Δn_pits                           clip(Δn / stops_scale, -1, 1)
     7  rival energy estimate Ê_opp       2 x - 1, clipped; 0 when there is no rival
     8  role this lap                     +1 follower (car ahead within the horizon), -1 leader
+    9  affordable pace (``Codec.pace``)  2 (p - lo) / (hi - lo) - 1, clipped, with
+                                         p = (E_b - reserve) / (N - k)
 
 The role is not in the paper's list; it is added because the first action component means
 an energy budget for a leader and a gap change for a follower (below), and the network
 should not have to re-derive the horizon test from the gap.
+
+The affordable pace, also not the paper's, is the budget the car could spend on each lap
+left without charging again, on the scale of a leader's budget action. A network sees the
+energy and the laps left, but the quotient is hard for it near the end, where the laps left
+are few: a policy without it drove 6.3-7.1 % laps after its last stop on a charge that
+allowed 6.25 %, and stopped again for a splash (docs/rl.md). A codec without ``pace``
+observes the first nine components (policies trained before it keep working).
 
 Action vector (3 components in [-1, 1]):
 
@@ -46,9 +55,10 @@ from lapmodel.errors import ArtifactError
 from strategies.base import Decision, Observation, RaceInfo
 
 OBS_DIM = 9
+"""Components of the observation without the affordable pace (:attr:`Codec.obs_dim` has them all)."""
 ACT_DIM = 3
 OBS_NAMES = ("energy", "rel_position", "gap", "ref_pit_threshold", "ref_charge", "laps_remaining",
-             "pit_stops_delta", "rival_energy_estimate", "role")
+             "pit_stops_delta", "rival_energy_estimate", "role", "affordable_pace")
 ACT_NAMES = ("energy_or_gap_change", "pit_threshold_delta", "charge_delta")
 _FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold for sure
 _GUARD = 1e-9  # planned lap ends stay this far above the reserve (float round-off)
@@ -69,6 +79,7 @@ class Codec:
         charge_delta: largest deviation from ζ's charge (fraction).
         gap_log_s: the gap whose scaled value is 1, seconds (log scale keeps 0.1 s visible).
         stops_scale: a pit-stop difference of this many reads as 1.
+        pace: observe the affordable pace (component 9).
     """
 
     laps: int
@@ -81,9 +92,20 @@ class Codec:
     charge_delta: float = 0.3
     gap_log_s: float = 300.0
     stops_scale: float = 3.0
+    pace: bool = False
+
+    @property
+    def obs_dim(self) -> int:
+        """Components of the observation vector."""
+        return OBS_DIM + int(self.pace)
+
+    @property
+    def obs_names(self) -> tuple[str, ...]:
+        """Names of the observation components, in order."""
+        return OBS_NAMES[:self.obs_dim]
 
     @classmethod
-    def for_race(cls, race: RaceInfo, **scales: float) -> Codec:
+    def for_race(cls, race: RaceInfo, **scales: Any) -> Codec:
         """The codec of a race, with the action and observation scales given (or defaults)."""
         lo, hi = race.energy_bounds
         return cls(laps=int(race.laps), energy_bounds=(float(lo), float(hi)),
@@ -108,10 +130,14 @@ class Codec:
                                                            float(d["energy_bounds"][1])),
                        **{k: float(d[k]) for k in ("reserve", "horizon_s", "flat_out_energy",
                                                     "gap_change_s", "pit_threshold_delta",
-                                                    "charge_delta", "gap_log_s", "stops_scale")})
+                                                    "charge_delta", "gap_log_s", "stops_scale")},
+                        pace=d.get("pace", False))
         except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
             raise ArtifactError(f"{source}: codec: unusable scaling ({type(exc).__name__}: {exc})") from None
-        bad = [k for k, v in asdict(codec).items() if not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+        if not isinstance(codec.pace, bool):
+            raise ArtifactError(f"{source}: codec: pace: must be true or false, got {codec.pace!r}")
+        bad = [k for k, v in asdict(codec).items()
+               if k != "pace" and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
         if bad:
             raise ArtifactError(f"{source}: codec: {', '.join(bad)}: must be finite")
         return codec
@@ -131,7 +157,7 @@ class Codec:
         return obs.gap_ahead is not None and obs.gap_ahead <= self.horizon_s
 
     def observe(self, obs: Observation) -> np.ndarray:
-        """The scaled observation vector (float32, shape (OBS_DIM,))."""
+        """The scaled observation vector (float32, shape (obs_dim,))."""
         # Clipped before the cast to float32, not after: the same values, since rounding is
         # monotone and -1, 1 are float32 numbers (and NaN stays NaN either way).
         return np.asarray(self.observe_values(obs), dtype=np.float32)
@@ -147,7 +173,7 @@ class Codec:
         else:
             gap = 0.0
         rival = obs.rival_energy_estimate
-        v = (
+        v: tuple[float, ...] = (
             2.0 * obs.energy - 1.0,
             obs.rel_position,
             math.copysign(math.log1p(abs(gap)), gap) / math.log1p(self.gap_log_s),
@@ -158,6 +184,10 @@ class Codec:
             0.0 if math.isnan(rival) else 2.0 * rival - 1.0,
             1.0 if self.following(obs) else -1.0,
         )
+        if self.pace:
+            lo, hi = self.energy_bounds
+            pace = (obs.energy - self.reserve) / max(obs.laps_remaining, 1)
+            v = (*v, 2.0 * (pace - lo) / (hi - lo) - 1.0)
         return [min(max(x, -1.0), 1.0) for x in v]
 
     # ------------------------------------------------------------------ actions
