@@ -14,10 +14,10 @@ from pettingzoo.test import parallel_api_test
 from ppo_fixtures import constant_policy
 from racesim_fixtures import Constant, scenario_dict, setup_for
 
+from lapmodel.errors import ArtifactError
 from racesim.cli import main
 from racesim.race import prepare
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
-from lapmodel.errors import ArtifactError
 from racesim.scenario import load_scenario
 from strategies.base import Decision, Observation
 from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
