@@ -150,6 +150,13 @@ def test_a_tiny_training_completes_and_beats_random_actions_against_zeta(tiny_ru
     assert trained.learner_wins >= random.learner_wins
 
 
+def test_a_run_reports_its_time_in_collection_updates_and_evaluation(tiny_run):
+    _, _, result = tiny_run
+    assert set(result.time_s) == {"collection", "updates", "evaluation"}
+    # 12 rollouts of 256 decisions, each followed by 5 epochs of updates, and 3 evaluations
+    assert all(v > 0 for v in result.time_s.values())
+
+
 def test_training_writes_curves_and_code_free_checkpoints(tiny_run):
     _, out, result = tiny_run
     curves = pq.read_table(out / "curves.parquet").to_pylist()

@@ -54,12 +54,14 @@ def cmd_train(args: argparse.Namespace) -> int:
         result = train(cfg, out, on_progress=lambda n: progress.update(task, completed=n))
     files = [str(f) for f in result.files]
     summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),
-               "wall_time_s": round(time.monotonic() - start, 1), "files": files}
+               "wall_time_s": round(time.monotonic() - start, 1), "time_split_s": result.time_s, "files": files}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         console = Console()
         console.print(f"trained {result.timesteps} decisions ({result.stopped}) in "
                       f"{summary['wall_time_s']} s; pool: {', '.join(result.pool)}")
+        if result.time_s:
+            console.print("of which " + ", ".join(f"{k} {v:.0f} s" for k, v in result.time_s.items()))
         console.print(f"outputs: {', '.join(files)}")
     return 0

@@ -19,8 +19,9 @@ identical to an uninterrupted run (the rollout buffer and environment state rest
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,12 +52,16 @@ class TrainResult:
         pool: member names at the end.
         stopped: why training ended ("patience", "budget").
         files: the outputs written.
+        time_s: wall seconds of this run (not of earlier ones it resumed) spent collecting
+            rollouts ("collection"), in PPO's updates ("updates") and in the pool's
+            evaluation races and checkpoints ("evaluation").
     """
 
     timesteps: int
     pool: tuple[str, ...]
     stopped: str
     files: tuple[Path, ...]
+    time_s: dict[str, float] = field(default_factory=dict)
 
 
 def make_env(cfg: TrainConfig, setup: RaceSetup, codec: Codec, pool: OpponentPool) -> VecEnv:
@@ -144,6 +149,41 @@ class ProgressCallback(BaseCallback):
         return True
 
 
+class TimingCallback(BaseCallback):
+    """Wall time in rollout collection and in PPO's updates (between one rollout's end and the
+    next one's start, and after the last), less the trainer's evaluations during collection."""
+
+    def __init__(self, trainer: _Trainer) -> None:
+        super().__init__()
+        self.trainer = trainer
+        self.collection_s = self.updates_s = 0.0
+        self._start: float | None = None
+        self._end: float | None = None
+        self._evaluation_at_start = 0.0
+
+    def _on_rollout_start(self) -> None:
+        now = time.perf_counter()
+        if self._end is not None:
+            self.updates_s += now - self._end
+        self._start, self._end = now, None
+        self._evaluation_at_start = self.trainer.evaluation_s
+
+    def _on_rollout_end(self) -> None:
+        now = time.perf_counter()
+        if self._start is not None:
+            evaluations = self.trainer.evaluation_s - self._evaluation_at_start
+            self.collection_s += now - self._start - evaluations
+        self._start, self._end = None, now
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._end is not None:
+            self.updates_s += time.perf_counter() - self._end
+            self._end = None
+
+
 class _Trainer:
     """One training directory: the pool, the checkpoint, the curves."""
 
@@ -157,6 +197,8 @@ class _Trainer:
         seq = np.random.SeedSequence([cfg.train.seed, 0xE7A1])
         self.eval_seeds = [int(s) for s in seq.generate_state(cfg.pool.eval_seeds)]
         self.stopped = "budget"
+        self.evaluation_s = 0.0
+        """Wall seconds in :meth:`evaluate_and_checkpoint` in this process."""
 
     def restore(self, model: PPO) -> bool:
         """Load the directory's checkpoint into the model and this run; False if none."""
@@ -175,6 +217,13 @@ class _Trainer:
 
     def evaluate_and_checkpoint(self, model: PPO) -> bool:
         """One evaluation round; returns whether to keep training."""
+        start = time.perf_counter()
+        try:
+            return self._evaluate_and_checkpoint(model)
+        finally:
+            self.evaluation_s += time.perf_counter() - start
+
+    def _evaluate_and_checkpoint(self, model: PPO) -> bool:
         now = int(model.num_timesteps)
         learner = learner_strategy(model, self.codec, self.physics_hash)
         results: list[Matchup] = [evaluate(self.setup, learner, m, self.eval_seeds)
@@ -232,7 +281,8 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
     trainer = _Trainer(cfg, out, setup, codec)
     model = make_model(cfg, make_env(cfg, setup, codec, trainer.pool))
     trainer.restore(model)
-    callbacks: list[BaseCallback] = [PoolCallback(trainer)]
+    timing = TimingCallback(trainer)
+    callbacks: list[BaseCallback] = [timing, PoolCallback(trainer)]
     if on_progress is not None:
         on_progress(int(model.num_timesteps))
         callbacks.append(ProgressCallback(on_progress))
@@ -245,5 +295,6 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
                           {"timesteps": int(model.num_timesteps), "scenario": str(cfg.scenario_path),
                            "stopped": trainer.stopped})]
     files += ckpt.write_curves(out, trainer.curves, cfg.pool.admit_rate)
+    time_s = {"collection": timing.collection_s, "updates": timing.updates_s, "evaluation": trainer.evaluation_s}
     return TrainResult(int(model.num_timesteps), tuple(m.name for m in trainer.pool.members),
-                       trainer.stopped, tuple(files))
+                       trainer.stopped, tuple(files), {k: round(v, 1) for k, v in time_s.items()})
