@@ -110,6 +110,14 @@ def test_learning_leaves_nothing_in_the_temp_directory(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []  # SB3 would leave one
 
 
+def test_cli_train_refuses_a_negative_seed_in_one_line(tmp_path, capsys):
+    from racesim.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    assert main(["train", str(root / "scenarios" / "train.toml"), "--out", str(tmp_path / "o"), "--seed", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "racesim: error: --seed: must be >= 0, got -1"
+
+
 def test_cli_train_with_a_bad_file_exits_2(tmp_path, capsys):
     from racesim.cli import main
 

@@ -20,6 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run directory: policy, pool/, checkpoint/ (resumed if present), curves")
     p.add_argument("--timesteps", type=int, default=None,
                    help="override train.total_timesteps (the hard budget of learner decisions)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="override train.seed (the network's initial weights, the races, the evaluation seeds)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_train)
 
@@ -41,6 +43,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.timesteps < 1:
             raise InputError(f"--timesteps: must be >= 1, got {args.timesteps}")
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, total_timesteps=args.timesteps))
+    if args.seed is not None:
+        if args.seed < 0:
+            raise InputError(f"--seed: must be >= 0, got {args.seed}")
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, seed=args.seed))
     # the machine is shared: one BLAS thread (set before torch loads)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
