@@ -26,8 +26,9 @@ The affordable pace, also not the paper's, is the budget the car could spend on 
 left without charging again, on the scale of a leader's budget action. A network sees the
 energy and the laps left, but the quotient is hard for it near the end, where the laps left
 are few: a policy without it drove 6.3-7.1 % laps after its last stop on a charge that
-allowed 6.25 %, and stopped again for a splash (docs/rl.md). A codec without ``pace``
-observes the first nine components (policies trained before it keep working).
+allowed 6.25 %, and stopped again for a splash. Two trainings that observed it did not
+learn to beat ζ (docs/rl.md), so it is off unless a training file asks for it. A codec
+without ``pace`` observes the first nine components (policies trained before it keep working).
 
 Action vector (3 components in [-1, 1]):
 
