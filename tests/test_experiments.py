@@ -113,3 +113,15 @@ def test_stackelberg_race_check_bad_input(tmp_path):
         assert done.returncode == 2, done.stderr
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (("--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors", "--seeds", "0"), "--seeds"),
+    (("--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors", "--splash", "1.5"), "--splash"),
+    (("--policy", "no-such-policy.safetensors"), "no-such-policy.safetensors: not a policy"),
+])
+def test_endgame_splash_bad_input(args, field):
+    done = run_script("endgame.splash", *args)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr

@@ -41,10 +41,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print every race's stops as JSON")
     args = p.parse_args(argv)
 
+    from lapmodel.errors import InputError
     from racesim.batch import run_races
     from racesim.race import make_strategies, prepare
     from racesim.scenario import load_scenario
 
+    if args.seeds < 1:
+        raise InputError(f"--seeds: must be >= 1, got {args.seeds}")
+    if not 0.0 < args.splash <= 1.0:
+        raise InputError(f"--splash: must lie in (0, 1], got {args.splash}")
     sc = load_scenario(SCENARIO)
     cars = tuple(dataclasses.replace(c, strategy=f"ppo:{os.path.abspath(args.policy)}") for c in sc.cars)
     sc = dataclasses.replace(sc, cars=cars)
