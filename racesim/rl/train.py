@@ -169,16 +169,20 @@ class TimingCallback(BaseCallback):
         self._evaluation_at_start = self.trainer.evaluation_s
 
     def _on_rollout_end(self) -> None:
-        now = time.perf_counter()
+        self._end_collection()
+        self._end = time.perf_counter()
+
+    def _end_collection(self) -> None:
         if self._start is not None:
             evaluations = self.trainer.evaluation_s - self._evaluation_at_start
-            self.collection_s += now - self._start - evaluations
-        self._start, self._end = None, now
+            self.collection_s += time.perf_counter() - self._start - evaluations
+            self._start = None
 
     def _on_step(self) -> bool:
         return True
 
     def _on_training_end(self) -> None:
+        self._end_collection()  # a rollout the pool's stopping rule cut short
         if self._end is not None:
             self.updates_s += time.perf_counter() - self._end
             self._end = None
