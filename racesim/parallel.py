@@ -84,8 +84,9 @@ class ProcessPoolExecutor(Executor):
     (a progress bar).
 
     ``fn`` and the items must be picklable (module-level functions, frozen dataclasses).
-    Workers ignore Ctrl-C (the terminal sends it to the whole process group): the parent
-    decides, and after an interrupt it ends them (:meth:`abort`) instead of waiting.
+    Workers ignore Ctrl-C (the terminal sends it to the whole process group) and end on
+    SIGTERM: the parent decides, and after an interrupt it ends them (:meth:`abort`) instead
+    of waiting.
     """
 
     def __init__(self, workers: int, *, inherit: bool = False) -> None:
@@ -239,6 +240,10 @@ def _call(fn: Callable[[T], R], item: T) -> R:
 
 def _ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A copy of this process inherits its SIGTERM handler, which raises KeyboardInterrupt:
+    # terminated between jobs, the copy would print that as a traceback. A worker made
+    # afresh ends quietly on SIGTERM, so a copy does too.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _nothing(i: int) -> int:

@@ -158,6 +158,22 @@ def test_an_interrupt_ends_the_pools_workers_instead_of_waiting_for_them():
     assert len(pids) == 2 and not any(_running(pid) for pid in pids)
 
 
+def test_idle_copies_of_this_process_end_quietly_when_an_interrupt_aborts_the_pool():
+    """Forked workers inherit the command's SIGTERM handler; terminated while they wait for a
+    job they must not print a KeyboardInterrupt traceback."""
+    script = ("from lapmodel.interrupts import stop_on_signals\n"
+              "from racesim.parallel import ProcessPoolExecutor\n"
+              "with stop_on_signals():\n"
+              "    ex = ProcessPoolExecutor(2, inherit=True)\n"
+              "    ex.start()\n"
+              "    ex.abort()\n"
+              "print('aborted')\n")
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0 and done.stdout.strip() == "aborted", done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+
+
 def test_a_worker_that_has_exited_is_not_running():
     from racesim.parallel import _running
 
