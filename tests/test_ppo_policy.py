@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from ppo_fixtures import constant_policy
+from ppo_fixtures import constant_policy, random_policy
 from racesim_fixtures import scenario_dict, setup_for
 
 from lapmodel.digest import stamp
@@ -113,7 +113,7 @@ def test_a_policy_that_observes_the_pace_races_batched_and_alone_alike(tmp_path,
 
     codec = Codec.for_race(setup.info, pace=True)
     rng = np.random.default_rng(5)
-    policy = _policy_with_random_weights(tmp_path / "pace", codec, rng)
+    policy = random_policy(tmp_path / "pace", codec, "synthetic", rng)
     strategies = lambda: [load_policy_strategy(str(policy)), make_strategy("zeta")]  # noqa: E731
     alone = [Race(setup, strategies(), seed=s).run().lap_table() for s in (1, 2, 3)]
     batched = [log.lap_table() for log in run_races([(setup, strategies(), s) for s in (1, 2, 3)])]
@@ -124,23 +124,6 @@ def test_a_policy_that_observes_the_pace_races_batched_and_alone_alike(tmp_path,
     policy.with_suffix(".json").write_text(json.dumps(stamp(doc)))
     with pytest.raises(ArtifactError, match=f"expected obs_dim {OBS_DIM}, 3 actions, tanh; got {OBS_DIM + 1}"):
         load_policy(policy)
-
-
-def _policy_with_random_weights(path, codec, rng):
-    from ppo_fixtures import ARCH
-
-    from strategies.ppo.policy import save_policy
-
-    d = codec.obs_dim
-    arrays = {"trunk.0.weight": rng.normal(size=(8, d)).astype(np.float32), "trunk.0.bias": np.zeros(8, np.float32),
-              "log_std": np.full(3, -1.0, np.float32)}
-    for j in range(3):
-        arrays[f"head.{j}.0.weight"] = rng.normal(size=(4, 8)).astype(np.float32)
-        arrays[f"head.{j}.0.bias"] = np.zeros(4, np.float32)
-        arrays[f"head.{j}.1.weight"] = rng.normal(size=(1, 4)).astype(np.float32)
-        arrays[f"head.{j}.1.bias"] = np.zeros(1, np.float32)
-    weights, _ = save_policy(path, arrays, {**ARCH, "obs_dim": d}, codec, "synthetic", {})
-    return weights
 
 
 def test_a_policy_made_with_other_physics_is_refused_at_the_start(tmp_path, setup):
