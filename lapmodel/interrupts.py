@@ -20,6 +20,7 @@ False
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -55,9 +56,25 @@ _REDELIVER_S = 0.01
 """How long after a swallowed interrupt it is raised again: long enough to leave the callback."""
 
 
+_owner: list[int] = []
+"""The process that installed the handlers (a forked copy inherits them, not the role)."""
+
+
 def _on_signal(signum: int, frame: FrameType | None) -> None:
+    if _owner and os.getpid() != _owner[0]:
+        _as_a_copy(signum)
+        return
     _received.append(signum)
     raise KeyboardInterrupt
+
+
+def _as_a_copy(signum: int) -> None:
+    # A forked worker holds these handlers until its own set-up replaces them. The command
+    # that made it answers the user's Ctrl-C; a SIGTERM from it ends the copy at once and
+    # without a traceback, as it would a process that never had the handler.
+    if signum == signal.SIGTERM:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _on_redelivery(signum: int, frame: FrameType | None) -> None:
@@ -84,6 +101,7 @@ def stop_on_signals() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    _owner[:] = [os.getpid()]
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, _on_redelivery)
     previous_hook = sys.unraisablehook
@@ -97,3 +115,4 @@ def stop_on_signals() -> Iterator[None]:
         for s, handler in previous.items():
             signal.signal(s, handler)
         _received.clear()
+        _owner.clear()

@@ -174,6 +174,29 @@ def test_idle_copies_of_this_process_end_quietly_when_an_interrupt_aborts_the_po
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
 
 
+def test_a_copy_made_under_the_handlers_ends_quietly_on_sigterm_and_leaves_ctrl_c_to_its_maker():
+    """A forked worker holds the command's handlers until its own set-up runs; a signal in
+    that window must not record itself nor print a KeyboardInterrupt traceback."""
+    script = ("import os, signal, time\n"
+              "from lapmodel.interrupts import stop_on_signals, user_interrupted\n"
+              "with stop_on_signals():\n"
+              "    pid = os.fork()\n"
+              "    if pid == 0:\n"
+              "        os.kill(os.getpid(), signal.SIGINT)\n"
+              "        time.sleep(0.05)\n"
+              "        print('copy goes on', user_interrupted(), flush=True)\n"
+              "        os.kill(os.getpid(), signal.SIGTERM)\n"
+              "        time.sleep(5)\n"
+              "        os._exit(0)\n"
+              "    _, status = os.waitpid(pid, 0)\n"
+              "print('copy ended by', os.WTERMSIG(status) if os.WIFSIGNALED(status) else None)\n")
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:2] == ["copy goes on False", f"copy ended by {int(signal.SIGTERM)}"], done.stdout
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+
+
 def test_a_worker_that_has_exited_is_not_running():
     from racesim.parallel import _running
 
