@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from pathlib import Path
@@ -85,6 +86,31 @@ def test_the_affordable_pace_is_the_budget_each_lap_left_could_spend_without_cha
     assert Codec.from_dict(old, "t") == paper
     with pytest.raises(ArtifactError, match="pace: must be true or false"):
         Codec.from_dict({**old, "pace": "yes"}, "t")
+
+
+def test_in_the_last_stint_the_rule_calls_no_stop_and_caps_a_leaders_budget_at_the_pace(setup):
+    plain, codec = Codec.for_race(setup.info), Codec.for_race(setup.info, finish_cap=True)
+    lo = codec.energy_bounds[0]
+    # 0.35 for 5 laps: 6 % a lap to the finish, and ζ's budget (0.058) is that pace: no stop ahead
+    last = _obs(energy=0.35, laps_remaining=5, gap_ahead=None, gap_behind=2.0, rel_position=-1.0,
+                ref_pit_threshold=0.2, ref_energy=0.058)
+    pace = (0.35 - codec.reserve) / 5
+    push_and_stop = np.array([1.0, 1.0, 0.0])  # flat out, and a threshold above the SoC
+    assert 0.35 < 0.2 + plain.decision(push_and_stop, last).pit_threshold_delta  # without: a stop
+    d = codec.decision(push_and_stop, last)
+    assert not 0.35 < 0.2 + d.pit_threshold_delta and d.energy == pytest.approx(pace, abs=1e-8)
+    assert codec.decision(np.array([-1.0, 0.0, 0.0]), last).energy == pytest.approx(lo)  # below the pace: as chosen
+    follower = codec.decision(push_and_stop, dataclasses.replace(last, gap_ahead=0.4, rel_position=1.0))
+    assert follower.gap_target == codec.gap_change_s and not 0.35 < 0.2 + follower.pit_threshold_delta
+    # a stop still ahead (ζ's budget well above the pace), or the pace below the smallest lap: as without
+    for early in (dataclasses.replace(last, ref_energy=0.075), dataclasses.replace(last, energy=0.15, ref_energy=0.02)):
+        assert codec.decision(push_and_stop, early) == plain.decision(push_and_stop, early)
+    assert Codec.from_dict(codec.to_dict(), "t") == codec
+    old = plain.to_dict()
+    del old["finish_cap"]  # a policy's sidecar from before the rule: without it
+    assert Codec.from_dict(old, "t") == plain
+    with pytest.raises(ArtifactError, match="finish_cap: must be true or false"):
+        Codec.from_dict({**old, "finish_cap": 1}, "t")
 
 
 def test_actions_map_to_bounded_decisions(setup):

@@ -201,6 +201,18 @@ def test_a_policy_trained_to_observe_the_pace_keeps_it_in_its_file(tmp_path):
     evaluate(setup, lambda: PolicyStrategy(policy), Member("zeta", "zeta"), [1])  # it races
 
 
+def test_a_policy_trained_under_the_last_stint_rule_keeps_it_in_its_file(tmp_path):
+    setup = setup_for(scenario_dict(laps=6))
+    cfg = train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": 1, "total_timesteps": 256},
+        "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+        "actions": {"finish_cap": True},
+        "pool": {"strategies": ["zeta"], "eval_interval": 10_000},
+    })
+    train(cfg, tmp_path, setup=setup)
+    assert load_policy(tmp_path / "policy").codec.finish_cap
+
+
 class _Retires:
     """Raises at its first lap start: its car retires, so the learner wins every race."""
 

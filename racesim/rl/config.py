@@ -89,6 +89,9 @@ class ActionSpec(Checked):
     gap_change_s: Annotated[float, positive] = 2.0
     pit_threshold_delta: Annotated[float, non_negative] = 0.2
     charge_delta: Annotated[float, non_negative] = 0.3
+    finish_cap: bool = False
+    """The last-stint rule (strategies.ppo.spaces): no stop and no budget beyond the pace
+    that reaches the finish, once ζ would not stop again."""
 
 
 @dataclass(frozen=True)

@@ -281,7 +281,7 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
     a = cfg.actions
     codec = Codec.for_race(setup.info, gap_change_s=a.gap_change_s,
                            pit_threshold_delta=a.pit_threshold_delta, charge_delta=a.charge_delta,
-                           pace=cfg.observations.pace)
+                           pace=cfg.observations.pace, finish_cap=a.finish_cap)
     trainer = _Trainer(cfg, out, setup, codec)
     model = make_model(cfg, make_env(cfg, setup, codec, trainer.pool))
     trainer.restore(model)

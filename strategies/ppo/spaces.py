@@ -42,6 +42,15 @@ one) keeps every head trained on every lap. A safety layer keeps the decision dr
 (never a lap planned below the battery reserve): a leader's budget is capped at the usable
 energy, a follower that could not afford a flat-out lap gives a budget instead of a target,
 and a car that cannot drive even the smallest lap is made to stop and charge enough.
+
+The last-stint rule (``Codec.finish_cap``, ``[actions] finish_cap = true``), not the paper's,
+limits what a policy may choose once it is in its last stint: ζ would not stop again from
+here (it does not pit now, and its budget is within 10 % of the pace the energy affords to
+the finish), and that pace is at least the smallest budget. Then the pit-threshold deviation
+cannot call a stop, and a leader's budget is at most that pace; a follower keeps its gap
+target. Without it the shipped policy, racing itself, drove its last stint faster than
+its charge allowed and its threshold deviation (+4 % in the last laps) called a stop for
+a splash of charge with one or two laps to go (docs/rl.md, the end game).
 """
 
 from __future__ import annotations
@@ -81,6 +90,7 @@ class Codec:
         gap_log_s: the gap whose scaled value is 1, seconds (log scale keeps 0.1 s visible).
         stops_scale: a pit-stop difference of this many reads as 1.
         pace: observe the affordable pace (component 9).
+        finish_cap: the last-stint rule (module docstring).
     """
 
     laps: int
@@ -94,6 +104,7 @@ class Codec:
     gap_log_s: float = 300.0
     stops_scale: float = 3.0
     pace: bool = False
+    finish_cap: bool = False
 
     @property
     def obs_dim(self) -> int:
@@ -132,13 +143,14 @@ class Codec:
                        **{k: float(d[k]) for k in ("reserve", "horizon_s", "flat_out_energy",
                                                     "gap_change_s", "pit_threshold_delta",
                                                     "charge_delta", "gap_log_s", "stops_scale")},
-                        pace=d.get("pace", False))
+                        pace=d.get("pace", False), finish_cap=d.get("finish_cap", False))
         except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
             raise ArtifactError(f"{source}: codec: unusable scaling ({type(exc).__name__}: {exc})") from None
-        if not isinstance(codec.pace, bool):
-            raise ArtifactError(f"{source}: codec: pace: must be true or false, got {codec.pace!r}")
+        for flag in ("pace", "finish_cap"):
+            if not isinstance(getattr(codec, flag), bool):
+                raise ArtifactError(f"{source}: codec: {flag}: must be true or false, got {getattr(codec, flag)!r}")
         bad = [k for k, v in asdict(codec).items()
-               if k != "pace" and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
+               if k not in ("pace", "finish_cap") and not np.all(np.isfinite(np.asarray(v, dtype=float)))]
         if bad:
             raise ArtifactError(f"{source}: codec: {', '.join(bad)}: must be finite")
         return codec
@@ -203,6 +215,9 @@ class Codec:
         soc = obs.energy
         pit_delta = a1 * self.pit_threshold_delta
         charge_delta = a2 * self.charge_delta
+        last_stint = self.finish_cap and self._last_stint(obs)
+        if last_stint:  # no stop that only buys laps the car can already finish
+            pit_delta = min(pit_delta, soc - obs.ref_pit_threshold - _FORCE)
         pits = soc < obs.ref_pit_threshold + pit_delta
         charge = min(max(obs.ref_charge + charge_delta, 0.0), 1.0 - soc) if pits else 0.0
         need = lo + self.reserve + _GUARD - soc  # charge the smallest lap needs
@@ -215,5 +230,14 @@ class Codec:
             return Decision(gap_target=a0 * self.gap_change_s,
                             pit_threshold_delta=pit_delta, charge_delta=charge_delta)
         energy = lo + 0.5 * (a0 + 1.0) * (hi - lo)
+        if last_stint:  # a leader spends no more than the pace that reaches the finish
+            energy = min(energy, usable / max(obs.laps_remaining, 1))
         energy = max(min(energy, usable), 1e-6)
         return Decision(energy=energy, pit_threshold_delta=pit_delta, charge_delta=charge_delta)
+
+    def _last_stint(self, obs: Observation) -> bool:
+        """ζ stops no more (it does not pit now, and its budget is about the pace the energy
+        affords to the finish), and that pace is at least the smallest budget."""
+        lo = self.energy_bounds[0]
+        pace = (obs.energy - self.reserve - _GUARD) / max(obs.laps_remaining, 1)
+        return obs.energy >= obs.ref_pit_threshold and pace >= lo and pace >= 0.9 * obs.ref_energy
