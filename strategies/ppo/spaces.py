@@ -49,8 +49,9 @@ here (it does not pit now, and its budget is within 10 % of the pace the energy 
 the finish), and that pace is at least the smallest budget. Then the pit-threshold deviation
 cannot call a stop, and a leader's budget is at most that pace; a follower keeps its gap
 target. Without it the shipped policy, racing itself, drove its last stint faster than
-its charge allowed and its threshold deviation (+4 % in the last laps) called a stop for
-a splash of charge with one or two laps to go (docs/rl.md, the end game).
+its charge allowed and stopped for a splash of charge with one or two laps to go; with the
+budget capped alone, its threshold deviation (+4 % in the last laps) called that stop
+(docs/rl.md, the end game).
 """
 
 from __future__ import annotations
