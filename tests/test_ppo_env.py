@@ -254,3 +254,40 @@ def test_rivals_true_energy_does_not_reach_the_observations():
     assert len(plain) == 8
     for a, b in zip(plain, tampered, strict=True):
         assert np.array_equal(a, b)
+
+
+def _random_observations(rng: np.random.Generator, n: int, laps: int) -> list[Observation]:
+    """Lap starts of every kind: leading, following within and beyond the horizon, last, a
+    rival estimate or none, empty and full batteries, the edges of the clipping."""
+    out = []
+    for _ in range(n):
+        kind = rng.integers(4)
+        ga = None if kind == 0 else float(rng.choice([rng.uniform(0, 3), rng.uniform(0, 400), 0.0]))
+        gb = None if kind == 1 else float(rng.uniform(0, 400))
+        remaining = int(rng.integers(0, laps + 1))
+        out.append(Observation(
+            lap=laps - remaining, laps_remaining=remaining, energy=float(rng.choice([rng.uniform(0, 1), 0.05, 1.0])),
+            rel_position=float(rng.uniform(-1, 1)), gap_ahead=ga, gap_behind=gb,
+            ref_pit_threshold=float(rng.uniform(0, 0.4)), ref_charge=float(rng.uniform(0, 0.9)),
+            ref_energy=float(rng.uniform(0.02, 0.1)), ref_time_remaining=float(rng.uniform(0, 5000)),
+            pit_stops_delta=int(rng.integers(-5, 6)),
+            rival_energy_estimate=float(math.nan if rng.random() < 0.3 else rng.uniform(-0.2, 1.2))))
+    return out
+
+
+@pytest.mark.parametrize("pace,finish_cap", [(False, False), (True, False), (False, True), (True, True)])
+def test_a_batch_of_lap_starts_is_observed_and_decided_as_each_one_alone(setup, pace, finish_cap):
+    codec = Codec.for_race(setup.info, pace=pace, finish_cap=finish_cap)
+    rng = np.random.default_rng(5)
+    observations = _random_observations(rng, 400, codec.laps)
+    rows = codec.observe_rows(observations)
+    alone = np.array([codec.observe(o) for o in observations]).astype(np.float64)
+    assert rows.dtype == np.float64 and rows.shape == (400, codec.obs_dim)
+    assert rows.tobytes() == alone.tobytes()  # bit for bit, signed zeros included
+    actions = np.concatenate([rng.uniform(-1.3, 1.3, (390, 3)), rng.choice([-1.0, 0.0, 1.0, -0.0], (10, 3))])
+    batch = codec.decisions_of(actions, observations)
+    each = [codec.decision(a, o) for a, o in zip(actions, observations, strict=True)]
+    assert [dataclasses.astuple(d) for d in batch] == [dataclasses.astuple(d) for d in each]
+    assert [[math.copysign(1.0, x) for x in dataclasses.astuple(d) if x is not None] for d in batch] == \
+        [[math.copysign(1.0, x) for x in dataclasses.astuple(d) if x is not None] for d in each]
+    assert codec.decisions_of(np.zeros((0, 3)), []) == [] and codec.observe_rows([]).shape == (0, codec.obs_dim)

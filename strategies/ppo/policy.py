@@ -181,8 +181,7 @@ class PolicyStrategy:
         if not self.sample:
             return self.decide_batch(observations)
         codec = self.policy.codec
-        x = np.asarray([codec.observe_values(obs) for obs in observations], dtype=np.float32).astype(np.float64)
-        means = self.policy.actor.mean_rows(x.reshape(len(observations), codec.obs_dim))
+        means = self.policy.actor.mean_rows(codec.observe_rows(observations))
         out = []
         for s, mean, obs in zip(strategies, means, observations, strict=True):
             if s._rng is None:  # sampled before any race: a fixed stream
@@ -196,12 +195,9 @@ class PolicyStrategy:
         if self.sample:
             return [self.decide(obs) for obs in observations]
         codec = self.policy.codec
-        # each row as observe() gives it: float32, then widened for the forward pass
-        x = np.asarray([codec.observe_values(obs) for obs in observations], dtype=np.float32).astype(np.float64)
-        actions = self.policy.actor.mean_rows(x.reshape(len(observations), codec.obs_dim)).tolist()
-        # np.clip's values on floats (NaN stays NaN), twice as action() and decision() clip
-        return [codec.decision_of(min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0), min(max(a2, -1.0), 1.0), obs)
-                for (a0, a1, a2), obs in zip(actions, observations, strict=True)]
+        # each row as observe() gives it (float32, widened for the forward pass), and each
+        # decision as decision() gives it
+        return codec.decisions_of(self.policy.actor.mean_rows(codec.observe_rows(observations)), observations)
 
 
 class RandomActionStrategy:

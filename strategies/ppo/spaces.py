@@ -57,6 +57,7 @@ budget capped alone, its threshold deviation (+4 % in the last laps) called that
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -204,6 +205,42 @@ class Codec:
             v = (*v, 2.0 * (pace - lo) / (hi - lo) - 1.0)
         return [min(max(x, -1.0), 1.0) for x in v]
 
+    def observe_rows(self, observations: Sequence[Observation]) -> np.ndarray:
+        """:meth:`observe` of each observation, as float64 rows (n, obs_dim): the same values
+        bit for bit, computed a column at a time (a batch of lap starts)."""
+        n = len(observations)
+        gaps = []
+        following = []
+        for obs in observations:  # the gap's rule and the horizon test need the Nones
+            ga, gb = obs.gap_ahead, obs.gap_behind
+            if ga is not None and (gb is None or ga <= gb):
+                gap = ga
+            elif gb is not None:
+                gap = -gb
+            else:
+                gap = 0.0
+            gaps.append(math.copysign(math.log1p(abs(gap)), gap))
+            following.append(1.0 if ga is not None and ga <= self.horizon_s else -1.0)
+        energy = np.array([o.energy for o in observations], dtype=np.float64)
+        remaining = np.array([o.laps_remaining for o in observations], dtype=np.float64)
+        rival = np.array([o.rival_energy_estimate for o in observations], dtype=np.float64)
+        v = np.empty((self.obs_dim, n))
+        v[0] = 2.0 * energy - 1.0
+        v[1] = [o.rel_position for o in observations]
+        v[2] = np.array(gaps) / math.log1p(self.gap_log_s)
+        v[3] = 2.0 * np.array([o.ref_pit_threshold for o in observations], dtype=np.float64) - 1.0
+        v[4] = 2.0 * np.array([o.ref_charge for o in observations], dtype=np.float64) - 1.0
+        v[5] = 2.0 * remaining / self.laps - 1.0
+        v[6] = np.array([o.pit_stops_delta for o in observations], dtype=np.float64) / self.stops_scale
+        v[7] = np.where(np.isnan(rival), 0.0, 2.0 * rival - 1.0)
+        v[8] = following
+        if self.pace:
+            lo, hi = self.energy_bounds
+            pace = (energy - self.reserve) / np.maximum(remaining, 1.0)
+            v[9] = 2.0 * (pace - lo) / (hi - lo) - 1.0
+        v = _py_min(_py_max(v, -1.0), 1.0)
+        return np.ascontiguousarray(v.T).astype(np.float32).astype(np.float64)
+
     # ------------------------------------------------------------------ actions
     def decision(self, action: np.ndarray, obs: Observation) -> Decision:
         """The Decision an action vector means at this lap start (see the module docstring)."""
@@ -236,9 +273,64 @@ class Codec:
         energy = max(min(energy, usable), 1e-6)
         return Decision(energy=energy, pit_threshold_delta=pit_delta, charge_delta=charge_delta)
 
+    def decisions_of(self, actions: np.ndarray, observations: Sequence[Observation]) -> list[Decision]:
+        """:meth:`decision` of each row of ``actions`` (n, 3) at its observation: the same
+        decisions bit for bit, computed a column at a time (a batch of lap starts)."""
+        n = len(observations)
+        if n == 0:
+            return []
+        a = _py_min(_py_max(np.asarray(actions, dtype=np.float64).reshape(n, ACT_DIM), -1.0), 1.0)
+        a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+        lo, hi = self.energy_bounds
+        soc = np.array([o.energy for o in observations], dtype=np.float64)
+        threshold = np.array([o.ref_pit_threshold for o in observations], dtype=np.float64)
+        ref_charge = np.array([o.ref_charge for o in observations], dtype=np.float64)
+        remaining = np.array([max(o.laps_remaining, 1) for o in observations], dtype=np.float64)
+        following = np.array([self.following(o) for o in observations], dtype=bool)
+        pit_delta = a1 * self.pit_threshold_delta
+        charge_delta = a2 * self.charge_delta
+        if self.finish_cap:
+            last_stint = np.array([self._last_stint(o) for o in observations], dtype=bool)
+            pit_delta = np.where(last_stint, _py_min(pit_delta, soc - threshold - _FORCE), pit_delta)
+        else:
+            last_stint = np.zeros(n, dtype=bool)
+        pits = soc < threshold + pit_delta
+        charge = np.where(pits, _py_min(_py_max(ref_charge + charge_delta, 0.0), 1.0 - soc), 0.0)
+        need = lo + self.reserve + _GUARD - soc
+        forced = (need > 0.0) & (charge < need)
+        charge = np.where(forced, _py_min(1.0 - soc, need + _FORCE), charge)
+        pit_delta = np.where(forced, _py_max(pit_delta, soc - threshold + _FORCE), pit_delta)
+        charge_delta = np.where(forced, charge - ref_charge, charge_delta)
+        usable = soc + charge - self.reserve - _GUARD
+        target = following & (usable >= self.flat_out_energy)
+        energy = lo + 0.5 * (a0 + 1.0) * (hi - lo)
+        energy = np.where(last_stint, _py_min(energy, usable / remaining), energy)
+        energy = _py_max(_py_min(energy, usable), 1e-6)
+        gap_target = (a0 * self.gap_change_s).tolist()
+        out = []
+        for i, (e, p, c) in enumerate(zip(energy.tolist(), pit_delta.tolist(), charge_delta.tolist(), strict=True)):
+            if target[i]:
+                out.append(Decision(gap_target=gap_target[i], pit_threshold_delta=p, charge_delta=c))
+            else:
+                out.append(Decision(energy=e, pit_threshold_delta=p, charge_delta=c))
+        return out
+
     def _last_stint(self, obs: Observation) -> bool:
         """ζ stops no more (it does not pit now, and its budget is about the pace the energy
         affords to the finish), and that pace is at least the smallest budget."""
         lo = self.energy_bounds[0]
         pace = (obs.energy - self.reserve - _GUARD) / max(obs.laps_remaining, 1)
         return obs.energy >= obs.ref_pit_threshold and pace >= lo and pace >= 0.9 * obs.ref_energy
+
+
+def _py_min(a: Any, b: Any) -> np.ndarray:
+    """Python's ``min(a, b)`` elementwise: ``b`` where ``b < a``, else ``a`` (NaN and the sign
+    of zero as the scalar path has them, which ``np.minimum`` does not promise)."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    return np.where(b < a, b, a)
+
+
+def _py_max(a: Any, b: Any) -> np.ndarray:
+    """Python's ``max(a, b)`` elementwise: ``b`` where ``b > a``, else ``a``."""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    return np.where(b > a, b, a)
