@@ -22,7 +22,9 @@ a strategy's fault: it propagates and stops the command.
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Sequence
+import contextlib
+import gc
+from collections.abc import Hashable, Iterator, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,6 +36,12 @@ from strategies.base import CarInfo, Decision, Observation, RaceInfo, Strategy
 if TYPE_CHECKING:
     from racesim.log import RaceLog
     from racesim.race import Race, RaceSetup
+
+GC_YOUNG_THRESHOLD = 10_000
+"""Allocations between the cyclic collector's young-generation passes while races run side
+by side (CPython's default is 700). A batch keeps hundreds of races' events, laps and
+requests alive at once, and at the default the collector's passes over them cost about a
+tenth of the batch's time; the races themselves leave few cycles (about 8 objects a race)."""
 
 FIRST = simpy.events.EventPriority(-1)
 """Priority of an answer: before SimPy's URGENT (0) events at the same instant."""
@@ -108,6 +116,23 @@ def run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]]) 
     """
     from racesim.race import Race
 
+    with _fewer_collections():
+        return _run_races(jobs, Race)
+
+
+@contextlib.contextmanager
+def _fewer_collections() -> Iterator[None]:
+    """Within the block the cyclic collector runs less often (:data:`GC_YOUNG_THRESHOLD`); the
+    previous thresholds are restored on exit."""
+    before = gc.get_threshold()
+    gc.set_threshold(max(before[0], GC_YOUNG_THRESHOLD), *before[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*before)
+
+
+def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]], race_type: type[Race]) -> list[RaceLog]:
     inboxes: list[list[DecisionRequest]] = []
     races: list[Race] = []
     for setup, strategies, seed in jobs:
@@ -116,7 +141,7 @@ def run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]]) 
         for s in strategies:
             key = batch_key(s)
             seats.append(s if key is None else QueuedStrategy(s, key, inbox))
-        race = Race(setup, seats, seed)
+        race = race_type(setup, seats, seed)
         for seat in seats:
             if isinstance(seat, QueuedStrategy):
                 seat.env = race.env

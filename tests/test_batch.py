@@ -4,6 +4,7 @@ that the decision requests rely on."""
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import numpy as np
@@ -138,8 +139,23 @@ def test_the_users_interrupt_stops_the_batch(monkeypatch):
             raise KeyboardInterrupt
 
     monkeypatch.setattr(batch, "user_interrupted", lambda: True)
+    before = gc.get_threshold()
     with pytest.raises(KeyboardInterrupt):
         run_races([(_setup(), [Interrupted(), Constant()], 1)])
+    assert gc.get_threshold() == before  # the collector's settings are the process's again
+
+
+def test_races_run_with_the_collector_less_often_and_leave_its_settings_as_they_were(monkeypatch):
+    seen = []
+
+    class Watching(Batched):
+        def decide_batch(self, observations):
+            seen.append(gc.get_threshold()[0])
+            return super().decide_batch(observations)
+
+    before = gc.get_threshold()
+    run_races([(_setup(), [Watching(), Constant()], 1)])
+    assert seen and set(seen) == {max(before[0], batch.GC_YOUNG_THRESHOLD)} and gc.get_threshold() == before
 
 
 def test_simpy_runs_an_answer_before_the_same_instants_urgent_events():
