@@ -228,6 +228,30 @@ def test_cli_build_dataset_runs_and_resumes(tmp_path, monkeypatch, capsys):
     assert again["solved_now"] == 0 and again["already_done"] == 18
 
 
+def test_cli_build_dataset_solves_one_split_first_and_then_the_rest(tmp_path, monkeypatch, capsys):
+    import json
+
+    from lap_standin import standin_frontier
+
+    import lapmodel.frontier as frontier_module
+    import lapmodel.surrogate.dataset as dataset_module
+    from racesim.cli import main
+
+    monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve())
+    monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
+    out, whole = tmp_path / "d.parquet", tmp_path / "whole.parquet"
+    args = ["lapmodel", "build-dataset", "--samples", "12", "--test-samples", "4", "--repeats", "1", "--ds", "20"]
+    assert main([*args, "--out", str(out), "--split", "test"]) == 0
+    first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert first["rows"] == first["solved_now"] == 4
+    assert set(read_rows(out)[0]["split"].to_pylist()) == {"test"}
+    assert main([*args, "--out", str(out)]) == 0
+    rest = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rest["already_done"] == 4 and rest["solved_now"] == 14 and rest["rows"] == 18
+    assert main([*args, "--out", str(whole)]) == 0  # the same rows as a build in one go
+    assert read_rows(out)[0].drop(["solve_time_s"]).equals(read_rows(whole)[0].drop(["solve_time_s"]))
+
+
 def test_max_solves_merges_what_is_done(tmp_path):
     out = tmp_path / "d.parquet"
     tasks = _tasks(10, 2, 0)

@@ -82,6 +82,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--retry-failed", action="store_true", help="solve again the samples whose solve failed")
     b.add_argument("--max-solves", type=int, default=None,
                    help="stop after this many solves and merge (0: only merge what is done)")
+    b.add_argument("--split", choices=("train", "test"), default=None,
+                   help="solve only this split's pending samples this run (train: the training design "
+                        "and its repeats); the design and the file are the whole build's")
     b.add_argument("--out", required=True, help="dataset Parquet file")
     b.set_defaults(func=cmd_build)
 
@@ -225,6 +228,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     if parts.exists() and not parts.is_dir():
         raise InputError(f"--out: {parts} is a file; a build keeps its chunks in a directory of that name")
     tasks, solve, meta = _build_plan(args)
+    if args.split is not None:  # the same design and meta: the other split's rows stay as they are
+        tasks = [t for t in tasks if t.split == args.split]
     todo = pending(out, tasks, meta, args.retry_failed)
     if args.max_solves is not None:
         todo = todo[:_count(args.max_solves, "--max-solves")]
