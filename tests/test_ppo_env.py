@@ -21,7 +21,7 @@ from racesim.race import prepare
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.scenario import load_scenario
 from strategies.base import Decision, Observation
-from strategies.ppo.spaces import ACT_DIM, OBS_DIM, Codec
+from strategies.ppo.spaces import ACT_DIM, COLUMN_ROWS, OBS_DIM, Codec
 from strategies.registry import make_strategy
 
 
@@ -291,3 +291,6 @@ def test_a_batch_of_lap_starts_is_observed_and_decided_as_each_one_alone(setup, 
     assert [[math.copysign(1.0, x) for x in dataclasses.astuple(d) if x is not None] for d in batch] == \
         [[math.copysign(1.0, x) for x in dataclasses.astuple(d) if x is not None] for d in each]
     assert codec.decisions_of(np.zeros((0, 3)), []) == [] and codec.observe_rows([]).shape == (0, codec.obs_dim)
+    few = COLUMN_ROWS - 1  # the rows one by one: the same again
+    assert codec.observe_rows(observations[:few]).tobytes() == rows[:few].tobytes()
+    assert codec.decisions_of(actions[:few], observations[:few]) == batch[:few]

@@ -72,6 +72,9 @@ ACT_DIM = 3
 OBS_NAMES = ("energy", "rel_position", "gap", "ref_pit_threshold", "ref_charge", "laps_remaining",
              "pit_stops_delta", "rival_energy_estimate", "role", "affordable_pace")
 ACT_NAMES = ("energy_or_gap_change", "pit_threshold_delta", "charge_delta")
+COLUMN_ROWS = 32
+"""From this many rows on, :meth:`Codec.observe_rows` and :meth:`Codec.decisions_of` work a
+column at a time (numpy's fixed cost per call is then spread thinner than the rows' loop)."""
 _FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold for sure
 _GUARD = 1e-9  # planned lap ends stay this far above the reserve (float round-off)
 
@@ -207,8 +210,12 @@ class Codec:
 
     def observe_rows(self, observations: Sequence[Observation]) -> np.ndarray:
         """:meth:`observe` of each observation, as float64 rows (n, obs_dim): the same values
-        bit for bit, computed a column at a time (a batch of lap starts)."""
+        bit for bit, computed a column at a time (a batch of lap starts; a few rows go one by
+        one, which is faster below :data:`COLUMN_ROWS`)."""
         n = len(observations)
+        if n < COLUMN_ROWS:
+            rows = np.asarray([self.observe_values(o) for o in observations], dtype=np.float32)
+            return rows.reshape(n, self.obs_dim).astype(np.float64)
         gaps = []
         following = []
         for obs in observations:  # the gap's rule and the horizon test need the Nones
@@ -275,10 +282,14 @@ class Codec:
 
     def decisions_of(self, actions: np.ndarray, observations: Sequence[Observation]) -> list[Decision]:
         """:meth:`decision` of each row of ``actions`` (n, 3) at its observation: the same
-        decisions bit for bit, computed a column at a time (a batch of lap starts)."""
+        decisions bit for bit, computed a column at a time (a batch of lap starts; a few rows go
+        one by one, which is faster below :data:`COLUMN_ROWS`)."""
         n = len(observations)
-        if n == 0:
-            return []
+        if n < COLUMN_ROWS:
+            rows = np.asarray(actions, dtype=np.float64).reshape(n, ACT_DIM).tolist()
+            # np.clip's values on floats (NaN stays NaN), as decision() clips
+            return [self.decision_of(min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0), min(max(a2, -1.0), 1.0), o)
+                    for (a0, a1, a2), o in zip(rows, observations, strict=True)]
         a = _py_min(_py_max(np.asarray(actions, dtype=np.float64).reshape(n, ACT_DIM), -1.0), 1.0)
         a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
         lo, hi = self.energy_bounds
@@ -326,11 +337,9 @@ class Codec:
 def _py_min(a: Any, b: Any) -> np.ndarray:
     """Python's ``min(a, b)`` elementwise: ``b`` where ``b < a``, else ``a`` (NaN and the sign
     of zero as the scalar path has them, which ``np.minimum`` does not promise)."""
-    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
     return np.where(b < a, b, a)
 
 
 def _py_max(a: Any, b: Any) -> np.ndarray:
     """Python's ``max(a, b)`` elementwise: ``b`` where ``b > a``, else ``a``."""
-    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
     return np.where(b > a, b, a)
