@@ -133,27 +133,24 @@ def _fewer_collections() -> Iterator[None]:
 
 
 def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]], race_type: type[Race]) -> list[RaceLog]:
-    inboxes: list[list[DecisionRequest]] = []
-    races: list[Race] = []
-    for setup, strategies, seed in jobs:
+    inboxes: dict[int, list[DecisionRequest]] = {}
+    races: dict[int, Race] = {}
+    logs: list[RaceLog | None] = [None] * len(jobs)
+    for i, (setup, strategies, seed) in enumerate(jobs):
         inbox: list[DecisionRequest] = []
         seats: list[Strategy | QueuedStrategy] = []
         for s in strategies:
             key = batch_key(s)
             seats.append(s if key is None else QueuedStrategy(s, key, inbox))
         race = race_type(setup, seats, seed)
-        for seat in seats:
-            if isinstance(seat, QueuedStrategy):
-                seat.env = race.env
-        races.append(race)
-        inboxes.append(inbox)
-    logs: list[RaceLog | None] = [None] * len(races)
-    live = []
-    for i, race in enumerate(races):
-        if any(isinstance(c.strategy, QueuedStrategy) for c in race.cars):
-            live.append(i)
-        else:  # nothing to ask for in batches: the race runs on its own, at full speed
+        queued = [seat for seat in seats if isinstance(seat, QueuedStrategy)]
+        if not queued:  # nothing to ask for in batches: the race runs now, on its own, at full speed
             logs[i] = race.run()
+            continue
+        for seat in queued:
+            seat.env = race.env
+        races[i], inboxes[i] = race, inbox
+    live = list(races)
     while live:
         waiting = []
         for i in live:
@@ -163,7 +160,7 @@ def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]],
             if inbox:
                 waiting.append(i)
             else:
-                logs[i] = races[i].run()  # the queue is empty: this only classifies the finish
+                logs[i] = races.pop(i).run()  # the queue is empty: this only classifies the finish
         live = waiting
         answer_all([r for i in live for r in inboxes[i]])
         for i in live:
