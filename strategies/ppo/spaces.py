@@ -75,6 +75,10 @@ ACT_NAMES = ("energy_or_gap_change", "pit_threshold_delta", "charge_delta")
 COLUMN_ROWS = 32
 """From this many rows on, :meth:`Codec.observe_rows` and :meth:`Codec.decisions_of` work a
 column at a time (numpy's fixed cost per call is then spread thinner than the rows' loop)."""
+LAST_STINT_SHARE = 0.9
+"""The last-stint rule applies while ζ's budget is at most the affordable pace over this:
+ζ's budgets over its last stint are about equal, so its budget is then near that pace, and
+well above it while a stop is still ahead."""
 _FORCE = 1e-3  # margin that makes "energy < threshold + delta" hold for sure
 _GUARD = 1e-9  # planned lap ends stay this far above the reserve (float round-off)
 
@@ -331,7 +335,7 @@ class Codec:
         affords to the finish), and that pace is at least the smallest budget."""
         lo = self.energy_bounds[0]
         pace = (obs.energy - self.reserve - _GUARD) / max(obs.laps_remaining, 1)
-        return obs.energy >= obs.ref_pit_threshold and pace >= lo and pace >= 0.9 * obs.ref_energy
+        return obs.energy >= obs.ref_pit_threshold and pace >= lo and pace >= LAST_STINT_SHARE * obs.ref_energy
 
 
 def _py_min(a: Any, b: Any) -> np.ndarray:
