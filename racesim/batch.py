@@ -43,6 +43,8 @@ by side (CPython's default is 700). A batch keeps hundreds of races' events, lap
 requests alive at once, and at the default the collector's passes over them cost about a
 tenth of the batch's time; the races themselves leave few cycles (about 8 objects a race)."""
 
+_NEVER = float("inf")  # SimPy's peek() when no event is left
+
 FIRST = simpy.events.EventPriority(-1)
 """Priority of an answer: before SimPy's URGENT (0) events at the same instant."""
 
@@ -155,8 +157,9 @@ def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]],
         waiting = []
         for i in live:
             env, inbox = races[i].env, inboxes[i]
-            while not inbox and env.peek() != float("inf"):
-                env.step()
+            step, peek = env.step, env.peek
+            while not inbox and peek() != _NEVER:
+                step()
             if inbox:
                 waiting.append(i)
             else:
