@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -125,3 +126,25 @@ def test_endgame_splash_bad_input(args, field):
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (("--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors", "--seeds", "0"), "--seeds"),
+    (("--policy", "no-such-policy.safetensors"), "no-such-policy.safetensors: not a policy"),
+])
+def test_endgame_cap_bad_input(args, field):
+    done = run_script("endgame.cap", *args)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+def test_endgame_splash_races_the_policy_against_zeta_and_counts_the_stops():
+    done = run_script("endgame.splash", "--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors",
+                      "--seeds", "2", "--rival", "zeta", "--json")
+    assert done.returncode == 0, done.stderr
+    races = json.loads(done.stdout[:done.stdout.rindex("]") + 1])
+    assert [r["seed"] for r in races] == [races[0]["seed"], races[0]["seed"] + 1]
+    for r in races:
+        assert set(r["finish_s"]) == {"A", "B"} and {s["car"] for s in r["stops"]} <= {"A", "B"}
+        assert r["splashes"] == [s for s in r["stops"] if s["charged"] < 0.2]
