@@ -293,6 +293,7 @@ def test_show_dataset_counts_a_stackelberg_builds_order_changes(tmp_path, capsys
     doc = json.loads(capsys.readouterr().out)
     solved = [r for r in table.to_pylist() if r["status"] == "solved"]
     assert doc["order_change"] == sum(r["order_change"] for r in solved) and doc["rounds"] == {"median": 3.0, "max": 3}
+    assert doc["solve_cpu_s"] == {"rows": 0, "total": 0.0, "mean": None, "wall_of_those_rows": 0.0}  # none measured
 
 
 @pytest.mark.slow
@@ -355,6 +356,32 @@ def test_a_stackelberg_build_keeps_its_game_columns(tmp_path):
     pq.write_table(edited.replace_schema_metadata(pq.read_schema(out).metadata), out)
     with pytest.raises(ArtifactError, match="digest"):
         read_rows(out)
+
+
+def test_a_stackelberg_file_from_before_the_cpu_column_reads_it_as_null_and_resumes(tmp_path):
+    import dataclasses
+
+    from lap_standin import StandinStackelberg
+
+    from lapmodel.surrogate import store
+    from lapmodel.surrogate.dataset import schema_for
+
+    @dataclasses.dataclass(frozen=True)
+    class Timed(StandinStackelberg):
+        def __call__(self, task):
+            return {**super().__call__(task), "solve_cpu_s": 2.5}
+
+    out = tmp_path / "s.parquet"
+    meta = {"physics_hash": "h" * 64, "build": {"seed": 3, "method": "stackelberg"}}
+    tasks = _tasks(10, 2, 0)
+    build_dataset(out, tasks, StandinStackelberg(), map, meta=meta, max_solves=4)
+    old = read_rows(out)[0].drop(["solve_cpu_s"])  # as a file written before the column existed
+    pq.write_table(store._with_meta(old, meta), out)
+    table, _ = read_rows(out)
+    assert table.schema == schema_for("stackelberg") and table["solve_cpu_s"].null_count == 4
+    build_dataset(out, tasks, Timed(), map, meta=meta)
+    cpu = read_rows(out)[0]["solve_cpu_s"].to_pylist()
+    assert len(cpu) == 12 and cpu.count(None) == 4 and cpu.count(2.5) == 8
 
 
 def test_a_stackelberg_file_without_its_game_columns_is_refused(tmp_path):

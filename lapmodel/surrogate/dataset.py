@@ -210,12 +210,19 @@ GAME_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("leader", pa.string()), ("order_change", pa.bool_()), ("commitment", pa.string()),
     ("follower_regret_s", pa.float64()), ("leader_gain_best_s", pa.float64()),
     ("follower_violation", pa.float64()), ("pool_size", pa.int64()), ("rounds", pa.int64()),
+    ("solve_cpu_s", pa.float64()),
 )
 """The Stackelberg rows' further columns (``method = "stackelberg"``): the leader ("A", the car
 ahead), whether the order at the line changed, the leader's commitment, the certificate
 (:mod:`lapmodel.nash.stackelberg`: ``status`` is "solved" when it holds, "unverified" when not),
 the follower answer's largest violation, the pool's size and the rounds run. ``iterations`` is
--1 and ``nash_gap_s`` NaN: there is no Nash gap in a leader-follower game."""
+-1 and ``nash_gap_s`` NaN: there is no Nash gap in a leader-follower game. ``solve_cpu_s`` is
+the solve's CPU time in its worker process (``solve_time_s`` is wall time, which other jobs on
+the machine stretch); rows written before it existed read it as null."""
+
+OPTIONAL_COLUMNS = frozenset({"solve_cpu_s"})
+"""Columns that files written before them lack: such a file reads them as null (its digest
+covers the columns it has)."""
 
 SCHEMA = pa.schema([pa.field(n, t) for n, t in COLUMNS])
 GAME_SCHEMA = pa.schema([pa.field(n, t) for n, t in COLUMNS + GAME_COLUMNS])
@@ -312,14 +319,15 @@ class NashSolve:
         overrides = dict(self.nash_overrides)
         if "max_iter" in overrides:
             params = dataclasses.replace(params, max_iter=int(overrides["max_iter"]))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             s = solve_lap_stackelberg(track, vehicle, task.gap_s, task.leader_energy, task.follower_energy,
                                       params=params).summary()
         except RacesimError as exc:
             status = getattr(exc, "status", type(exc).__name__)
-            return failed_row(task, f"error: {status}", str(exc)[:300], -1, time.perf_counter() - t0, self.method)
-        return {**asdict(task), "status": s["status"],
+            row = failed_row(task, f"error: {status}", str(exc)[:300], -1, time.perf_counter() - t0, self.method)
+            return {**row, "solve_cpu_s": time.process_time() - c0}
+        return {**asdict(task), "status": s["status"], "solve_cpu_s": time.process_time() - c0,
                 "lap_time_leader_s": s["lap_time_s"][0], "lap_time_follower_s": s["lap_time_s"][1],
                 "energy_used_leader": s["energy_used"][0], "energy_used_follower": s["energy_used"][1],
                 "gap_after_s": s["gap_end_s"],

@@ -24,7 +24,14 @@ from lapmodel.digest import DIGEST_KEY, rows_digest
 from lapmodel.digest import check_value as check_digest_value
 from lapmodel.errors import ArtifactError
 from lapmodel.files import write_parquet
-from lapmodel.surrogate.dataset import METHODS, SCHEMA_NAME, SolveFn, Task, schema_for
+from lapmodel.surrogate.dataset import (
+    METHODS,
+    OPTIONAL_COLUMNS,
+    SCHEMA_NAME,
+    SolveFn,
+    Task,
+    schema_for,
+)
 
 MapFn = Callable[[SolveFn, Sequence[Task]], Any]
 """``executor.map``: applies the solve to tasks, results in order."""
@@ -73,10 +80,15 @@ def _read_checked(path: Path) -> tuple[pa.Table, dict[str, Any]]:
     meta = read_meta(path)
     schema = _schema(meta)
     try:
-        table = pq.read_table(path).select(schema.names).cast(schema)
+        raw = pq.read_table(path)
+        present = pa.schema([f for f in schema if f.name in raw.schema.names])
+        table = raw.select(present.names).cast(present)
     except (OSError, pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
         raise ArtifactError(f"{path}: cannot read the dataset's columns ({exc})") from None
     check_digest_value(meta.get(DIGEST_KEY), table_digest(table), str(path))
+    for i, field in enumerate(schema):  # read_meta let only optional columns be missing
+        if field.name not in present.names:
+            table = table.add_column(i, field, pa.nulls(table.num_rows, field.type))
     return table, meta
 
 
@@ -97,7 +109,7 @@ def read_meta(path: Path) -> dict[str, Any]:
         meta = {}
     if meta.get("schema") != SCHEMA_NAME:
         raise ArtifactError(f"{path}: schema: expected {SCHEMA_NAME!r}, got {meta.get('schema')!r}")
-    missing = [n for n in _schema(meta).names if n not in schema.names]
+    missing = [n for n in _schema(meta).names if n not in schema.names and n not in OPTIONAL_COLUMNS]
     if missing:
         raise ArtifactError(f"{path}: columns: missing {', '.join(missing)}")
     return meta

@@ -416,6 +416,12 @@ def cmd_show(args: argparse.Namespace) -> int:
                             "failed_median": float(np.median(times[~solved])) if (~solved).any() else None,
                             "total": float(times.sum()),
                             "mean": float(times.mean()) if len(times) else None}}
+    if "solve_cpu_s" in cols:  # a Stackelberg dataset: CPU time too, where its rows have it
+        cpu = np.asarray([np.nan if c is None else c for c in cols["solve_cpu_s"]], float)
+        known = np.isfinite(cpu)
+        out["solve_cpu_s"] = {"rows": int(known.sum()), "total": float(cpu[known].sum()),
+                              "mean": float(cpu[known].mean()) if known.any() else None,
+                              "wall_of_those_rows": float(times[known].sum())}
     if "order_change" in cols:  # a Stackelberg dataset: how often the order changed, the search's rounds
         done = [i for i, st in enumerate(cols["status"]) if st == "solved"]
         rounds = [cols["rounds"][i] for i in done]
