@@ -13,6 +13,11 @@ back into llvmlite) raises the ``KeyboardInterrupt`` inside the callback, where 
 caller swallows it and Python prints it as "Exception ignored". Within the block such an
 interrupt is not printed: it is raised again a moment later (SIGALRM), from Python code.
 
+Nor is it raised while ``exec`` or ``eval`` runs source text (dataclasses, named tuples and
+numba make functions so): a ``KeyboardInterrupt`` out of source text sets CPython's
+"unhandled interrupt" mark even when the command catches it, and ``python -m`` then ends the
+process with SIGINT at exit instead of its status. It is raised a moment later, once out.
+
 >>> user_interrupted()
 False
 """
@@ -65,7 +70,21 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
         _as_a_copy(signum)
         return
     _received.append(signum)
+    if _in_source_text(frame):
+        signal.setitimer(signal.ITIMER_REAL, _REDELIVER_S)
+        return
     raise KeyboardInterrupt
+
+
+def _in_source_text(frame: FrameType | None) -> bool:
+    """Whether ``frame`` runs inside the top level of source text given to exec() or eval()
+    (``<string>`` and the like), below the program's own first frame (``python -c``'s)."""
+    while frame is not None and frame.f_back is not None:
+        code = frame.f_code
+        if code.co_name == "<module>" and code.co_filename.startswith("<"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _as_a_copy(signum: int) -> None:
@@ -78,6 +97,9 @@ def _as_a_copy(signum: int) -> None:
 
 
 def _on_redelivery(signum: int, frame: FrameType | None) -> None:
+    if _in_source_text(frame):
+        signal.setitimer(signal.ITIMER_REAL, _REDELIVER_S)  # not yet: still in source text
+        return
     raise KeyboardInterrupt  # the user's signal is on record already
 
 

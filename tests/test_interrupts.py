@@ -197,6 +197,30 @@ def test_a_copy_made_under_the_handlers_ends_quietly_on_sigterm_and_leaves_ctrl_
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
 
 
+def test_a_signal_inside_exec_of_source_text_is_raised_once_out_of_it(tmp_path):
+    """A KeyboardInterrupt out of exec() of source text marks the interrupt as unhandled in
+    CPython, and ``python -m`` then ends with SIGINT (returncode -2) whatever its status; the
+    interrupt waits until the source text is done, and the status is the command's."""
+    (tmp_path / "exec_then_wait.py").write_text(
+        "import os, signal, sys, threading, time\n"
+        "from lapmodel.interrupts import stop_on_signals\n"
+        "def main():\n"
+        "    with stop_on_signals():\n"
+        "        try:\n"
+        "            threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()\n"
+        "            exec('import time\\nt0 = time.monotonic()\\nwhile time.monotonic() - t0 < 1.0:\\n    pass\\n')\n"
+        "            print('out of exec', flush=True)\n"
+        "            time.sleep(10)\n"
+        "            return 0\n"
+        "        except KeyboardInterrupt:\n"
+        "            return 130\n"
+        "sys.exit(main())\n")
+    done = subprocess.run([sys.executable, "-m", "exec_then_wait"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 130, (done.returncode, done.stderr)
+    assert done.stdout.strip() == "out of exec" and "Traceback" not in done.stderr
+
+
 def test_a_worker_that_has_exited_is_not_running():
     from racesim.parallel import _running
 
