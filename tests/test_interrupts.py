@@ -158,6 +158,12 @@ def test_an_interrupt_ends_the_pools_workers_instead_of_waiting_for_them():
     assert len(pids) == 2 and not any(_running(pid) for pid in pids)
 
 
+def _run_script(script: str) -> subprocess.CompletedProcess:
+    """``python -c script`` from the repository, its output captured."""
+    return subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
 def test_idle_copies_of_this_process_end_quietly_when_an_interrupt_aborts_the_pool():
     """Forked workers inherit the command's SIGTERM handler; terminated while they wait for a
     job they must not print a KeyboardInterrupt traceback."""
@@ -168,8 +174,7 @@ def test_idle_copies_of_this_process_end_quietly_when_an_interrupt_aborts_the_po
               "    ex.start()\n"
               "    ex.abort()\n"
               "print('aborted')\n")
-    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    done = _run_script(script)
     assert done.returncode == 0 and done.stdout.strip() == "aborted", done.stderr
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
 
@@ -190,8 +195,7 @@ def test_a_copy_made_under_the_handlers_ends_quietly_on_sigterm_and_leaves_ctrl_
               "        os._exit(0)\n"
               "    _, status = os.waitpid(pid, 0)\n"
               "print('copy ended by', os.WTERMSIG(status) if os.WIFSIGNALED(status) else None)\n")
-    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    done = _run_script(script)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[:2] == ["copy goes on False", f"copy ended by {int(signal.SIGTERM)}"], done.stdout
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr

@@ -187,30 +187,19 @@ def test_training_resumes_from_its_checkpoint(tiny_run):
     assert steps[: len(steps) - 1] == sorted(steps[: len(steps) - 1]) and steps[-1] == result.timesteps
 
 
-def test_a_policy_trained_to_observe_the_pace_keeps_it_in_its_file(tmp_path):
+@pytest.mark.parametrize(("section", "option", "obs_dim"), [("observations", "pace", 10), ("actions", "finish_cap", 9)])
+def test_a_policy_trained_with_a_codec_option_keeps_it_in_its_file(tmp_path, section, option, obs_dim):
     setup = setup_for(scenario_dict(laps=6))
     cfg = train_config_from_dict({
         "train": {"scenario": "unused.toml", "seed": 1, "total_timesteps": 256},
         "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-        "observations": {"pace": True},
+        section: {option: True},
         "pool": {"strategies": ["zeta"], "eval_interval": 10_000},
     })
     train(cfg, tmp_path, setup=setup)
     policy = load_policy(tmp_path / "policy")
-    assert policy.codec.pace and policy.codec.obs_dim == 10
+    assert getattr(policy.codec, option) and policy.codec.obs_dim == obs_dim
     evaluate(setup, lambda: PolicyStrategy(policy), Member("zeta", "zeta"), [1])  # it races
-
-
-def test_a_policy_trained_under_the_last_stint_rule_keeps_it_in_its_file(tmp_path):
-    setup = setup_for(scenario_dict(laps=6))
-    cfg = train_config_from_dict({
-        "train": {"scenario": "unused.toml", "seed": 1, "total_timesteps": 256},
-        "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-        "actions": {"finish_cap": True},
-        "pool": {"strategies": ["zeta"], "eval_interval": 10_000},
-    })
-    train(cfg, tmp_path, setup=setup)
-    assert load_policy(tmp_path / "policy").codec.finish_cap
 
 
 class _Retires:
