@@ -116,10 +116,8 @@ def run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]]) 
     Each race is :class:`racesim.race.Race` with these strategies and seed; the logs are
     those of ``Race(setup, strategies, seed).run()`` (see the module docstring).
     """
-    from racesim.race import Race
-
     with _fewer_collections():
-        return _run_races(jobs, Race)
+        return _run_races(jobs)
 
 
 @contextlib.contextmanager
@@ -134,7 +132,9 @@ def _fewer_collections() -> Iterator[None]:
         gc.set_threshold(*before)
 
 
-def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]], race_type: type[Race]) -> list[RaceLog]:
+def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]]) -> list[RaceLog]:
+    from racesim.race import Race
+
     inboxes: dict[int, list[DecisionRequest]] = {}
     races: dict[int, Race] = {}
     logs: list[RaceLog | None] = [None] * len(jobs)
@@ -144,7 +144,7 @@ def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]],
         for s in strategies:
             key = batch_key(s)
             seats.append(s if key is None else QueuedStrategy(s, key, inbox))
-        race = race_type(setup, seats, seed)
+        race = Race(setup, seats, seed)
         queued = [seat for seat in seats if isinstance(seat, QueuedStrategy)]
         if not queued:  # nothing to ask for in batches: the race runs now, on its own, at full speed
             logs[i] = race.run()
