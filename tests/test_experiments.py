@@ -116,31 +116,24 @@ def test_stackelberg_race_check_bad_input(tmp_path):
         assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
 
 
-@pytest.mark.parametrize(("args", "field"), [
-    (("--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors", "--seeds", "0"), "--seeds"),
-    (("--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors", "--splash", "1.5"), "--splash"),
-    (("--policy", "no-such-policy.safetensors"), "no-such-policy.safetensors: not a policy"),
-])
-def test_endgame_splash_bad_input(args, field):
-    done = run_script("endgame.splash", *args)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+_SHIPPED_POLICY = "strategies/ppo/data/surrogate-zandvoort.safetensors"
 
 
-@pytest.mark.parametrize(("args", "field"), [
-    (("--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors", "--seeds", "0"), "--seeds"),
-    (("--policy", "no-such-policy.safetensors"), "no-such-policy.safetensors: not a policy"),
-])
-def test_endgame_cap_bad_input(args, field):
-    done = run_script("endgame.cap", *args)
+@pytest.mark.parametrize(("script", "args", "field"), [
+    (script, args, field)
+    for script in ("endgame.splash", "endgame.cap")
+    for args, field in [(("--policy", _SHIPPED_POLICY, "--seeds", "0"), "--seeds"),
+                        (("--policy", "no-such-policy.safetensors"), "no-such-policy.safetensors: not a policy")]
+] + [("endgame.splash", ("--policy", _SHIPPED_POLICY, "--splash", "1.5"), "--splash")])
+def test_endgame_scripts_bad_input(script, args, field):
+    done = run_script(script, *args)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
 
 
 def test_endgame_splash_races_the_policy_against_zeta_and_counts_the_stops():
-    done = run_script("endgame.splash", "--policy", "strategies/ppo/data/surrogate-zandvoort.safetensors",
+    done = run_script("endgame.splash", "--policy", _SHIPPED_POLICY,
                       "--seeds", "2", "--rival", "zeta", "--json")
     assert done.returncode == 0, done.stderr
     races = json.loads(done.stdout[:done.stdout.rindex("]") + 1])
