@@ -375,10 +375,11 @@ def test_a_stackelberg_file_from_before_the_cpu_column_reads_it_as_null_and_resu
     meta = {"physics_hash": "h" * 64, "build": {"seed": 3, "method": "stackelberg"}}
     tasks = _tasks(10, 2, 0)
     build_dataset(out, tasks, StandinStackelberg(), map, meta=meta, max_solves=4)
-    old = read_rows(out)[0].drop(["solve_cpu_s"])  # as a file written before the column existed
+    old = read_rows(out)[0].drop(sorted(store.OPTIONAL_COLUMNS))  # as a file written before the columns existed
     pq.write_table(store._with_meta(old, meta), out)
     table, _ = read_rows(out)
     assert table.schema == schema_for("stackelberg") and table["solve_cpu_s"].null_count == 4
+    assert table["leader_delay_s"].null_count == table["leader_plan_time_s"].null_count == 4
     build_dataset(out, tasks, Timed(), map, meta=meta)
     cpu = read_rows(out)[0]["solve_cpu_s"].to_pylist()
     assert len(cpu) == 12 and cpu.count(None) == 4 and cpu.count(2.5) == 8

@@ -77,6 +77,11 @@ def test_a_plan_driven_in_free_air_that_was_towed_overruns_and_pays(case) -> Non
     assert alone.delay_s == pytest.approx(ENERGY_PRICE * 500.0 * max(0.0, alone.overrun - ENERGY_SLACK) + FORCE_PRICE * np.sum(
         tau * np.maximum(alone.excess - FORCE_SLACK, 0).sum(axis=0)), rel=1e-9)
     assert alone.delay_s > 0
+    # the delay's parts, as the Stackelberg rows keep them apart
+    assert alone.excess_time_s == pytest.approx(np.sum(tau * np.maximum(alone.excess - FORCE_SLACK, 0).sum(axis=0)), rel=1e-9)
+    assert alone.delay_s == pytest.approx(ENERGY_PRICE * 500.0 * max(0.0, alone.overrun - ENERGY_SLACK)
+                                          + FORCE_PRICE * alone.excess_time_s, rel=1e-12)
+    assert alone.lap_time_s == pytest.approx(b.lap_time_s + alone.delay_s, rel=1e-12)
 
 
 def test_split_takes_the_least_battery_power() -> None:

@@ -38,6 +38,10 @@ def test_far_apart_both_cars_drive_their_single_car_laps(far_apart) -> None:
     assert s["pool_size"] == len(s["pool"]) and s["rounds"] == len(s["history"])
     assert s["follower_violation"] <= 1e-4
     assert s["leader_value_optimistic_s"] <= s["leader_value_s"]
+    for role in ("leader", "follower"):  # each lap time in its parts: the plan's own and the priced delay
+        v, car = s["violations"][role], "AB".index(s["violations"][role]["car"])
+        assert s["lap_time_s"][car] == pytest.approx(v["plan_lap_time_s"] + v["delay_s"], abs=1e-9)
+        assert v["excess_time_s"] >= 0.0 and v["dT_dE_s"] > 0.0
 
 
 def test_the_pairing_reproduces_the_follower_solve(far_apart) -> None:

@@ -287,10 +287,13 @@ class LapStackelbergSolution:
         nlp = g.nlp_figures(best.answer.answer)
         names = "AB"
         violations = {}
+        plans = self.plans()
         for role, car in (("leader", g.leader), ("follower", g.follower)):
             c = pair.cars[car]
             violations[role] = {"car": names[car], "energy_overrun": c.overrun, "force_excess": c.force_excess,
-                                "ellipse_intrusion": c.intrusion, "delay_s": c.delay_s}
+                                "ellipse_intrusion": c.intrusion, "delay_s": c.delay_s,
+                                "excess_time_s": c.excess_time_s, "dT_dE_s": g.dtde[car],
+                                "plan_lap_time_s": plans[car].lap_time_s}
         return {
             "status": sol.status, "method": "stackelberg", "slipstream": g.pm.slipstream,
             "leader": names[g.leader], "gap_start_s": g.gap, "gap_end_s": pair.gap_end_s,

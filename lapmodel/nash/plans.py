@@ -104,6 +104,9 @@ class CarOutcome:
     lap_time_s: float
     """Plan's lap time plus its violation delay."""
     delay_s: float
+    """The priced delay: ENERGY_PRICE |dT/dE| (overrun - slack) + FORCE_PRICE excess_time_s."""
+    excess_time_s: float
+    """Time at the nodes times their relative force excess over the slack, summed (s)."""
     energy_used: float
     overrun: float
     force_excess: float
@@ -271,12 +274,12 @@ class PairingModel:
         intrusion = max(0.0, -float(np.min(bounded)))
         tau = self.weights * dtds
         priced = np.maximum(excess - FORCE_SLACK, 0.0)
-        delay = float(arrival_delay(max(0.0, overrun - ENERGY_SLACK), float(np.sum(tau * priced.sum(axis=0))),
-                                    self.dtde[i]))
+        excess_time = float(np.sum(tau * priced.sum(axis=0)))
+        delay = float(arrival_delay(max(0.0, overrun - ENERGY_SLACK), excess_time, self.dtde[i]))
         cost = priced_objective(own.t[-1], own.t[0], rival.t[-1], delay, max(0.0, intrusion - MARGIN_SLACK),
                                 self.params)
         return CarOutcome(float(cost) * self.params.w_pos, float(np.tanh(self.params.k_pos * (own.t[-1] + delay - rival.t[-1]))),
-                          own.lap_time_s + delay, delay, energy, overrun, float(np.max(excess)), intrusion,
+                          own.lap_time_s + delay, delay, excess_time, energy, overrun, float(np.max(excess)), intrusion,
                           excess, f_em, f_bf, f_br, p_batt, drag, down)
 
 

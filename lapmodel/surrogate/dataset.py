@@ -211,6 +211,8 @@ GAME_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("follower_regret_s", pa.float64()), ("leader_gain_best_s", pa.float64()),
     ("follower_violation", pa.float64()), ("pool_size", pa.int64()), ("rounds", pa.int64()),
     ("solve_cpu_s", pa.float64()),
+    ("leader_plan_time_s", pa.float64()), ("leader_delay_s", pa.float64()), ("leader_overrun", pa.float64()),
+    ("leader_excess_time_s", pa.float64()), ("leader_dtde_s", pa.float64()), ("follower_delay_s", pa.float64()),
 )
 """The Stackelberg rows' further columns (``method = "stackelberg"``): the leader ("A", the car
 ahead), whether the order at the line changed, the leader's commitment, the certificate
@@ -218,9 +220,15 @@ ahead), whether the order at the line changed, the leader's commitment, the cert
 the follower answer's largest violation, the pool's size and the rounds run. ``iterations`` is
 -1 and ``nash_gap_s`` NaN: there is no Nash gap in a leader-follower game. ``solve_cpu_s`` is
 the solve's CPU time in its worker process (``solve_time_s`` is wall time, which other jobs on
-the machine stretch); rows written before it existed read it as null."""
+the machine stretch). The leader's lap time is its committed plan's own lap time plus the delay
+its violations in the follower's wake are priced at (:func:`lapmodel.nash.plans.arrival_delay`);
+``leader_plan_time_s``, ``leader_delay_s`` and the delay's parts (``leader_overrun``, the energy
+over its budget; ``leader_excess_time_s``, the time at its nodes times their relative force
+excess; ``leader_dtde_s``, the frontier slope the overrun is priced by) keep them apart, with
+``follower_delay_s`` for the follower. Rows written before a column existed read it as null."""
 
-OPTIONAL_COLUMNS = frozenset({"solve_cpu_s"})
+OPTIONAL_COLUMNS = frozenset({"solve_cpu_s", "leader_plan_time_s", "leader_delay_s", "leader_overrun",
+                              "leader_excess_time_s", "leader_dtde_s", "follower_delay_s"})
 """Columns that files written before them lack: such a file reads them as null (its digest
 covers the columns it has)."""
 
@@ -339,7 +347,16 @@ class NashSolve:
                 "message": "" if s["status"] == "solved" else _unverified_reason(s),
                 "leader": s["leader"], "order_change": s["order_change"], "commitment": s["commitment"],
                 "follower_regret_s": s["follower_regret_s"], "leader_gain_best_s": s["leader_gain_best_s"],
-                "follower_violation": s["follower_violation"], "pool_size": s["pool_size"], "rounds": s["rounds"]}
+                "follower_violation": s["follower_violation"], "pool_size": s["pool_size"], "rounds": s["rounds"],
+                **_delay_columns(s["violations"])}
+
+
+def _delay_columns(violations: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """The leader's lap time in its parts, and the follower's delay (a summary's ``violations``)."""
+    lead = violations["leader"]
+    return {"leader_plan_time_s": lead["plan_lap_time_s"], "leader_delay_s": lead["delay_s"],
+            "leader_overrun": lead["energy_overrun"], "leader_excess_time_s": lead["excess_time_s"],
+            "leader_dtde_s": lead["dT_dE_s"], "follower_delay_s": violations["follower"]["delay_s"]}
 
 
 def _unverified_reason(summary: dict[str, Any]) -> str:
