@@ -410,12 +410,19 @@ class NashLapModel:
     def lap(self, gap: float, leader_energy: float, follower_energy: float) -> LapOutcome:
         """The pair's lap from the exact game (cached), on the frontier's free-air laps."""
         from lapmodel.errors import SolveError
+        from lapmodel.surrogate.dataset import race_row
 
         if gap > self.gap_max:
             return self.free.lap(gap, leader_energy, follower_energy)
         g = max(gap, self.gap_min)
         d = self.decimals
-        row = self._row(round(g, d[0]), round(leader_energy, d[1]), round(follower_energy, d[2]))
+        key = (round(g, d[0]), round(leader_energy, d[1]), round(follower_energy, d[2]))
+        row = race_row(self._row(*key))
+        if row is None:  # cached before the leader's delay was kept in its parts: solve it again
+            discard_cached(self.cache_path(*key), "a Stackelberg lap without its leader's delay parts")
+            row = race_row(self._row(*key))
+            if row is None:
+                raise ArtifactError(f"{self.cache_path(*key)}: the solve gave no leader's delay parts")
         if row["status"] != "solved":
             self.failures += 1
             if self.fallback is None:

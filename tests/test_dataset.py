@@ -418,3 +418,73 @@ def test_a_focus_box_takes_its_share_and_leaves_the_default_design_alone():
         dataclasses.replace(d, focus_gap_s=(0.1, 3.0))
     with pytest.raises(InputError, match="focus_share"):
         Design(focus_share=1.5)
+
+
+def _stackelberg_row(**kw):
+    """A solved Stackelberg row, A leading: the leader's plan 100 s, priced delay 2 s (0.5 s of
+    it the overrun's: 2 x 250 s x 0.001), the follower passing by 1 s."""
+    from lapmodel.nash.plans import ENERGY_PRICE, ENERGY_SLACK, FORCE_PRICE
+
+    overrun, dtde, excess = 0.001 + ENERGY_SLACK, 250.0, 0.15
+    delay = ENERGY_PRICE * dtde * 0.001 + FORCE_PRICE * excess
+    row = {"sample_id": 1, "repeat": 0, "status": "solved", "leader": "A", "commitment": "single-car",
+           "gap_s": 0.3, "leader_energy": 0.06, "energy_used_leader": 0.06 + overrun,
+           "free_lap_time_leader_s": 100.0, "lap_time_leader_s": 100.0 + delay, "gap_after_s": -1.0,
+           "order_change": True, "leader_plan_time_s": 100.0, "leader_delay_s": delay, "leader_overrun": overrun,
+           "leader_excess_time_s": excess, "leader_dtde_s": dtde, "follower_delay_s": 0.0}
+    return {**row, **kw}
+
+
+def test_the_race_takes_a_committed_leader_on_its_physical_delay():
+    from lapmodel.surrogate.dataset import race_row
+
+    row = _stackelberg_row()
+    out = race_row(row)
+    physical = 250.0 * 0.001 + 0.5 * 0.15  # the overrun at the frontier's slope, half the excess time
+    assert out["lap_time_leader_s"] == pytest.approx(100.0 + physical, abs=1e-12)
+    earlier = row["leader_delay_s"] - physical
+    assert out["gap_after_s"] == pytest.approx(-1.0 + earlier, abs=1e-12)   # t_B - t_A: A arrives earlier
+    assert out["order_change"] == (out["gap_after_s"] < 0)
+    flipped = race_row(_stackelberg_row(gap_after_s=-0.5))   # 1.675 s earlier: A stays ahead
+    assert flipped["gap_after_s"] > 0 and flipped["order_change"] is False
+    b_leads = race_row(_stackelberg_row(leader="B", gap_after_s=1.0))   # B ahead: its earlier arrival lowers t_B - t_A
+    assert b_leads["gap_after_s"] == pytest.approx(1.0 - earlier, abs=1e-12)
+    assert race_row(_stackelberg_row(leader_plan_time_s=None)) is None   # no parts: not raced
+    failed = _stackelberg_row(status="unverified", leader_plan_time_s=None)
+    assert race_row(failed) is failed
+    plain = {"sample_id": 1, "status": "solved", "lap_time_leader_s": 101.0}
+    assert race_row(plain) is plain   # a follower or Nash row as it is
+
+
+def test_the_parts_of_a_single_car_commitment_follow_from_its_row():
+    from lapmodel.surrogate.dataset import split_single_car_row, unsplit
+
+    row = _stackelberg_row()
+    old = {**row, **dict.fromkeys(("leader_plan_time_s", "leader_delay_s", "leader_overrun",
+                                   "leader_excess_time_s", "leader_dtde_s", "follower_delay_s"))}
+    got = split_single_car_row(old, lambda budget: 250.0)
+    for k in ("leader_plan_time_s", "leader_delay_s", "leader_overrun", "leader_excess_time_s", "leader_dtde_s"):
+        assert got[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k
+    assert got["follower_delay_s"] is None
+    assert split_single_car_row(row, lambda budget: 250.0) is None          # has its parts
+    robust = {**old, "commitment": "robust to 3 from the incumbent"}
+    assert split_single_car_row(robust, lambda budget: 250.0) is None and unsplit(robust)
+    assert not unsplit(old) and not unsplit(row) and not unsplit({**robust, "status": "unverified"})
+
+
+def test_a_build_solves_again_the_rows_it_is_told_to_redo(tmp_path):
+    out = tmp_path / "d.parquet"
+    tasks = _tasks(6, 0, 0)
+    build_dataset(out, tasks, StandinSolve(), map, meta=META)
+    marked = {tasks[1].sample_id, tasks[4].sample_id}
+    calls = []
+
+    def solve(task):
+        calls.append(task.sample_id)
+        return {**StandinSolve()(task), "message": "again"}
+
+    report = build_dataset(out, tasks, solve, map, meta=META, redo=lambda r: r["sample_id"] in marked)
+    assert sorted(calls) == sorted(marked) and report.solved_now == 2
+    table, _ = read_rows(out)
+    assert table.num_rows == 6
+    assert {r["sample_id"] for r in table.to_pylist() if r["message"] == "again"} == marked

@@ -141,3 +141,14 @@ def test_endgame_splash_races_the_policy_against_zeta_and_counts_the_stops():
     for r in races:
         assert set(r["finish_s"]) == {"A", "B"} and {s["car"] for s in r["stops"]} <= {"A", "B"}
         assert r["splashes"] == [s for s in r["stops"] if s["charged"] < 0.2]
+
+
+@pytest.mark.parametrize(("dataset", "field"), [
+    ("lapmodel/data/datasets/zandvoort_inmotion_follower.parquet", "build.method"),
+    ("no-such-dataset.parquet", "no-such-dataset.parquet: dataset not found"),
+])
+def test_stackelberg_leader_delay_bad_input(dataset, field):
+    done = run_script("stackelberg_leader_delay.py", "--dataset", dataset)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr

@@ -21,6 +21,7 @@ from racesim.cli import main
     ["lapmodel", "build-dataset", "--samples", "4", "--proximal=-1", "--out", "OUT"],
     ["lapmodel", "build-dataset", "--samples", "4", "--max-iter", str(10**9), "--out", "OUT"],
     ["lapmodel", "build-dataset", "--samples", "4", "--chunk-size", str(10**9), "--out", "OUT"],
+    ["lapmodel", "build-dataset", "--samples", "4", "--method", "follower", "--complete-delay-parts", "--out", "OUT"],
 ])
 def test_an_unbounded_number_is_one_line_and_exit_2(argv, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)

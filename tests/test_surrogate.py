@@ -324,6 +324,40 @@ def test_nash_model_caches_on_disk_and_matches_its_solve(tmp_path):
     assert solve.calls == 1 and far == FreeAirLapModel(standin_frontier()).lap(3.0, 0.06, 0.062)
 
 
+class _StackelbergWithParts:
+    """Stand-in Stackelberg rows with the leader's delay parts: 1 s priced (all force excess,
+    0.1 s of excess time), so 0.05 s on the physical estimate."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, task):
+        from lap_standin import StandinStackelberg
+
+        self.calls += 1
+        row = StandinStackelberg()(task)
+        plan = row["lap_time_leader_s"]
+        return {**row, "lap_time_leader_s": plan + 1.0, "gap_after_s": row["gap_after_s"] - 1.0,
+                "leader_plan_time_s": plan, "leader_delay_s": 1.0, "leader_overrun": 0.0,
+                "leader_excess_time_s": 0.1, "leader_dtde_s": 300.0, "follower_delay_s": 0.0}
+
+
+def test_a_stackelberg_lap_races_its_leader_on_the_physical_delay_and_resolves_an_old_cache_entry(tmp_path):
+    from lapmodel.transition import NashLapModel
+
+    solve = _StackelbergWithParts()
+    m = NashLapModel(standin_frontier(), solve, tmp_path / "cache")
+    out = m.lap(0.4, 0.06, 0.062)
+    plain = NashLapModel(standin_frontier(), _CountingSolve(), tmp_path / "plain").lap(0.4, 0.06, 0.062)
+    assert out.lap_time[0] == pytest.approx(plain.lap_time[0] + 0.05, abs=1e-9)  # not the priced + 1.0
+    assert out.gap_after == pytest.approx(plain.gap_after - 0.05, abs=1e-9)
+    path = m.cache_path(0.4, 0.06, 0.062)
+    row = {k: v for k, v in json.loads(path.read_text()).items() if not k.startswith("leader_") and k != "follower_delay_s"}
+    path.write_text(json.dumps(stamp(row)))   # as cached before the parts were kept
+    again = NashLapModel(standin_frontier(), solve, tmp_path / "cache")
+    assert again.lap(0.4, 0.06, 0.062) == out and solve.calls == 2   # solved again, not raced on the old row
+
+
 def test_nash_model_failure_raises_or_falls_back(tmp_path, model):
     from lapmodel.errors import SolveError
     from lapmodel.transition import NashLapModel

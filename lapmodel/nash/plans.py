@@ -148,6 +148,18 @@ def arrival_delay(overrun: Any, excess_time: Any, dtde: Any) -> Any:
     return ENERGY_PRICE * dtde * overrun + FORCE_PRICE * excess_time
 
 
+def physical_delay(overrun: float, excess_time: float, dtde: float) -> float:
+    """A first-order estimate of what the violations of :func:`arrival_delay` cost a car that
+    keeps its line (s): the race's lap time of a committed plan, where the prices are the game's.
+
+    An energy overrun is met by saving it, at the frontier's |dT/dE|. A relative force excess e
+    at a node is met by driving there 1/sqrt(1+e) as fast, about e/2 more of its time: cornering,
+    drag, and the braking and driving forces of the same speed profile all go with v^2 along a
+    given line (the downforce that sets the grip goes with v^2 too, so this is the least it costs).
+    """
+    return dtde * overrun + 0.5 * excess_time
+
+
 def priced_objective(t_end: Any, t0: Any, t_rival_end: Any, delay: Any, intrusion: Any,
                      params: GameParams, tanh: Any = np.tanh) -> Any:
     """Problem 1's objective ``Delta p(s_lap) + T / w_pos`` after the delay, plus the eq. 3

@@ -351,6 +351,84 @@ class NashSolve:
                 **_delay_columns(s["violations"])}
 
 
+def race_row(row: dict[str, Any]) -> dict[str, Any] | None:
+    """A row as the race takes it: a Stackelberg row's leader on :func:`lapmodel.nash.plans.
+    physical_delay` instead of the priced one (its lap time, the gap at the line, the order);
+    other rows as they are. None for a solved Stackelberg row built before its delay's parts
+    were kept (``leader_plan_time_s`` null): it has to be split or solved again.
+
+    The follower's delay stays priced: its answer keeps its limits to 1e-4 (``status``), so
+    that delay is milliseconds at most.
+    """
+    if "commitment" not in row or row["status"] != "solved":
+        return row
+    if row.get("leader_plan_time_s") is None:
+        return None
+    from lapmodel.nash.plans import ENERGY_SLACK, physical_delay
+
+    lap = row["leader_plan_time_s"] + physical_delay(max(0.0, row["leader_overrun"] - ENERGY_SLACK),
+                                                     row["leader_excess_time_s"], row["leader_dtde_s"])
+    earlier = row["lap_time_leader_s"] - lap  # gap_after_s is t_B - t_A
+    gap = row["gap_after_s"] + earlier if row["leader"] == "A" else row["gap_after_s"] - earlier
+    return {**row, "lap_time_leader_s": lap, "gap_after_s": gap,
+            "order_change": bool(gap < 0.0 if row["leader"] == "A" else gap > 0.0)}
+
+
+def race_rows(table: pa.Table) -> tuple[pa.Table, int]:
+    """:func:`race_row` of every row, and how many solved rows were left out (no delay parts)."""
+    if "commitment" not in table.column_names:
+        return table, 0
+    rows = [race_row(r) for r in table.to_pylist()]
+    kept = [r for r in rows if r is not None]
+    return pa.Table.from_pylist(kept, schema=table.schema), len(rows) - len(kept)
+
+
+def split_single_car_row(row: dict[str, Any], slope: Callable[[float], float]) -> dict[str, Any] | None:
+    """The delay parts of a solved Stackelberg row built before they were kept, where they
+    follow from the row: its leader committed to its single-car lap, so the plan's time is the
+    free-air lap's, the overrun is the energy used beyond the budget, and the delay left after
+    the overrun's price is the force excess's. ``slope(budget)`` is |dT/dE| of the single-car
+    lap, as the game prices the overrun (:func:`single_car_slope`). None for other rows, and
+    for rows that have their parts; ``follower_delay_s`` stays null (not in the row)."""
+    from lapmodel.nash.plans import ENERGY_PRICE, ENERGY_SLACK, FORCE_PRICE
+
+    if ("commitment" not in row or row["status"] != "solved" or row.get("leader_plan_time_s") is not None
+            or row["commitment"] != "single-car"):
+        return None
+    plan, e_l = row["free_lap_time_leader_s"], row["leader_energy"]
+    delay = row["lap_time_leader_s"] - plan
+    overrun = max(0.0, row["energy_used_leader"] - e_l)
+    dtde = slope(e_l)
+    excess = max(0.0, (delay - ENERGY_PRICE * dtde * max(0.0, overrun - ENERGY_SLACK)) / FORCE_PRICE)
+    return {**row, "leader_plan_time_s": plan, "leader_delay_s": delay, "leader_overrun": overrun,
+            "leader_excess_time_s": excess, "leader_dtde_s": dtde}
+
+
+def single_car_slope(track: str, vehicle: str, ds: float) -> Callable[[float], float]:
+    """|dT/dE| of the single-car lap at a budget, from its solve, as the Stackelberg game takes
+    it (:func:`lapmodel.nash.lap_oracle.frontier_slopes`)."""
+    from lapmodel.nash.lap_oracle import frontier_slopes
+    from lapmodel.ocp import LapOCP
+    from lapmodel.ocp_config import OCPConfig
+
+    trk, veh, _ = built_game(track, vehicle, ds)
+    config = OCPConfig()
+    ocp = LapOCP(trk, veh, config)
+
+    def slope(budget: float) -> float:
+        free = ocp.solve(budget)
+        return frontier_slopes((free, free), config)[0]
+
+    return slope
+
+
+def unsplit(row: dict[str, Any]) -> bool:
+    """A solved Stackelberg row without its delay parts that do not follow from the row (a
+    commitment other than the single-car lap): only a new solve gives them."""
+    return ("commitment" in row and row["status"] == "solved" and row.get("leader_plan_time_s") is None
+            and row["commitment"] != "single-car")
+
+
 def _delay_columns(violations: dict[str, dict[str, Any]]) -> dict[str, float]:
     """The leader's lap time in its parts, and the follower's delay (a summary's ``violations``)."""
     lead = violations["leader"]

@@ -143,9 +143,11 @@ def _parts_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
 
-def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False) -> tuple[list[pa.Table], set[tuple[int, int]]]:
+def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False,
+          redo: Callable[[dict[str, Any]], bool] | None = None) -> tuple[list[pa.Table], set[tuple[int, int]]]:
     """Tables already written (the merged file, then chunk files in order) and the (id, repeat)
-    keys that are done (with ``retry_failed``, only the solved ones)."""
+    keys that are done (with ``retry_failed``, only the solved ones; with ``redo``, not the rows
+    it picks)."""
     tables: list[pa.Table] = []
     files = ([out] if out.is_file() else []) + sorted(_parts_dir(out).glob("chunk_*.parquet"))
     for f in files:
@@ -165,6 +167,8 @@ def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False) -> tuple[
             for i, r, s in zip(t["sample_id"].to_pylist(), t["repeat"].to_pylist(), t["status"].to_pylist(),
                                strict=True)
             if not retry_failed or s == "solved"}
+    if redo is not None:
+        keys -= {(int(r["sample_id"]), int(r["repeat"])) for t in tables for r in t.to_pylist() if redo(r)}
     return tables, keys
 
 
@@ -184,16 +188,18 @@ def _next_chunk(parts: Path) -> int:
     return max(numbers, default=-1) + 1
 
 
-def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any], retry_failed: bool = False) -> list[Task]:
+def pending(out: str | Path, tasks: Sequence[Task], meta: dict[str, Any], retry_failed: bool = False,
+            redo: Callable[[dict[str, Any]], bool] | None = None) -> list[Task]:
     """The tasks of a build that ``out`` (and its parts) does not hold yet."""
-    _, done = _done(Path(out), meta, retry_failed)
+    _, done = _done(Path(out), meta, retry_failed, redo)
     return [t for t in tasks if (t.sample_id, t.repeat) not in done]
 
 
 def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn: MapFn, *,
                   meta: dict[str, Any], chunk_size: int = 8,
                   on_row: Callable[[dict[str, Any]], None] | None = None,
-                  retry_failed: bool = False, max_solves: int | None = None) -> BuildReport:
+                  retry_failed: bool = False, max_solves: int | None = None,
+                  redo: Callable[[dict[str, Any]], bool] | None = None) -> BuildReport:
     """Solve every task not yet in ``out``, chunk by chunk, and merge into ``out``.
 
     Args:
@@ -211,12 +217,13 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
             the new row replaces the old one.
         max_solves: stop after this many solves and merge what is done (0: merge only);
             the rest stays pending for the next run.
+        redo: solve again the tasks whose rows it picks (the new row replaces the old one).
 
     Raises:
         ArtifactError: existing rows were made with other physics or settings.
     """
     target = Path(out)
-    tables, done = _done(target, meta, retry_failed)
+    tables, done = _done(target, meta, retry_failed, redo)
     todo = [t for t in tasks if (t.sample_id, t.repeat) not in done]
     if max_solves is not None:
         todo = todo[:max(0, max_solves)]
@@ -254,6 +261,18 @@ def build_dataset(out: str | Path, tasks: Sequence[Task], solve: SolveFn, map_fn
             parts.rmdir()
     failed = sum(1 for s in merged["status"].to_pylist() if s != "solved")
     return BuildReport(solved, len(done), failed, merged.num_rows, target)
+
+
+def replace_rows(out: str | Path, table: pa.Table, meta: dict[str, Any]) -> Path:
+    """Write ``table`` as the dataset ``out`` (atomically, with ``meta`` and its digest), e.g.
+    the same rows with columns filled in; refused while finished solves wait in its parts."""
+    target = Path(out)
+    parts = _parts_dir(target)
+    if parts.is_dir() and any(parts.glob("chunk_*.parquet")):
+        raise ArtifactError(f"{target}: finished solves wait in {parts}/; merge them first (the build's command "
+                            "with --max-solves 0)")
+    _atomic_write(_with_meta(table, meta), target)
+    return target
 
 
 def _merge(tables: list[pa.Table], meta: dict[str, Any]) -> pa.Table:

@@ -80,6 +80,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"IPOPT iteration limit of each solve, 1..{MAX_ITER} (default: the lap game's max_iter); a "
                         "start that will fail otherwise burns the whole limit before saying so")
     b.add_argument("--retry-failed", action="store_true", help="solve again the samples whose solve failed")
+    b.add_argument("--complete-delay-parts", action="store_true",
+                   help="Stackelberg rows built before the leader's delay parts were kept: fill them in where "
+                        "they follow from the row (its leader committed to its single-car lap; a single-car "
+                        "solve gives the slope), and solve again the others")
     b.add_argument("--max-solves", type=int, default=None,
                    help="stop after this many solves and merge (0: only merge what is done)")
     b.add_argument("--split", choices=("train", "test"), default=None,
@@ -220,6 +224,7 @@ def cmd_build(args: argparse.Namespace) -> int:
     """Build (or continue) a dataset with a progress bar; print what was done."""
     from collections import Counter
 
+    from lapmodel.surrogate.dataset import unsplit
     from lapmodel.surrogate.store import build_dataset, pending, read_rows
     from racesim.parallel import make_executor
 
@@ -230,13 +235,20 @@ def cmd_build(args: argparse.Namespace) -> int:
     tasks, solve, meta = _build_plan(args)
     if args.split is not None:  # the same design and meta: the other split's rows stay as they are
         tasks = [t for t in tasks if t.split == args.split]
-    todo = pending(out, tasks, meta, args.retry_failed)
+    redo = None
+    if args.complete_delay_parts:
+        if args.method != "stackelberg":
+            raise InputError(f"--complete-delay-parts: only a Stackelberg build has them, not --method {args.method}")
+        _fill_delay_parts(out, meta)
+        redo = unsplit
+    todo = pending(out, tasks, meta, args.retry_failed, redo)
     if args.max_solves is not None:
         todo = todo[:_count(args.max_solves, "--max-solves")]
     with make_executor(args.workers, ray=args.ray, ray_address=args.ray_address) as ex, \
             _progress(len(todo), _SOLVES[args.method]) as on_row:
         report = build_dataset(out, tasks, solve, ex.as_completed, meta=meta, chunk_size=args.chunk_size,
-                               on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves)
+                               on_row=on_row, retry_failed=args.retry_failed, max_solves=args.max_solves,
+                               redo=redo)
     table, _ = read_rows(report.path)
     statuses = dict(sorted(Counter(table["status"].to_pylist()).items()))
     print(json.dumps({"out": str(report.path), "rows": report.total, "solved_now": report.solved_now,
@@ -351,9 +363,35 @@ def _design_dict(design: Design) -> dict:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(design).items()}
 
 
+def _fill_delay_parts(out: Path, meta: dict[str, Any]) -> None:
+    """Fill in the delay parts of ``out``'s rows that follow from the row, and say how many."""
+    import sys
+
+    import pyarrow as pa
+
+    from lapmodel.surrogate.dataset import single_car_slope, split_single_car_row
+    from lapmodel.surrogate.store import read_rows, replace_rows
+
+    if not out.is_file():
+        return
+    table, found = read_rows(out)
+    rows = table.to_pylist()
+    if not any(split_single_car_row(r, lambda e: 1.0) for r in rows):
+        return
+    build = found.get("build", {})
+    slope = single_car_slope(build.get("track") or DEFAULT_TRACK, build.get("vehicle") or DEFAULT_VEHICLE,
+                             float(build.get("ds", 20.0)))
+    filled = [split_single_car_row(r, slope) for r in rows]
+    new = [r if f is None else f for f, r in zip(filled, rows, strict=True)]
+    replace_rows(out, pa.Table.from_pylist(new, schema=table.schema), meta)
+    print(f"racesim: {out}: the leader's delay parts filled in for {sum(f is not None for f in filled)} rows "
+          "(single-car commitments)", file=sys.stderr)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     """Train on a dataset and write the weights and sidecar."""
     from lapmodel.frontier import load_frontier
+    from lapmodel.surrogate.dataset import race_rows
     from lapmodel.surrogate.model import surrogate_to_files
     from lapmodel.surrogate.store import check_rows_match_build, read_rows
     from lapmodel.surrogate.train import train_surrogate, train_two_part
@@ -365,6 +403,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     path = dataset_path(args.dataset)
     table, meta = read_rows(path)
     check_rows_match_build(table, meta, str(path))
+    table, unsplit = race_rows(table)  # a committed leader's lap on its physical delay
     build = meta.get("build", {})
     domain = {k: tuple(v) for k, v in build.get("design", {}).items() if isinstance(v, list)}
     if set(domain) < {"gap_s", "leader_energy", "follower_energy", "dt_free_s"}:
@@ -380,7 +419,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     fit = train_two_part if parts == 2 else train_surrogate
     surrogate, report = fit(table, domain, config, provenance, lap_time=frontier.lap_times_at)
     files = surrogate_to_files(surrogate, stem)
-    report = {**report, "files": [str(f) for f in files]}
+    report = {**report, "rows_without_delay_parts": unsplit, "files": [str(f) for f in files]}
     print(json.dumps(report, indent=None if args.json else 1))
     return 0
 
@@ -438,6 +477,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     """Held-out figures of the surrogate on its dataset's test design."""
     from lapmodel.surrogate.check import validation_report
+    from lapmodel.surrogate.dataset import race_rows
     from lapmodel.surrogate.model import load_surrogate
     from lapmodel.surrogate.store import check_rows_match_build, read_rows
 
@@ -453,7 +493,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
     if meta.get("physics_hash") != surrogate.meta.get("dataset_physics_hash"):
         raise InputError(f"{path}: physics_hash: the surrogate was trained on another dataset "
                          f"({str(surrogate.meta.get('dataset_physics_hash'))[:12]} vs {str(meta.get('physics_hash'))[:12]})")
+    table, unsplit = race_rows(table)  # as train-surrogate takes the rows
     report: dict[str, Any] = dict(validation_report(surrogate, table))
+    if unsplit:
+        report["rows_without_delay_parts"] = unsplit
     report["monotone_violations"] = _monotone(surrogate)
     if plots is not None:
         from lapmodel.surrogate.plots import write_validation_plots
