@@ -294,6 +294,7 @@ def test_show_dataset_counts_a_stackelberg_builds_order_changes(tmp_path, capsys
     solved = [r for r in table.to_pylist() if r["status"] == "solved"]
     assert doc["order_change"] == sum(r["order_change"] for r in solved) and doc["rounds"] == {"median": 3.0, "max": 3}
     assert doc["solve_cpu_s"] == {"rows": 0, "total": 0.0, "mean": None, "wall_of_those_rows": 0.0}  # none measured
+    assert doc["rows_without_delay_parts"] == len(solved)   # the stand-in keeps no delay parts
 
 
 @pytest.mark.slow

@@ -438,6 +438,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from lapmodel.surrogate.dataset import race_row
     from lapmodel.surrogate.store import read_rows
 
     plot = check_out_file(args.plot, "--plot") if args.plot is not None else None
@@ -466,6 +467,8 @@ def cmd_show(args: argparse.Namespace) -> int:
         rounds = [cols["rounds"][i] for i in done]
         out["order_change"] = sum(bool(cols["order_change"][i]) for i in done)
         out["rounds"] = {"median": float(np.median(rounds)), "max": int(max(rounds))} if rounds else None
+        # solved rows the race cannot take yet (build-dataset ... --complete-delay-parts gives them)
+        out["rows_without_delay_parts"] = sum(race_row(r) is None for r in table.to_pylist())
     if plot is not None:
         from lapmodel.surrogate.plots import write_dataset_map
 
