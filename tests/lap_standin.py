@@ -48,7 +48,7 @@ class StandinSolve:
 @dataclass(frozen=True)
 class StandinStackelberg:
     """:class:`StandinSolve` as Stackelberg rows: the leader A, the order changed where the
-    follower ends ahead, a certificate of zeros; fails as StandinSolve does."""
+    follower ends ahead, a certificate of zeros, no delay; fails as StandinSolve does."""
 
     fail_every: int = 0
 
@@ -59,7 +59,8 @@ class StandinStackelberg:
         return {**row, "iterations": -1, "nash_gap_s": float("nan"), "leader": "A",
                 "order_change": bool(row["gap_after_s"] < 0), "commitment": "single-car",
                 "follower_regret_s": 0.0, "leader_gain_best_s": -0.5, "follower_violation": 1e-6,
-                "pool_size": 3, "rounds": 3}
+                "pool_size": 3, "rounds": 3, "leader_plan_time_s": row["lap_time_leader_s"], "leader_delay_s": 0.0,
+                "leader_overrun": 0.0, "leader_excess_time_s": 0.0, "leader_dtde_s": 300.0, "follower_delay_s": 0.0}
 
 
 @dataclass(frozen=True)
@@ -78,5 +79,5 @@ class StandinJump:
             return row
         tl = row["lap_time_leader_s"] + 0.2 * self.jump_s
         tf = row["lap_time_follower_s"] - self.jump_s
-        return {**row, "lap_time_leader_s": tl, "lap_time_follower_s": tf,
+        return {**row, "lap_time_leader_s": tl, "lap_time_follower_s": tf, "leader_plan_time_s": tl,
                 "gap_after_s": task.gap_s + tf - tl}

@@ -283,6 +283,7 @@ def test_show_dataset_counts_a_stackelberg_builds_order_changes(tmp_path, capsys
 
     from lap_standin import StandinStackelberg
 
+    from lapmodel.surrogate import store
     from racesim.cli import main
 
     out = tmp_path / "d.parquet"
@@ -294,7 +295,11 @@ def test_show_dataset_counts_a_stackelberg_builds_order_changes(tmp_path, capsys
     solved = [r for r in table.to_pylist() if r["status"] == "solved"]
     assert doc["order_change"] == sum(r["order_change"] for r in solved) and doc["rounds"] == {"median": 3.0, "max": 3}
     assert doc["solve_cpu_s"] == {"rows": 0, "total": 0.0, "mean": None, "wall_of_those_rows": 0.0}  # none measured
-    assert doc["rows_without_delay_parts"] == len(solved)   # the stand-in keeps no delay parts
+    assert doc["rows_without_delay_parts"] == 0
+    old = table.drop(sorted(store.OPTIONAL_COLUMNS))   # as built before the delay parts were kept
+    pq.write_table(store._with_meta(old, {**META, "build": {"method": "stackelberg"}}), out)
+    assert main(["lapmodel", "show-dataset", "--dataset", str(out)]) == 0
+    assert json.loads(capsys.readouterr().out)["rows_without_delay_parts"] == len(solved)
 
 
 @pytest.mark.slow
