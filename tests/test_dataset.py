@@ -489,8 +489,19 @@ def test_a_build_solves_again_the_rows_it_is_told_to_redo(tmp_path):
         calls.append(task.sample_id)
         return {**StandinSolve()(task), "message": "again"}
 
-    report = build_dataset(out, tasks, solve, map, meta=META, redo=lambda r: r["sample_id"] in marked)
-    assert sorted(calls) == sorted(marked) and report.solved_now == 2
+    def redo(row):
+        return row["sample_id"] in marked and row["message"] != "again"
+
+    def cut_after_one(fn, todo):   # a build killed after its first solve: one chunk, no merge
+        yield fn(todo[0])
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_dataset(out, tasks, solve, cut_after_one, meta=META, chunk_size=1, redo=redo)
+    assert len(calls) == 1
+    report = build_dataset(out, tasks, solve, map, meta=META, redo=redo)   # the chunk's row is done
+    assert sorted(calls) == sorted(marked) and report.solved_now == 1
     table, _ = read_rows(out)
     assert table.num_rows == 6
     assert {r["sample_id"] for r in table.to_pylist() if r["message"] == "again"} == marked
+    assert build_dataset(out, tasks, solve, map, meta=META, redo=redo).solved_now == 0

@@ -167,8 +167,9 @@ def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False,
             for i, r, s in zip(t["sample_id"].to_pylist(), t["repeat"].to_pylist(), t["status"].to_pylist(),
                                strict=True)
             if not retry_failed or s == "solved"}
-    if redo is not None:
-        keys -= {(int(r["sample_id"]), int(r["repeat"])) for t in tables for r in t.to_pylist() if redo(r)}
+    if redo is not None:  # on each key's latest row, as the merge keeps it: a row solved again is done
+        latest = {(int(r["sample_id"]), int(r["repeat"])): r for t in tables for r in t.to_pylist()}
+        keys -= {k for k, r in latest.items() if redo(r)}
     return tables, keys
 
 
