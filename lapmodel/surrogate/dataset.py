@@ -392,8 +392,7 @@ def split_single_car_row(row: dict[str, Any], slope: Callable[[float], float]) -
     for rows that have their parts; ``follower_delay_s`` stays null (not in the row)."""
     from lapmodel.nash.plans import ENERGY_PRICE, ENERGY_SLACK, FORCE_PRICE
 
-    if ("commitment" not in row or row["status"] != "solved" or row.get("leader_plan_time_s") is not None
-            or row["commitment"] != "single-car"):
+    if not splittable(row):
         return None
     plan, e_l = row["free_lap_time_leader_s"], row["leader_energy"]
     delay = row["lap_time_leader_s"] - plan
@@ -420,6 +419,13 @@ def single_car_slope(track: str, vehicle: str, ds: float) -> Callable[[float], f
         return frontier_slopes((free, free), config)[0]
 
     return slope
+
+
+def splittable(row: dict[str, Any]) -> bool:
+    """A solved Stackelberg row without its delay parts that follow from the row
+    (:func:`split_single_car_row`)."""
+    return ("commitment" in row and row["status"] == "solved" and row.get("leader_plan_time_s") is None
+            and row["commitment"] == "single-car")
 
 
 def unsplit(row: dict[str, Any]) -> bool:

@@ -366,21 +366,22 @@ def _design_dict(design: Design) -> dict:
 def _fill_delay_parts(out: Path, meta: dict[str, Any]) -> None:
     """Fill in the delay parts of ``out``'s rows that follow from the row, and say how many."""
     import sys
+    from functools import cache
 
     import pyarrow as pa
 
-    from lapmodel.surrogate.dataset import single_car_slope, split_single_car_row
+    from lapmodel.surrogate.dataset import single_car_slope, split_single_car_row, splittable
     from lapmodel.surrogate.store import read_rows, replace_rows
 
     if not out.is_file():
         return
     table, found = read_rows(out)
     rows = table.to_pylist()
-    if not any(split_single_car_row(r, lambda e: 1.0) for r in rows):
+    if not any(splittable(r) for r in rows):
         return
     build = found.get("build", {})
-    slope = single_car_slope(build.get("track") or DEFAULT_TRACK, build.get("vehicle") or DEFAULT_VEHICLE,
-                             float(build.get("ds", 20.0)))
+    slope = cache(single_car_slope(build.get("track") or DEFAULT_TRACK, build.get("vehicle") or DEFAULT_VEHICLE,
+                                   float(build.get("ds", 20.0))))   # a sample's repeats share its budget
     filled = [split_single_car_row(r, slope) for r in rows]
     new = [r if f is None else f for f, r in zip(filled, rows, strict=True)]
     replace_rows(out, pa.Table.from_pylist(new, schema=table.schema), meta)
