@@ -20,9 +20,10 @@ energy used beyond the budget) and the frontier slope of a single-car solve at t
 the game computes it; older rows with another commitment cannot be split and are counted.
 
 ``--relabel STEM`` writes two datasets of the rows that can be split, for the surrogate's own
-training and validation on like rows: ``STEM_priced.parquet`` with the labels as built, and
-``STEM_physical.parquet`` with the leader's lap time (and the gap at the line) on the physical
-estimate.
+training and validation on like rows: ``STEM_priced.parquet`` with the labels as built (the
+priced lap time given as the plan's, with no delay, so that ``train-surrogate`` and ``validate``,
+which read a row as the race takes it, leave it so), and ``STEM_physical.parquet`` with the
+leader's lap time (and the gap at the line) on the physical estimate.
 
     python -m experiments.stackelberg_leader_delay [--dataset experiments/results/stackelberg_dataset.parquet] \\
         [--relabel /tmp/delay] [--json out.json]
@@ -107,7 +108,11 @@ def write_relabelled(table: pa.Table, meta: dict, split: list[dict], stem: str) 
     from lapmodel.surrogate import store
     from lapmodel.surrogate.dataset import race_row
 
-    priced = pa.Table.from_pylist(split, schema=table.schema)
+    # train-surrogate and validate read a row as the race takes it (race_row); the priced file
+    # carries its priced lap time as the plan's, with no delay, so that reading leaves it as built
+    as_built = [{**r, "leader_plan_time_s": r["lap_time_leader_s"], "leader_delay_s": 0.0, "leader_overrun": 0.0,
+                 "leader_excess_time_s": 0.0} for r in split]
+    priced = pa.Table.from_pylist(as_built, schema=table.schema)
     raced = pa.Table.from_pylist([race_row(r) for r in split], schema=table.schema)
     paths = []
     for name, t in (("priced", priced), ("physical", raced)):
