@@ -41,7 +41,7 @@ import pyarrow as pa
 
 from lapmodel.defaults import DEFAULT_TRACK, DEFAULT_VEHICLE
 from lapmodel.files import write_parquet
-from lapmodel.nash.plans import ENERGY_PRICE, ENERGY_SLACK, physical_delay
+from lapmodel.nash.plans import ENERGY_PRICE, ENERGY_SLACK
 
 DATASET = Path("experiments/results/stackelberg_dataset.parquet")
 
@@ -78,9 +78,10 @@ def priced_energy(row: dict) -> float:
 
 
 def physical(row: dict) -> float:
-    """The leader's physical delay estimate (:func:`lapmodel.nash.plans.physical_delay`)."""
-    return physical_delay(max(0.0, row["leader_overrun"] - ENERGY_SLACK), row["leader_excess_time_s"],
-                          row["leader_dtde_s"])
+    """The leader's physical delay estimate: its lap as the race takes it, less its plan's."""
+    from lapmodel.surrogate.dataset import race_row
+
+    return race_row(row)["lap_time_leader_s"] - row["leader_plan_time_s"]
 
 
 def summarise(rows: list[dict]) -> dict[str, dict[str, float]]:
