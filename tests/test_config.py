@@ -171,5 +171,5 @@ def test_the_training_flags_take_their_defaults_from_train_config():
     assert flags and all(isinstance(v, TrainDefault) for v in flags.values()), flags
     assert train_config(args) == TrainConfig()
     assert "(default: 32,32)" in " ".join(parser.format_help().split())
-    given = parser.parse_args(["--out", "x", "--epochs", "7", "--hidden", "8,4", "--seed", "3"])
-    assert train_config(given) == TrainConfig(epochs=7, hidden=(8, 4), seed=3)
+    given = parser.parse_args(["--out", "x", "--epochs", "7", "--hidden", "8,4", "--seed", "3", "--gp-points", "0"])
+    assert train_config(given) == TrainConfig(epochs=7, hidden=(8, 4), seed=3, gp_points=0)

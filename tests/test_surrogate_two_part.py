@@ -168,6 +168,10 @@ def test_cli_trains_two_parts_and_refuses_a_dataset_of_another_method(jump_data,
     assert main(["lapmodel", "validate", "--dataset", str(other), "--weights", str(stem)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "build.method" in err and "'follower'" in err
+    assert main(["lapmodel", "train-surrogate", "--dataset", str(path), "--out", str(tmp_path / "bad"),
+                 "--gp-points", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--gp-points" in err
 
 
 def test_the_race_names_each_lap_model():
@@ -188,3 +192,24 @@ def test_the_race_names_each_lap_model():
     assert isinstance(models["stackelberg"], NashLapModel) and models["stackelberg"].solve.method == "stackelberg"
     assert models["nash"].cache_dir != models["stackelberg"].cache_dir
     assert models["stackelberg"].inverse.surrogate.meta["method"] == models["surrogate"].surrogate.meta["method"]
+
+
+def test_few_rows_are_joined_by_their_process(jump_data):
+    """With a few dozen training rows, each branch following its order's Gaussian process
+    between them predicts the test design better than the branch fitted to the rows alone."""
+    from dataclasses import replace
+
+    import pyarrow as pa
+
+    _, table = jump_data
+    cols = table.to_pydict()
+    train = [i for i, sp in enumerate(cols["split"]) if sp == "train"][:40]
+    test = [i for i, sp in enumerate(cols["split"]) if sp == "test"]
+    few = table.take(pa.array(train + test, type=pa.int64()))
+    errors = {}
+    for points in (0, 2048):
+        s, report = train_two_part(few, asdict(Design()), replace(CONFIG, gp_points=points),
+                                   {"vehicle": "inmotion", "method": "stackelberg"}, lap_time=standin_lap_time)
+        assert report["gp_points"] == points and report["gp_branches"] == [points > 0] * 2
+        errors[points] = validation_report(s, few)["heldout_rmse_gap_given_order_s"]
+    assert errors[2048] < 0.8 * errors[0]

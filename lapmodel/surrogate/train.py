@@ -23,7 +23,10 @@ on a logit that falls with the follower's budget: more energy never stops a pass
 regressor whose two branches each fit the rows of their own order, each with the gap-change
 penalty above over the whole domain (either branch must invert wherever the classifier may
 place the boundary), and a penalty on a passing branch above the staying one at the same
-inputs (so the prediction jumps down where the classifier turns, wherever that is).
+inputs (so the prediction jumps down where the classifier turns, wherever that is). Between
+its order's few rows each branch also follows a Gaussian process fitted to them
+(:mod:`lapmodel.surrogate.gp`): the process's mean at points spread over the domain is a
+second set of targets, so the branch is as smooth between the rows as their likelihood says.
 """
 
 from __future__ import annotations
@@ -63,6 +66,10 @@ class TrainConfig:
         branch_order_weight: weight of the two-part regressor's penalty on a passing branch
             whose gap change lies above the staying branch's at the same inputs (squared
             excess, s): where the classifier turns to a pass, the prediction may only jump down.
+        gp_points: points over the domain at which a two-part regressor's branches also fit
+            the Gaussian process of their order's rows (0: rows only).
+        gp_weight: weight of those points' mean squared error against the rows'.
+        gp_min_rows: a branch with fewer training rows than this fits its rows only.
     """
 
     hidden: tuple[int, ...] = (32, 32)
@@ -80,6 +87,9 @@ class TrainConfig:
     classifier_hidden: tuple[int, ...] = (16, 16)
     classifier_monotone_weight: float = 10.0
     branch_order_weight: float = 100.0
+    gp_points: int = 2048
+    gp_weight: float = 1.0
+    gp_min_rows: int = 6
 
 
 def training_arrays(table: pa.Table, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -319,6 +329,9 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     xv, yv, pv = t(xs[is_val]), t(ys[is_val]), t(passed[is_val])
     mid_t, half_t = t(0.5 * (x_hi + x_lo)), t(0.5 * (x_hi - x_lo))
     need = -config.monotone_margin * config.monotone_step
+    smooth = _process_targets(xs[~is_val], ys[~is_val], passed[~is_val], domain, x_lo, x_hi, config,
+                              lap_time)
+    x_gp, y_gp, m_gp = (t(a) for a in smooth)
 
     def pick(out: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         return torch.where(p[:, None], out[:, 4:], out[:, :4])
@@ -349,15 +362,18 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     pos_weight = t((len(pt) - n_pass) / max(n_pass, 1.0))
     bce = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
 
-    def regression_loss(net, xb, yb, pb):  # noqa: ANN001, ANN202
-        return torch.mean((pick(net(xb), pb) - yb) ** 2)
+    def regression_loss(net, xb, yb, pb, training):  # noqa: ANN001, ANN202
+        loss = torch.mean((pick(net(xb), pb) - yb) ** 2)
+        if training and m_gp.any():   # the process's points count in training, not in validation
+            loss = loss + config.gp_weight * torch.sum(m_gp * (net(x_gp) - y_gp) ** 2) / m_gp.sum()
+        return loss
 
-    def classification_loss(net, xb, yb, pb):  # noqa: ANN001, ANN202
+    def classification_loss(net, xb, yb, pb, training):  # noqa: ANN001, ANN202
         return bce(net(xb)[:, 0], pb.to(torch.float64))
 
     def fit(sizes: tuple[int, ...], seed: int, data_loss, penalty):  # noqa: ANN001, ANN202
         return _fit(_mlp(sizes, seed), config, seed, data_loss, penalty if mono else None, pairs,
-                    (xt, yt, pt), (xv, yv, pv))
+                    (xt, yt, pt, True), (xv, yv, pv, False))
 
     regs = [fit((3, *config.hidden, 8), config.seed + 1000 * k, regression_loss, regressor_penalty)
             for k in range(config.restarts)]
@@ -372,7 +388,37 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
               "best_val_mse_scaled": reg_best, "best_val_bce": clf_best,
               "train_order_accuracy": train_accuracy, "epochs": config.epochs, "hidden": list(config.hidden),
               "classifier_hidden": list(config.classifier_hidden), "seed": config.seed,
-              "restarts": config.restarts, "monotone_weight": config.monotone_weight if mono else 0.0}
+              "restarts": config.restarts, "monotone_weight": config.monotone_weight if mono else 0.0,
+              "gp_points": int(len(smooth[0])) if smooth[2].any() else 0,
+              "gp_branches": [bool(smooth[2][:, 4 * k].any()) if len(smooth[0]) else False for k in (0, 1)]}
     sidecar = {**(meta or {}), "training": report}
     dt = (float(domain["dt_free_s"][0]), float(domain["dt_free_s"][1]))
     return (Surrogate(_numpy_layers(reg), x_lo, x_hi, y_mean, y_std, dt, sidecar, _numpy_layers(clf)), report)
+
+
+def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, domain: dict, x_lo: np.ndarray,
+                     x_hi: np.ndarray, config: TrainConfig, lap_time: LapTimeFn | None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points (m, 3) scaled, the Gaussian processes' means there (m, 8) scaled as the
+    branches' outputs, a mask (m, 8) of the outputs that have a process) for
+    :func:`train_two_part`: a process per output of each branch with at least
+    ``gp_min_rows`` rows of its order, at ``gp_points`` points of the domain (drawn with
+    the config's seed, inside the design's band of free-air differences)."""
+    from lapmodel.surrogate.gp import fit_gp
+
+    n = config.gp_points if lap_time is not None else 0
+    empty = (np.zeros((0, 3)), np.zeros((0, 8)), np.zeros((0, 8), dtype=bool))
+    if n == 0:
+        return empty
+    points, _, _ = collocation_pairs(domain, lap_time, n, config.monotone_step, np.random.default_rng(config.seed + 7))
+    px = (points - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
+    targets, mask = np.zeros((n, 8)), np.zeros((n, 8), dtype=bool)
+    for k, rows in enumerate((~passed, passed)):
+        if rows.sum() < config.gp_min_rows:
+            continue
+        for j in range(4):
+            targets[:, 4 * k + j] = fit_gp(xs[rows], ys[rows, j]).mean(px)
+            mask[:, 4 * k + j] = True
+    if not mask.any():
+        return empty
+    return px, targets, mask

@@ -101,6 +101,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--out", required=True, help="weights stem: writes STEM.safetensors and STEM.json")
     t.add_argument("--epochs", type=int, default=TrainDefault("epochs"), help="full passes over the training rows")
     t.add_argument("--hidden", default=TrainDefault("hidden"), help="hidden layer widths, comma-separated")
+    t.add_argument("--gp-points", dest="gp_points", type=int, default=TrainDefault("gp_points"),
+                   help="points over the domain where a two-part regressor's branches also follow the "
+                        "Gaussian process of their rows (0: the rows alone)")
     t.add_argument("--seed", type=int, default=TrainDefault("seed"),
                    help="seed of the initial weights and the shuffles")
     t.add_argument("--parts", type=int, choices=(1, 2), default=None,
@@ -179,7 +182,7 @@ def train_config(args: argparse.Namespace) -> Any:
     """
     from lapmodel.surrogate.train import TrainConfig
 
-    given = {name: getattr(args, name) for name in ("epochs", "hidden", "seed")
+    given = {name: getattr(args, name) for name in ("epochs", "hidden", "seed", "gp_points")
              if not isinstance(getattr(args, name), TrainDefault)}
     if "hidden" in given:
         text = given["hidden"]
@@ -191,6 +194,8 @@ def train_config(args: argparse.Namespace) -> Any:
             raise InputError(f"--hidden: widths must be >= 1, got {text!r}")
     if "epochs" in given:
         _count(given["epochs"], "--epochs", 1)
+    if "gp_points" in given:
+        _count(given["gp_points"], "--gp-points", 0, 100_000)
     return TrainConfig(**given)
 
 
