@@ -67,7 +67,8 @@ class TrainConfig:
             whose gap change lies above the staying branch's at the same inputs (squared
             excess, s): where the classifier turns to a pass, the prediction may only jump down.
         gp_points: points over the domain at which a two-part regressor's branches also fit
-            the Gaussian process of their order's rows (0: rows only).
+            the Gaussian process of their order's rows (0, or no free-air lap-time curve to
+            draw them inside the design's band: rows only).
         gp_weight: weight of those points' mean squared error against the rows'.
         gp_min_rows: a branch with fewer training rows than this fits its rows only.
     """
@@ -410,6 +411,7 @@ def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, domain:
     empty = (np.zeros((0, 3)), np.zeros((0, 8)), np.zeros((0, 8), dtype=bool))
     if n == 0:
         return empty
+    # a stream of its own, so the points do not move the penalty's collocation draws
     points, _, _ = collocation_pairs(domain, lap_time, n, config.monotone_step, np.random.default_rng(config.seed + 7))
     px = (points - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
     targets, mask = np.zeros((n, 8)), np.zeros((n, 8), dtype=bool)
