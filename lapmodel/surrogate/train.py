@@ -407,9 +407,9 @@ def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, domain:
     the config's seed, inside the design's band of free-air differences)."""
     from lapmodel.surrogate.gp import fit_gp
 
-    n = config.gp_points if lap_time is not None else 0
+    n = config.gp_points
     empty = (np.zeros((0, 3)), np.zeros((0, 8)), np.zeros((0, 8), dtype=bool))
-    if n == 0:
+    if n == 0 or lap_time is None:
         return empty
     # a stream of its own, so the points do not move the penalty's collocation draws
     points, _, _ = collocation_pairs(domain, lap_time, n, config.monotone_step, np.random.default_rng(config.seed + 7))
