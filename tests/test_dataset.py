@@ -505,3 +505,47 @@ def test_a_build_solves_again_the_rows_it_is_told_to_redo(tmp_path):
     assert table.num_rows == 6
     assert {r["sample_id"] for r in table.to_pylist() if r["message"] == "again"} == marked
     assert build_dataset(out, tasks, solve, map, meta=META, redo=redo).solved_now == 0
+
+
+def test_a_build_gains_an_extension_of_its_band_that_is_solved_first_and_then_fixed(tmp_path, monkeypatch, capsys):
+    from lap_standin import standin_frontier
+
+    import lapmodel.frontier as frontier_module
+    import lapmodel.surrogate.dataset as dataset_module
+    from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET, build_domain
+    from racesim.cli import main
+
+    monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve())
+    monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
+    out = tmp_path / "d.parquet"
+    args = ["lapmodel", "build-dataset", "--samples", "8", "--test-samples", "4", "--repeats", "1", "--ds", "20",
+            "--out", str(out)]
+    assert main([*args, "--max-solves", "5"]) == 0
+    before = read_rows(out)[0]
+    ext = ["--extend-dt-band", "3,5", "--extend-samples", "6", "--extend-test-samples", "3"]
+    assert main([*args, *ext, "--max-solves", "9"]) == 0
+    capsys.readouterr()
+    table, meta = read_rows(out)
+    ids = np.asarray(table["sample_id"].to_pylist())
+    new = ids[ids >= EXTENSION_ID_OFFSET]
+    assert len(new) == 9 and (ids < EXTENSION_ID_OFFSET).sum() == 5  # the extension's solves went first
+    assert sorted(table.filter(pa.compute.greater_equal(table["sample_id"], EXTENSION_ID_OFFSET))["split"]
+                  .to_pylist()) == ["test"] * 3 + ["train"] * 6
+    assert table.filter(pa.compute.less(table["sample_id"], EXTENSION_ID_OFFSET)).equals(before)
+    lap_time = standin_frontier().lap_times_at
+    rows = table.to_pydict()
+    dt = [lap_time(np.array([f]))[0] - lap_time(np.array([e]))[0]
+          for i, e, f in zip(rows["sample_id"], rows["leader_energy"], rows["follower_energy"], strict=True)
+          if i >= EXTENSION_ID_OFFSET]
+    assert min(dt) >= 3 - 1e-6 and max(dt) <= 5 + 1e-6
+    assert meta["build"]["extension"]["samples"] == 6
+    assert build_domain(meta["build"])["dt_free_s"] == (-4.0, 5.0)
+    assert main([*args, *ext]) == 0  # the rest of both designs
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"] == 8 + 4 + 2 + 6 + 3
+    other = ["--extend-dt-band", "3,6", "--extend-samples", "6"]
+    assert main([*args, *other]) == 2  # an extension does not change once there
+    assert "build: differs" in capsys.readouterr().err
+    assert main([*args, "--extend-samples", "4"]) == 2
+    assert "--extend-dt-band" in capsys.readouterr().err
+    assert main([*args, "--extend-dt-band=-1,2", "--extend-samples", "4"]) == 2
+    assert "inside the design's band" in capsys.readouterr().err

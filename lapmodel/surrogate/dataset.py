@@ -48,6 +48,10 @@ SCHEMA_NAME = "racesim.lapdataset/1"
 TEST_ID_OFFSET = 1_000_000
 """Test-design sample ids start here, so train and test ids never meet."""
 
+EXTENSION_ID_OFFSET = 2_000_000
+"""Sample ids of a design's extension (:func:`extension_design`) start here, its test samples
+at ``EXTENSION_ID_OFFSET + TEST_ID_OFFSET``."""
+
 START_OFFSETS_M = (0.8, 0.4, 1.4)
 """Lateral offsets of the follower's first guess (game.toml ``follower_offset_m``) for the
 repeat solves: repeat 0 is the shipped game's start, the others move it."""
@@ -158,12 +162,65 @@ def design_points(design: Design, unit: np.ndarray, lap_time: LapTimeFn,
     return np.column_stack([gap, e_l, e_f])
 
 
+def extension_design(design: Design, dt_band: tuple[float, float], lap_time: LapTimeFn) -> Design:
+    """The design over a band of free-air differences beside ``design``'s, to extend a build.
+
+    It keeps the design's gaps, follower budgets and focus gaps; its focus box spans the whole
+    band. Its leaders are those whose follower budgets reach across the whole band (at
+    Zandvoort a leader under 3.4 % cannot have a follower 8 s slower on 3 % or more), so no
+    sample is pinned at a budget bound.
+
+    Raises:
+        InputError: the band does not join the design's into one interval, lies inside it,
+            or no leader budget reaches across it.
+    """
+    lo, hi = (float(v) for v in dt_band)
+    d_lo, d_hi = design.dt_free_s
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise InputError(f"--extend-dt-band: need finite LO < HI, got {dt_band!r}")
+    if lo > d_hi or hi < d_lo:
+        raise InputError(f"--extend-dt-band: must touch the design's band {design.dt_free_s!r} (one interval "
+                         f"of free-air differences for the surrogate), got {(lo, hi)!r}")
+    if d_lo <= lo and hi <= d_hi:
+        raise InputError(f"--extend-dt-band: lies inside the design's band {design.dt_free_s!r}, got {(lo, hi)!r}")
+    leaders = np.linspace(*design.leader_energy, 4001)
+    f_lo, f_hi = design.follower_energy
+    reach = ((lap_time(np.full_like(leaders, f_lo)) - lap_time(leaders) >= hi)
+             & (lap_time(np.full_like(leaders, f_hi)) - lap_time(leaders) <= lo))
+    if not reach.any():
+        raise InputError(f"--extend-dt-band: no leader budget in {design.leader_energy!r} has follower budgets "
+                         f"{design.follower_energy!r} across {(lo, hi)!r}")
+    # rounded inwards to 0.1 % of capacity, a figure that reads in the build's metadata
+    l_lo = math.ceil(float(leaders[reach].min()) * 1000 - 1e-9) / 1000
+    l_hi = math.floor(float(leaders[reach].max()) * 1000 + 1e-9) / 1000
+    fl_lo, fl_hi = design.focus_leader_energy
+    focus_leader = (max(fl_lo, l_lo), min(fl_hi, l_hi))
+    if not focus_leader[0] < focus_leader[1]:
+        focus_leader = (l_lo, l_hi)
+    return dataclasses.replace(design, dt_free_s=(lo, hi), leader_energy=(l_lo, l_hi), focus_dt_free_s=(lo, hi),
+                               focus_leader_energy=focus_leader)
+
+
+def build_domain(build: dict[str, Any]) -> dict[str, tuple[float, float]]:
+    """The domain a build's rows cover, from its metadata's ``build``: its design's ranges,
+    the band of free-air differences joined with its extension's."""
+    raw = build.get("design")
+    domain = {k: (float(v[0]), float(v[1])) for k, v in (raw if isinstance(raw, dict) else {}).items()
+              if isinstance(v, list) and len(v) == 2}
+    ext = build.get("extension")
+    if isinstance(ext, dict) and isinstance(ext.get("design"), dict) and "dt_free_s" in domain:
+        e_lo, e_hi = (float(v) for v in ext["design"]["dt_free_s"])
+        domain["dt_free_s"] = (min(domain["dt_free_s"][0], e_lo), max(domain["dt_free_s"][1], e_hi))
+    return domain
+
+
 def make_tasks(design: Design, lap_time: LapTimeFn, n_train: int, n_test: int, n_repeat: int,
-               seed: int) -> list[Task]:
+               seed: int | list[int], id_offset: int = 0) -> list[Task]:
     """Every solve of a build, in a fixed order that mixes train, test and repeats.
 
     The order interleaves the three by their fraction done, so a build stopped early
-    still holds a test set and some repeats in proportion.
+    still holds a test set and some repeats in proportion. ``id_offset`` starts the sample
+    ids of a design that extends another (:data:`EXTENSION_ID_OFFSET`).
     """
     from scipy.stats import qmc
 
@@ -172,7 +229,7 @@ def make_tasks(design: Design, lap_time: LapTimeFn, n_train: int, n_test: int, n
             raise InputError(f"--{name.replace('_', '-')}: must be an integer >= 0, got {n!r}")
     if n_repeat > n_train:
         raise InputError(f"--repeats: at most --samples ({n_train}), got {n_repeat}")
-    seeds = np.random.SeedSequence(int(seed)).spawn(3)
+    seeds = np.random.SeedSequence(seed if isinstance(seed, list) else int(seed)).spawn(3)
     with warnings.catch_warnings():  # Sobol balance warnings for counts that are no power of 2
         warnings.simplefilter("ignore")
         unit_train = qmc.Sobol(3, scramble=True, seed=np.random.default_rng(seeds[0])).random(n_train)
@@ -182,12 +239,12 @@ def make_tasks(design: Design, lap_time: LapTimeFn, n_train: int, n_test: int, n
     test = design_points(design, unit_test, lap_time, focus[n_train:]) if n_test else np.zeros((0, 3))
     keyed: list[tuple[float, int, Task]] = []
     for i, x in enumerate(train):
-        keyed.append(((i + 0.5) / n_train, 0, Task(i, 0, "train", *map(float, x))))
+        keyed.append(((i + 0.5) / n_train, 0, Task(id_offset + i, 0, "train", *map(float, x))))
     for j, x in enumerate(test):
-        keyed.append(((j + 0.5) / n_test, 1, Task(TEST_ID_OFFSET + j, 0, "test", *map(float, x))))
+        keyed.append(((j + 0.5) / n_test, 1, Task(id_offset + TEST_ID_OFFSET + j, 0, "test", *map(float, x))))
     for i in range(n_repeat):  # a Sobol prefix is spread over the design already
         for r in range(1, len(START_OFFSETS_M)):
-            keyed.append(((i + 0.5) / n_repeat, 1 + r, Task(i, r, "train", *map(float, train[i]))))
+            keyed.append(((i + 0.5) / n_repeat, 1 + r, Task(id_offset + i, r, "train", *map(float, train[i]))))
     keyed.sort(key=lambda item: (item[0], item[1]))
     return [task for _, _, task in keyed]
 

@@ -159,7 +159,7 @@ def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False,
             _set_aside(f, exc)  # a chunk is a few solves: redo them rather than stop the build
             continue
         for key in ("physics_hash", "build"):
-            if found.get(key) != meta.get(key):
+            if found.get(key) != meta.get(key) and not _extends(found.get(key), meta.get(key)):
                 raise ArtifactError(f"{f}: {key}: differs from this build's ({found.get(key)!r} vs "
                                     f"{meta.get(key)!r}); use another --out or the same settings")
         tables.append(table)
@@ -171,6 +171,13 @@ def _done(out: Path, meta: dict[str, Any], retry_failed: bool = False,
         latest = {(int(r["sample_id"]), int(r["repeat"])): r for t in tables for r in t.to_pylist()}
         keys -= {k for k, r in latest.items() if redo(r)}
     return tables, keys
+
+
+def _extends(found: Any, build: Any) -> bool:
+    """Whether ``build`` is the build ``found`` with an extension added (its rows stay rows of
+    the extended build; an extension, once there, does not change)."""
+    return (isinstance(found, dict) and isinstance(build, dict) and "extension" not in found
+            and "extension" in build and found == {k: v for k, v in build.items() if k != "extension"})
 
 
 def _set_aside(chunk: Path, why: Exception) -> Path:

@@ -69,6 +69,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="share of samples drawn from the design's focus box, where the race's interacting "
                         "laps lie (gaps 0.15-1 s, leaders 5-8 %%, followers -1..+5 s slower in free air; "
                         "default 0)")
+    b.add_argument("--extend-dt-band", default=None, metavar="LO,HI",
+                   help="a further band of free-air differences beside --dt-band, sampled apart with its own "
+                        "sample ids (an existing build may gain one; its solves go first); the surrogate's "
+                        "domain then spans both bands")
+    b.add_argument("--extend-samples", type=_integer, default=0,
+                   help="training samples of the extension (default 0)")
+    b.add_argument("--extend-test-samples", type=_integer, default=None,
+                   help="test samples of the extension (default: a third of --extend-samples)")
     b.add_argument("--track", default=DEFAULT_TRACK, help=f"circuit name or path to its TOML (default {DEFAULT_TRACK})")
     b.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"car name or path to its TOML (default {DEFAULT_VEHICLE})")
     b.add_argument("--chunk-size", type=int, default=4,
@@ -264,7 +272,13 @@ def cmd_build(args: argparse.Namespace) -> int:
 def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[str, Any]]:
     """(tasks, solve, meta) of a build from the command's arguments (checked)."""
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate.dataset import NashSolve, dataset_physics_hash, make_tasks
+    from lapmodel.surrogate.dataset import (
+        EXTENSION_ID_OFFSET,
+        NashSolve,
+        dataset_physics_hash,
+        extension_design,
+        make_tasks,
+    )
     from lapmodel.track.circuit import load_track
     from lapmodel.track.lookup import is_track_file
     from lapmodel.vehicle import load_vehicle
@@ -285,6 +299,20 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
     # the design's free-air band comes from the frontier on the game's own grid
     frontier = load_frontier(track, vehicle, args.ds)
     tasks = make_tasks(design, frontier.lap_times_at, n, n_test, n_rep, args.seed)
+    extension: dict[str, Any] | None = None
+    if args.extend_dt_band is not None:
+        ext = extension_design(design, _band(args.extend_dt_band, "--extend-dt-band"), frontier.lap_times_at)
+        n_ext = _count(args.extend_samples, "--extend-samples", 0, MAX_SAMPLES)
+        n_ext_test = _count(args.extend_test_samples if args.extend_test_samples is not None else n_ext // 3,
+                            "--extend-test-samples", 0, MAX_SAMPLES)
+        if n_ext + n_ext_test == 0:
+            raise InputError("--extend-samples: an extension needs samples, got 0 and 0 test samples")
+        # its own Sobol stream, and first: a band added to a build is what the next solves are for
+        tasks = make_tasks(ext, frontier.lap_times_at, n_ext, n_ext_test, 0, [args.seed, 1],
+                           id_offset=EXTENSION_ID_OFFSET) + tasks
+        extension = {"design": _design_dict(ext), "samples": n_ext, "test_samples": n_ext_test}
+    elif args.extend_samples or args.extend_test_samples:
+        raise InputError("--extend-samples: give the extension's band too (--extend-dt-band LO,HI)")
     overrides: tuple[tuple[str, float], ...] = (
         () if args.proximal is None else (("proximal", float(args.proximal)),))
     if args.max_iter is not None:
@@ -298,10 +326,12 @@ def _build_plan(args: argparse.Namespace) -> tuple[list[Task], NashSolve, dict[s
     # (train-surrogate, validate, a race) load the same file from any directory
     track_arg = str(Path(args.track).resolve()) if is_track_file(args.track) else track.id
     solve = NashSolve(track_arg, args.vehicle, float(args.ds), args.method, overrides)
-    meta = {"physics_hash": dataset_physics_hash(track_arg, args.vehicle, args.ds, args.method),
-            "build": {"design": _design_dict(design), "seed": args.seed, "ds": float(args.ds),
-                      "track": track_arg, "vehicle": vehicle.name, "method": args.method,
-                      "nash_overrides": dict(overrides)}}
+    build: dict[str, Any] = {"design": _design_dict(design), "seed": args.seed, "ds": float(args.ds),
+                             "track": track_arg, "vehicle": vehicle.name, "method": args.method,
+                             "nash_overrides": dict(overrides)}
+    if extension is not None:
+        build["extension"] = extension
+    meta = {"physics_hash": dataset_physics_hash(track_arg, args.vehicle, args.ds, args.method), "build": build}
     return tasks, solve, meta
 
 
@@ -314,12 +344,7 @@ def _design_of(args: argparse.Namespace) -> Design:
     for flag, value, field in (("--gap-band", args.gap_band, "gap_s"), ("--dt-band", args.dt_band, "dt_free_s")):
         if value is None:
             continue
-        try:
-            lo, hi = (float(v) for v in str(value).split(","))
-        except ValueError:
-            raise InputError(f"{flag}: expected LO,HI in seconds, got {value!r}") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise InputError(f"{flag}: need finite LO < HI, got {value!r}")
+        lo, hi = _band(value, flag)
         if field == "gap_s" and not lo > 0:
             raise InputError(f"{flag}: LO must be above 0 (a car behind on the same line), got {value!r}")
         changes[field] = (lo, hi)
@@ -362,6 +387,17 @@ def _progress(total: int, what: str = "Nash solves") -> Iterator[Callable[[dict]
         yield on_row
 
 
+def _band(value: str, flag: str) -> tuple[float, float]:
+    """``LO,HI`` of a band option, checked."""
+    try:
+        lo, hi = (float(v) for v in str(value).split(","))
+    except ValueError:
+        raise InputError(f"{flag}: expected LO,HI in seconds, got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise InputError(f"{flag}: need finite LO < HI, got {value!r}")
+    return lo, hi
+
+
 def _design_dict(design: Design) -> dict:
     from dataclasses import asdict
 
@@ -397,7 +433,7 @@ def _fill_delay_parts(out: Path, meta: dict[str, Any]) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     """Train on a dataset and write the weights and sidecar."""
     from lapmodel.frontier import load_frontier
-    from lapmodel.surrogate.dataset import race_rows
+    from lapmodel.surrogate.dataset import build_domain, race_rows
     from lapmodel.surrogate.model import surrogate_to_files
     from lapmodel.surrogate.store import check_rows_match_build, read_rows
     from lapmodel.surrogate.train import train_surrogate, train_two_part
@@ -411,7 +447,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     check_rows_match_build(table, meta, str(path))
     table, unsplit = race_rows(table)  # a committed leader's lap on its physical delay
     build = meta.get("build", {})
-    domain = {k: tuple(v) for k, v in build.get("design", {}).items() if isinstance(v, list)}
+    domain = build_domain(build)
     if set(domain) < {"gap_s", "leader_energy", "follower_energy", "dt_free_s"}:
         raise InputError(f"{path}: build.design: missing the domain, got {sorted(domain)}")
     provenance = {"track": build.get("track"), "vehicle": build.get("vehicle"), "ds": build.get("ds"),
