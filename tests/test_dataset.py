@@ -542,6 +542,15 @@ def test_a_build_gains_an_extension_of_its_band_that_is_solved_first_and_then_fi
     assert build_domain(meta["build"])["dt_free_s"] == (-4.0, 5.0)
     assert main([*args, *ext]) == 0  # the rest of both designs
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"] == 8 + 4 + 2 + 6 + 3
+    # the surrogate's domain spans both bands, and validate reports the added band's test rows apart
+    stem = tmp_path / "w"
+    assert main(["lapmodel", "train-surrogate", "--dataset", str(out), "--out", str(stem), "--epochs", "20",
+                 "--hidden", "8", "--json"]) == 0
+    capsys.readouterr()
+    assert json.loads(stem.with_suffix(".json").read_text())["dt_free_s"] == [-4.0, 5.0]
+    assert main(["lapmodel", "validate", "--dataset", str(out), "--weights", str(stem), "--json"]) == 0
+    v = json.loads(capsys.readouterr().out)
+    assert v["n_test"] == 4 + 3 and v["extension"]["n_test"] == 3
     other = ["--extend-dt-band", "3,6", "--extend-samples", "6"]
     assert main([*args, *other]) == 2  # an extension does not change once there
     assert "build: differs" in capsys.readouterr().err

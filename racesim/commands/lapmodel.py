@@ -540,6 +540,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
                          f"({str(surrogate.meta.get('dataset_physics_hash'))[:12]} vs {str(meta.get('physics_hash'))[:12]})")
     table, unsplit = race_rows(table)  # as train-surrogate takes the rows
     report: dict[str, Any] = dict(validation_report(surrogate, table))
+    if "extension" in meta.get("build", {}):  # the figures over the test rows of the added band alone
+        import pyarrow.compute as pc
+
+        from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET
+
+        band = validation_report(surrogate, table.filter(pc.greater_equal(table["sample_id"], EXTENSION_ID_OFFSET)))
+        report["extension"] = {k: band[k] for k in ("n_test", "n_test_order_change", "order_accuracy",
+                                                   "order_balanced_accuracy", "heldout_rmse_gap_given_order_s",
+                                                   "heldout_mae_lap_time_s") if k in band}
     if unsplit:
         report["rows_without_delay_parts"] = unsplit
     report["monotone_violations"] = _monotone(surrogate)
