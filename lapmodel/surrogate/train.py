@@ -24,8 +24,8 @@ regressor whose two branches each fit the rows of their own order, each with the
 penalty above over the whole domain (either branch must invert wherever the classifier may
 place the boundary), and a penalty on a passing branch above the staying one at the same
 inputs (so the prediction jumps down where the classifier turns, wherever that is). Between
-its order's few rows each branch also follows a Gaussian process fitted to them
-(:mod:`lapmodel.surrogate.gp`): the process's mean at points spread over the domain is a
+its order's few rows each branch also follows a Gaussian process fitted to all of them, the
+validation rows included (:mod:`lapmodel.surrogate.gp`): the process's mean at points spread over the domain is a
 second set of targets, so the branch is as smooth between the rows as their likelihood says.
 """
 
@@ -89,7 +89,7 @@ class TrainConfig:
     classifier_monotone_weight: float = 10.0
     branch_order_weight: float = 100.0
     gp_points: int = 2048
-    gp_weight: float = 1.0
+    gp_weight: float = 10.0
     gp_min_rows: int = 6
 
 
@@ -330,8 +330,9 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     xv, yv, pv = t(xs[is_val]), t(ys[is_val]), t(passed[is_val])
     mid_t, half_t = t(0.5 * (x_hi + x_lo)), t(0.5 * (x_hi - x_lo))
     need = -config.monotone_margin * config.monotone_step
-    smooth = _process_targets(xs[~is_val], ys[~is_val], passed[~is_val], domain, x_lo, x_hi, config,
-                              lap_time)
+    # the process on every training row: it picks its own smoothness by their likelihood, and
+    # the validation rows (which pick the network's epoch) are too many of too few to leave out
+    smooth = _process_targets(xs, ys, passed, domain, x_lo, x_hi, config, lap_time)
     x_gp, y_gp, m_gp = (t(a) for a in smooth)
 
     def pick(out: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
