@@ -551,6 +551,8 @@ def test_a_build_gains_an_extension_of_its_band_that_is_solved_first_and_then_fi
     assert main(["lapmodel", "validate", "--dataset", str(out), "--weights", str(stem), "--json"]) == 0
     v = json.loads(capsys.readouterr().out)
     assert v["n_test"] == 4 + 3 and v["extension"]["n_test"] == 3
+    assert main(["lapmodel", "show-dataset", "--dataset", str(out)]) == 0
+    assert json.loads(capsys.readouterr().out)["extension_by_split"] == {"test/solved": 3, "train/solved": 6}
     other = ["--extend-dt-band", "3,6", "--extend-samples", "6"]
     assert main([*args, *other]) == 2  # an extension does not change once there
     assert "build: differs" in capsys.readouterr().err

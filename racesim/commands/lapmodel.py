@@ -498,6 +498,12 @@ def cmd_show(args: argparse.Namespace) -> int:
                             "failed_median": float(np.median(times[~solved])) if (~solved).any() else None,
                             "total": float(times.sum()),
                             "mean": float(times.mean()) if len(times) else None}}
+    if "extension" in (meta.get("build") or {}):  # the rows of the band added to the design
+        from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET
+
+        added = [i for i, sid in enumerate(cols["sample_id"]) if sid >= EXTENSION_ID_OFFSET]
+        out["extension_by_split"] = {f"{sp}/{st}": n for (sp, st), n in sorted(Counter(
+            (cols["split"][i], cols["status"][i]) for i in added).items())}
     if "solve_cpu_s" in cols:  # a Stackelberg dataset: CPU time too, where its rows have it
         cpu = np.asarray([np.nan if c is None else c for c in cols["solve_cpu_s"]], float)
         known = np.isfinite(cpu)
