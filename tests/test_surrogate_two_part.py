@@ -137,6 +137,41 @@ def test_the_prediction_never_rises_with_the_budget(model):
     assert monotone_violations(model.gap_changes, gaps, leads) == 0
 
 
+def test_a_passing_branch_above_the_staying_one_is_held_to_it(model):
+    """A passing branch whose follower is 3 s slower than the trained one lies above the staying
+    branch over much of the domain: held, no pass changes the gap by more than staying would,
+    the compiled lap and the inversion see the same held branch, and the prediction still
+    never rises with the budget."""
+    import dataclasses
+
+    s = model.surrogate
+    (w, b), *rest = s.weights[::-1]
+    b = b.copy()
+    b[5] += 3.0 / s.y_std[5]   # the follower's lap residual of the passing branch, +3 s
+    slow = dataclasses.replace(s, weights=(*rest[::-1], (w, b)))
+    held = SurrogateLapModel(model.free.frontier, slow)
+    rng = np.random.default_rng(7)
+    x = rng.uniform(s.x_lo, s.x_hi, (3000, 3))
+    raw, both = s.branches(x), slow.branches(x)
+    assert np.mean(raw[:, 1] - raw[:, 0] + 3.0 > raw[:, 5] - raw[:, 4]) > 0.3   # the shift does cross
+    assert np.all(both[:, 5] - both[:, 4] <= both[:, 1] - both[:, 0] + 1e-12)
+    assert np.allclose(both[:, :5], raw[:, :5]) and np.allclose(both[:, 6:], raw[:, 6:])
+    checked = 0
+    for gap, e_l, e_f in x[slow.passes(x)][:300]:
+        out = held.lap(gap, e_l, e_f)
+        if out.clamped:
+            continue
+        r = slow.residuals(np.array([[gap, e_l, e_f]]))[0]
+        (t_l, _), (t_f, _) = held.free.free_lap(e_l), held.free.free_lap(e_f)
+        assert out.lap_time == pytest.approx((t_l + r[0], t_f + r[1]), abs=1e-9)
+        checked += 1
+    assert checked > 50
+    gaps, leads = np.linspace(0.15, 2.5, 8), np.linspace(0.03, 0.09, 8)
+    assert monotone_violations(held.gap_changes, gaps, leads) == 0
+    e, flag = held.follower_energy_for(0.6, 0.05, -0.3)
+    assert flag == 0 and held.lap(0.6, 0.05, e).gap_after - 0.6 == pytest.approx(-0.3, abs=1e-3)
+
+
 def test_rows_of_one_order_are_refused(tmp_path):
     out = tmp_path / "d.parquet"
     build_dataset(out, make_tasks(Design(), standin_lap_time, 40, 0, 0, 0), StandinSolve(), map,

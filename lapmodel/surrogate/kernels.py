@@ -116,6 +116,23 @@ def _branch(g: float, e_l: float, e_f: float, clf: np.ndarray, clf_shapes: np.nd
 
 
 @njit(cache=_CACHE)
+def _branch_outputs(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.ndarray, h: np.ndarray,
+                    nxt: np.ndarray, first: int) -> int:
+    """The residuals of the regressor's branch from output ``first`` at one row, into ``nxt``
+    from the index it returns: the staying branch (``first`` 0) at 0; the passing one (4) at 4,
+    after both branches' outputs, held to the staying one's gap change
+    (:func:`lapmodel.surrogate.model.hold_pass`)."""
+    if first == 0:
+        _forward(g, e_l, e_f, flat, shapes, h, nxt, 0, 4)
+        return 0
+    _forward(g, e_l, e_f, flat, shapes, h, nxt, 0, 8)
+    excess = (nxt[5] - nxt[4]) - (nxt[1] - nxt[0])
+    if excess > 0.0:
+        nxt[5] -= excess
+    return 4
+
+
+@njit(cache=_CACHE)
 def _band_budget(e: float, t_ref: float, table: np.ndarray, times: np.ndarray, neg_times: np.ndarray,
                  energies: np.ndarray) -> float:
     """Follower budget ``e`` moved inside the design's band of free-air time differences
@@ -134,8 +151,8 @@ def _change_at(e: float, g: float, e_l: float, t_lead: float, t_ref: float, tabl
     """The predicted gap change of follower budget ``e`` on the regressor's branch from output
     ``first``: its own free-air lap plus the residuals at the budget moved inside the band."""
     e_in = _band_budget(e, t_ref, table, times, neg_times, energies)
-    _forward(g, e_l, e_in, flat, shapes, h, nxt, first, 2)
-    return _lap_time(e, table, times) - t_lead + nxt[1] - nxt[0]
+    k = _branch_outputs(g, e_l, e_in, flat, shapes, h, nxt, first)
+    return _lap_time(e, table, times) - t_lead + nxt[k + 1] - nxt[k]
 
 
 @njit(cache=_CACHE)
@@ -153,9 +170,8 @@ def residual_row(g: float, e_l: float, e_f: float, flat: np.ndarray, shapes: np.
     """The four residuals at one row (inputs inside the domain), of the order the classifier
     predicts in two parts, into ``out``: :meth:`lapmodel.surrogate.model.Surrogate.residual_one`."""
     h, nxt = scratch[0], scratch[1]
-    first = _branch(g, e_l, e_f, clf, clf_shapes, h, nxt)
-    _forward(g, e_l, e_f, flat, shapes, h, nxt, first, 4)
-    out[0], out[1], out[2], out[3] = nxt[0], nxt[1], nxt[2], nxt[3]
+    k = _branch_outputs(g, e_l, e_f, flat, shapes, h, nxt, _branch(g, e_l, e_f, clf, clf_shapes, h, nxt))
+    out[0], out[1], out[2], out[3] = nxt[k], nxt[k + 1], nxt[k + 2], nxt[k + 3]
 
 
 @njit(cache=_CACHE)
@@ -193,11 +209,10 @@ def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np
             e_f = _energy_for_time(target, table, times, neg_times, energies)
         clamped = True
     h, nxt = scratch[0], scratch[1]
-    first = _branch(g, e_l, e_f, clf, clf_shapes, h, nxt)
-    _forward(g, e_l, e_f, flat, shapes, h, nxt, first, 4)
+    k = _branch_outputs(g, e_l, e_f, flat, shapes, h, nxt, _branch(g, e_l, e_f, clf, clf_shapes, h, nxt))
     # a lap never uses more than its budget (the game's energy constraint)
-    return (t_l + nxt[0], t_f + nxt[1], min(max(u_l + nxt[2], 0.0), leader_energy),
-            min(max(u_f + nxt[3], 0.0), follower_energy), clamped)
+    return (t_l + nxt[k], t_f + nxt[k + 1], min(max(u_l + nxt[k + 2], 0.0), leader_energy),
+            min(max(u_f + nxt[k + 3], 0.0), follower_energy), clamped)
 
 
 @njit(cache=_CACHE)

@@ -120,7 +120,7 @@ class Surrogate:
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Residuals (n, 4) at inputs ``x`` (n, 3), assumed inside the domain; of the order the
         classifier predicts, for a surrogate in two parts."""
-        out = _run(self._aug, x)
+        out = self.branches(x)
         if not self.classifier:
             return out
         k = len(OUTPUTS)
@@ -128,8 +128,12 @@ class Surrogate:
 
     def branches(self, x: np.ndarray) -> np.ndarray:
         """The regressor's outputs (n, 4 or 8) at inputs ``x``: for a surrogate in two parts,
-        both orders' residuals whatever the classifier says."""
-        return _run(self._aug, x)
+        both orders' residuals whatever the classifier says, the passing one held to a gap
+        change no larger than the staying one's (:func:`hold_pass`)."""
+        out = _run(self._aug, x)
+        if self.classifier:
+            hold_pass(out)
+        return out
 
     def order_logit(self, x: np.ndarray) -> np.ndarray:
         """The classifier's logit (n,) at inputs ``x``: > 0, the follower ends ahead. A surrogate
@@ -161,6 +165,20 @@ class Surrogate:
         out = self._out
         row(gap, e_lead, e_follow, flat, shapes, clf, clf_shapes, scratch, out)
         return out
+
+
+def hold_pass(out: np.ndarray) -> None:
+    """Hold the passing branch (outputs 4-7 of rows ``out`` (n, 8), in place) to a gap change at
+    most the staying branch's: where its follower residual minus its leader's exceeds the
+    staying branch's, the follower's lap residual comes down by the excess.
+
+    A follower that passes ends ahead (gap at the line below zero), one that stays ends behind,
+    so at the same inputs a pass always changes the gap by less; held so, the prediction can
+    only jump down where the classifier turns to a pass, and is as monotone in the follower's
+    budget as each branch is (the least of two falling curves falls).
+    """
+    excess = (out[:, 5] - out[:, 4]) - (out[:, 1] - out[:, 0])
+    out[:, 5] -= np.maximum(excess, 0.0)
 
 
 def _check_chain(weights: tuple[tuple[np.ndarray, np.ndarray], ...]) -> None:
