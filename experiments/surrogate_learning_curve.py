@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     from lapmodel.errors import RacesimError
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate.check import validation_report
-    from lapmodel.surrogate.dataset import TEST_ID_OFFSET
+    from lapmodel.surrogate.dataset import TEST_ID_OFFSET, build_domain
     from lapmodel.surrogate.store import read_rows
     from lapmodel.surrogate.train import TrainConfig, train_surrogate
     from racesim.commands.lapmodel import dataset_path
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     except RacesimError as exc:
         print(f"surrogate_learning_curve: {exc}", file=sys.stderr)
         return 2
-    design = {k: tuple(v) for k, v in meta["build"]["design"].items() if isinstance(v, list)}
+    design = build_domain(meta["build"])
     have = int(pc.max(pc.filter(table["sample_id"], pc.less(table["sample_id"], TEST_ID_OFFSET))).as_py()) + 1
     if max(args.sizes) > have:
         print(f"surrogate_learning_curve: --sizes: {path} holds {have} training samples, asked {max(args.sizes)}",
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     points = []
     for n in sorted(args.sizes):
         ids = table["sample_id"]
-        keep = pc.or_(pc.less(ids, n), pc.greater_equal(ids, TEST_ID_OFFSET))
+        keep = pc.or_(pc.less(ids, n), pc.equal(table["split"], "test"))  # the design's first n, every test row
         subset = table.filter(keep)
         t0 = time.perf_counter()
         surrogate, _ = train_surrogate(subset, design, config, {}, lap_time=lap_time)
