@@ -152,3 +152,28 @@ def test_stackelberg_leader_delay_bad_input(dataset, field):
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tmp_path):
+    from lap_standin import StandinJump, standin_lap_time
+
+    from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET, Design, dataset_physics_hash, make_tasks
+    from lapmodel.surrogate.store import build_dataset
+
+    design = {k: list(v) if isinstance(v, tuple) else v for k, v in Design().__dict__.items()}
+    ext = dict(design, dt_free_s=[3.0, 5.0], focus_dt_free_s=[3.0, 5.0])
+    tasks = (make_tasks(Design(), standin_lap_time, 48, 24, 0, 0)
+             + make_tasks(Design(dt_free_s=(3.0, 5.0), focus_dt_free_s=(3.0, 5.0)), standin_lap_time, 0, 6, 0,
+                          [0, 1], id_offset=EXTENSION_ID_OFFSET))
+    out = tmp_path / "d.parquet"
+    build_dataset(out, tasks, StandinJump(), map,
+                  meta={"physics_hash": dataset_physics_hash("zandvoort", "inmotion", 20.0, "stackelberg"),
+                        "build": {"design": design, "track": "zandvoort", "vehicle": "inmotion", "ds": 20.0,
+                                  "method": "stackelberg", "extension": {"design": ext}}})
+    done = run_script("surrogate_process_alone.py", "--dataset", str(out))
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["n_train"] == 48 and report["n_test"] == 30 and report["n_test_extension"] == 6
+    assert 0.0 < report["rmse_gap_given_order_all_s"] < 1.0
+    missing = run_script("surrogate_process_alone.py", "--dataset", str(tmp_path / "none.parquet"))
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "none.parquet" in missing.stderr
