@@ -157,7 +157,12 @@ def test_stackelberg_leader_delay_bad_input(dataset, field):
 def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tmp_path):
     from lap_standin import StandinJump, standin_lap_time
 
-    from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET, Design, dataset_physics_hash, make_tasks
+    from lapmodel.surrogate.dataset import (
+        EXTENSION_ID_OFFSET,
+        Design,
+        dataset_physics_hash,
+        make_tasks,
+    )
     from lapmodel.surrogate.store import build_dataset
 
     design = {k: list(v) if isinstance(v, tuple) else v for k, v in Design().__dict__.items()}
