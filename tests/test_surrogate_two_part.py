@@ -84,19 +84,26 @@ def test_the_files_round_trip(two_part, tmp_path):
     assert len(sidecar["y_std"]) == 8
 
 
-def test_the_compiled_lap_takes_the_classifiers_branch(model):
+def _compiled_laps_match(model, points) -> np.ndarray:
+    """Assert the compiled lap at each point inside the domain is the free-air laps plus the
+    numpy residuals of the classifier's branch; whether each checked point passes."""
     s = model.surrogate
-    rng = np.random.default_rng(5)
-    passes = 0
-    for gap, e_l, e_f in rng.uniform(s.x_lo, s.x_hi, (2000, 3)):
+    passes = []
+    for gap, e_l, e_f in points:
         out = model.lap(gap, e_l, e_f)
         if out.clamped:
             continue
         r = s.residuals(np.array([[gap, e_l, e_f]]))[0]
         (t_l, _), (t_f, _) = model.free.free_lap(e_l), model.free.free_lap(e_f)
         assert out.lap_time == pytest.approx((t_l + r[0], t_f + r[1]), abs=1e-9)
-        passes += bool(s.passes(np.array([[gap, e_l, e_f]]))[0])
-    assert passes > 100
+        passes.append(bool(s.passes(np.array([[gap, e_l, e_f]]))[0]))
+    return np.asarray(passes, dtype=bool)
+
+
+def test_the_compiled_lap_takes_the_classifiers_branch(model):
+    s = model.surrogate
+    points = np.random.default_rng(5).uniform(s.x_lo, s.x_hi, (2000, 3))
+    assert _compiled_laps_match(model, points).sum() > 100
 
 
 def _jump(model, gap, e_l):
@@ -156,16 +163,7 @@ def test_a_passing_branch_above_the_staying_one_is_held_to_it(model):
     assert np.mean(raw[:, 1] - raw[:, 0] + 3.0 > raw[:, 5] - raw[:, 4]) > 0.3   # the shift does cross
     assert np.all(both[:, 5] - both[:, 4] <= both[:, 1] - both[:, 0] + 1e-12)
     assert np.allclose(both[:, :5], raw[:, :5]) and np.allclose(both[:, 6:], raw[:, 6:])
-    checked = 0
-    for gap, e_l, e_f in x[slow.passes(x)][:300]:
-        out = held.lap(gap, e_l, e_f)
-        if out.clamped:
-            continue
-        r = slow.residuals(np.array([[gap, e_l, e_f]]))[0]
-        (t_l, _), (t_f, _) = held.free.free_lap(e_l), held.free.free_lap(e_f)
-        assert out.lap_time == pytest.approx((t_l + r[0], t_f + r[1]), abs=1e-9)
-        checked += 1
-    assert checked > 50
+    assert len(_compiled_laps_match(held, x[slow.passes(x)][:300])) > 50
     gaps, leads = np.linspace(0.15, 2.5, 8), np.linspace(0.03, 0.09, 8)
     assert monotone_violations(held.gap_changes, gaps, leads) == 0
     e, flag = held.follower_energy_for(0.6, 0.05, -0.3)
