@@ -154,7 +154,8 @@ def test_stackelberg_leader_delay_bad_input(dataset, field):
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
 
 
-def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tmp_path):
+def _extended_standin(tmp_path: Path) -> Path:
+    """A Stackelberg stand-in dataset with an extension: 48 training rows, 24 + 6 test rows."""
     from lap_standin import StandinJump, standin_lap_time
 
     from lapmodel.surrogate.dataset import (
@@ -175,6 +176,11 @@ def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tm
                   meta={"physics_hash": dataset_physics_hash("zandvoort", "inmotion", 20.0, "stackelberg"),
                         "build": {"design": design, "track": "zandvoort", "vehicle": "inmotion", "ds": 20.0,
                                   "method": "stackelberg", "extension": {"design": ext}}})
+    return out
+
+
+def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tmp_path):
+    out = _extended_standin(tmp_path)
     done = run_script("surrogate_process_alone.py", "--dataset", str(out))
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
@@ -182,3 +188,16 @@ def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tm
     assert 0.0 < report["rmse_gap_given_order_all_s"] < 1.0
     missing = run_script("surrogate_process_alone.py", "--dataset", str(tmp_path / "none.parquet"))
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "none.parquet" in missing.stderr
+
+
+def test_surrogate_settings_trains_under_the_given_settings_and_refuses_an_unknown_one(tmp_path):
+    out = _extended_standin(tmp_path)
+    done = run_script("surrogate_settings.py", "--dataset", str(out), "--set", "restarts=1", "--set", "epochs=60",
+                      "--set", "hidden=8,8", "--set", "side_weight=0")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["settings"] == {"restarts": 1, "epochs": 60, "hidden": [8, 8], "side_weight": 0.0}
+    assert 0.0 < report["heldout_rmse_gap_given_order_s"] and "extension" in report
+    for bad in ("colour=1", "epochs=many"):
+        refused = run_script("surrogate_settings.py", "--dataset", str(out), "--set", bad)
+        assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and bad in refused.stderr

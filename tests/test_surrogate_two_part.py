@@ -246,3 +246,27 @@ def test_few_rows_are_joined_by_their_process(jump_data):
         assert report["gp_points"] == points and report["gp_branches"] == [points > 0] * 2
         errors[points] = validation_report(s, few)["heldout_rmse_gap_given_order_s"]
     assert errors[2048] < 0.8 * errors[0]
+
+
+def test_a_branch_is_held_to_its_own_side_of_the_leader(jump_data):
+    """The side penalty holds the staying branch behind the leader at the line and the passing
+    branch ahead of it (beyond the margin) across the domain: the stand-in's smooth follower,
+    carried into the other order's part of the domain, crosses the line in about two points
+    of five without it. (The shipped weight is gentler: it trades the hold against the
+    branches' processes and the monotonicity penalty, docs/surrogate.md.)"""
+    from dataclasses import replace
+
+    from lapmodel.surrogate.train import collocation_pairs
+
+    _, table = jump_data
+    x, _, _ = collocation_pairs(asdict(Design()), standin_lap_time, 2000, 2e-4, np.random.default_rng(5))
+    line = x[:, 0] + standin_lap_time(x[:, 2]) - standin_lap_time(x[:, 1])
+    beyond = {}
+    for weight in (0.0, 100.0):
+        s, _ = train_two_part(table, asdict(Design()), replace(CONFIG, side_weight=weight),
+                              {"vehicle": "inmotion", "method": "stackelberg"}, lap_time=standin_lap_time)
+        out = s.branches(x)
+        stay, passing = line + out[:, 1] - out[:, 0], line + out[:, 5] - out[:, 4]
+        beyond[weight] = float(np.mean((stay < -0.1 - CONFIG.side_margin) | (passing > 0.1 + CONFIG.side_margin)))
+    assert beyond[0.0] > 0.3
+    assert beyond[100.0] < 0.5 * beyond[0.0]

@@ -66,6 +66,9 @@ class TrainConfig:
         branch_order_weight: weight of the two-part regressor's penalty on a passing branch
             whose gap change lies above the staying branch's at the same inputs (squared
             excess, s): where the classifier turns to a pass, the prediction may only jump down.
+        side_weight: weight of the two-part regressor's penalty on a branch that ends on the
+            other order's side of the leader at the line (squared distance, s): behind if it
+            stays, ahead if it passes, beyond ``side_margin`` (s).
         gp_points: points over the domain at which a two-part regressor's branches also fit
             the Gaussian process of their order's rows (0, or no free-air lap-time curve to
             draw them inside the design's band: rows only).
@@ -88,6 +91,8 @@ class TrainConfig:
     classifier_hidden: tuple[int, ...] = (16, 16)
     classifier_monotone_weight: float = 10.0
     branch_order_weight: float = 100.0
+    side_weight: float = 1.0
+    side_margin: float = 0.3
     gp_points: int = 2048
     gp_weight: float = 10.0
     gp_min_rows: int = 6
@@ -332,16 +337,19 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     need = -config.monotone_margin * config.monotone_step
     # the process on every training row: it picks its own smoothness by their likelihood, and
     # the validation rows (which pick the network's epoch) are too many of too few to leave out
-    smooth = _process_targets(xs, ys, passed, domain, x_lo, x_hi, config, lap_time)
-    x_gp, y_gp, m_gp = (t(a) for a in smooth)
+    smooth = _process_targets(xs, ys, passed, (y_mean, y_std), domain, x_lo, x_hi, config, lap_time)
+    x_gp, y_gp, m_gp = (t(a) for a in smooth[:3])
+    gp_map, gp_shift = (t(a) for a in smooth[3])
 
     def pick(out: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
         return torch.where(p[:, None], out[:, 4:], out[:, :4])
 
-    def pairs(rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def pairs(rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
         assert lap_time is not None
         c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points, config.monotone_step, rng)
-        return (t(c1) - mid_t) / half_t, (t(c2) - mid_t) / half_t, t(dtf)
+        # the gap at the line in free air (gap + T_f - T_l): a branch's residuals move it to its side of zero
+        line = c1[:, 0] + lap_time(c1[:, 2]) - lap_time(c1[:, 1])
+        return (t(c1) - mid_t) / half_t, (t(c2) - mid_t) / half_t, t(dtf), t(line)
 
     def regressor_penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
         o1, o2 = net(c[0]), net(c[1])
@@ -354,7 +362,14 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
         # passing never gives a larger gap change than staying behind at the same inputs, so
         # the jump where the classifier turns is downwards wherever it places it
         change = [y_mean[k + 1] + y_std[k + 1] * o1[:, k + 1] - y_mean[k] - y_std[k] * o1[:, k] for k in (0, 4)]
-        return total + config.branch_order_weight * torch.mean(torch.relu(change[1] - change[0]) ** 2)
+        total = total + config.branch_order_weight * torch.mean(torch.relu(change[1] - change[0]) ** 2)
+        # and each branch ends on its own side of the leader: behind if it stays, ahead if it
+        # passes. Without it, a branch carried into the other order's part of the domain by its
+        # process drags the other one with it through the term above.
+        stay_at_line, pass_at_line = c[3] + change[0], c[3] + change[1]
+        m = config.side_margin   # smooth branches may round a follower that ends right in the tow
+        return total + config.side_weight * torch.mean(torch.relu(-stay_at_line - m) ** 2
+                                                       + torch.relu(pass_at_line - m) ** 2)
 
     def classifier_penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
         fall = torch.relu(net(c[0])[:, 0] - net(c[1])[:, 0])
@@ -367,7 +382,8 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     def regression_loss(net, xb, yb, pb, training):  # noqa: ANN001, ANN202
         loss = torch.mean((pick(net(xb), pb) - yb) ** 2)
         if training and m_gp.any():   # the process's points count in training, not in validation
-            loss = loss + config.gp_weight * torch.sum(m_gp * (net(x_gp) - y_gp) ** 2) / m_gp.sum()
+            view = net(x_gp) @ gp_map + gp_shift
+            loss = loss + config.gp_weight * torch.sum(m_gp * (view - y_gp) ** 2) / m_gp.sum()
         return loss
 
     def classification_loss(net, xb, yb, pb, training):  # noqa: ANN001, ANN202
@@ -398,30 +414,53 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     return (Surrogate(_numpy_layers(reg), x_lo, x_hi, y_mean, y_std, dt, sidecar, _numpy_layers(clf)), report)
 
 
-def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, domain: dict, x_lo: np.ndarray,
-                     x_hi: np.ndarray, config: TrainConfig, lap_time: LapTimeFn | None
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(points (m, 3) scaled, the Gaussian processes' means there (m, 8) scaled as the
-    branches' outputs, a mask (m, 8) of the outputs that have a process) for
-    :func:`train_two_part`: a process per output of each branch with at least
-    ``gp_min_rows`` rows of its order, at ``gp_points`` points of the domain (drawn with
-    the config's seed, inside the design's band of free-air differences)."""
+def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, scale: tuple[np.ndarray, np.ndarray],
+                     domain: dict, x_lo: np.ndarray, x_hi: np.ndarray, config: TrainConfig,
+                     lap_time: LapTimeFn | None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """(points (m, 3) scaled, the Gaussian processes' means there (m, 8), a mask (m, 8) of the
+    targets that have a process, and the affine map (A (8, 8), b (8,)) that takes the
+    regressor's outputs to the targets' form) for :func:`train_two_part`.
+
+    Each branch with at least ``gp_min_rows`` rows of its order gets a process per target at
+    ``gp_points`` points of the domain (drawn with the config's seed, inside the design's band
+    of free-air differences); ``scale`` is the branches' (mean, std) of their outputs. The
+    targets are the branch's outputs (scaled as the branch's),
+    except the follower's lap residual, whose place takes the gap's residual ``r_f - r_l``
+    (standardised over the branch's rows): a passed leader's residual jumps from row to row
+    with where the pass happens, and the follower's with it, while their difference is smooth,
+    so a process of each residual apart leaves their difference as rough as theirs."""
     from lapmodel.surrogate.gp import fit_gp
 
+    y_mean, y_std = scale
     n = config.gp_points
-    empty = (np.zeros((0, 3)), np.zeros((0, 8)), np.zeros((0, 8), dtype=bool))
+    a, b = np.eye(8), np.zeros(8)
+    empty = (np.zeros((0, 3)), np.zeros((0, 8)), np.zeros((0, 8), dtype=bool), (a, b))
     if n == 0 or lap_time is None:
         return empty
     # a stream of its own, so the points do not move the penalty's collocation draws
     points, _, _ = collocation_pairs(domain, lap_time, n, config.monotone_step, np.random.default_rng(config.seed + 7))
     px = (points - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
+    line = points[:, 0] + lap_time(points[:, 2]) - lap_time(points[:, 1])   # the gap at the line in free air
     targets, mask = np.zeros((n, 8)), np.zeros((n, 8), dtype=bool)
     for k, rows in enumerate((~passed, passed)):
         if rows.sum() < config.gp_min_rows:
             continue
+        # the branch's outputs are standardised residuals z = (r - mean) / std; the gap's
+        # residual of the rows, standardised too, is then affine in z_f and z_l
+        mean, std = y_mean[4 * k:4 * k + 4], y_std[4 * k:4 * k + 4]
+        gap = (mean[1] + std[1] * ys[rows, 1]) - (mean[0] + std[0] * ys[rows, 0])
+        g_mean, g_std = float(gap.mean()), float(max(gap.std(), 1e-9))
+        a[4 * k + 1, 4 * k + 1], a[4 * k, 4 * k + 1] = std[1] / g_std, -std[0] / g_std
+        b[4 * k + 1] = (mean[1] - mean[0] - g_mean) / g_std
         for j in range(4):
-            targets[:, 4 * k + j] = fit_gp(xs[rows], ys[rows, j]).mean(px)
-            mask[:, 4 * k + j] = True
+            target = (gap - g_mean) / g_std if j == 1 else ys[rows, j]
+            targets[:, 4 * k + j] = fit_gp(xs[rows], target).mean(px)
+        # where the process, carried away from its rows, ends on the other order's side of the
+        # leader, the branch is not asked to follow it: the side penalty holds it there
+        at_line = line + g_mean + g_std * targets[:, 4 * k + 1]
+        own = at_line >= -config.side_margin if k == 0 else at_line <= config.side_margin
+        mask[:, 4 * k:4 * k + 4] = own[:, None]
     if not mask.any():
         return empty
-    return px, targets, mask
+    return px, targets, mask, (a, b)
