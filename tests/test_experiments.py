@@ -201,3 +201,16 @@ def test_surrogate_settings_trains_under_the_given_settings_and_refuses_an_unkno
     for bad in ("colour=1", "epochs=many"):
         refused = run_script("surrogate_settings.py", "--dataset", str(out), "--set", bad)
         assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and bad in refused.stderr
+
+
+def test_exploitability_trains_a_best_response_on_the_shipped_training_file_settings(tmp_path):
+    """The probe takes the training file (here the shipped one's race with a short rollout
+    over races side by side) and races its best response one race at a time."""
+    train = tmp_path / "train.toml"
+    train.write_text(f'[train]\nscenario = "{ROOT / "scenarios" / "tournament.toml"}"\nseed = 1\n\n'
+                     '[ppo]\nn_steps = 32\nn_envs = 2\nbatch_size = 64\nn_epochs = 1\n', encoding="utf-8")
+    done = run_script("exploitability.py", "--policy", _SHIPPED_POLICY, "--train", str(train),
+                      "--timesteps", "64", "--races", "2", timeout=300)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["races"] == 2 and 0.0 <= report["best_response_win_rate"] <= 1.0

@@ -1,4 +1,4 @@
-"""Race level: the 10-lap comparison race run with the exact lap model and with the surrogate.
+"""Race level: the 10-lap comparison race run with the exact lap model and with the follower surrogate.
 
 Slow (every interacting lap of the "nash" run is a Nash solve, minutes each; results are
 cached on disk, so a second run is quick). A lap whose game does not solve takes the

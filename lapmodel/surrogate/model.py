@@ -43,7 +43,7 @@ OUTPUTS = ("lap_time_leader_res_s", "lap_time_follower_res_s", "energy_used_lead
            "energy_used_follower_res")
 N_BRANCHES = 2
 """A two-part regressor's branches: the order kept (outputs 0-3), the follower passes (4-7)."""
-SHIPPED_METHOD = "follower"
+SHIPPED_METHOD = "stackelberg"
 """The method of the surrogate the race uses with ``lap_model = "surrogate"``."""
 SHIPPED_STEM = "zandvoort_inmotion_{method}"
 """Stem of a shipped surrogate's weights and sidecar in ``lapmodel/data/surrogate/``, by the
