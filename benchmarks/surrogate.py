@@ -165,12 +165,17 @@ def main() -> None:
     base = prepare(load_scenario(SCENARIO))
     # the same prepared race with the surrogate (these weights) as its lap model
     with_sur = dataclasses.replace(base, info=dataclasses.replace(base.info, lap_model=sur))
-    rows = [(kind, *_race_us_per_car_lap(setup, args.races, r, args.strategy))
-            for kind, setup in (("free", base), ("surrogate", with_sur))]
+    setups = [("free", base), ("surrogate", with_sur)]
+    if s.two_part:  # beside it, the race on the one-part surrogate of the follower's answer
+        follower = SurrogateLapModel(frontier, load_surrogate(method="follower"))
+        setups.append(("follower", dataclasses.replace(base, info=dataclasses.replace(base.info, lap_model=follower))))
+    rows = [(kind, *_race_us_per_car_lap(setup, args.races, r, args.strategy)) for kind, setup in setups]
     for kind, us, laps, inter in rows:
         print(f"race {SCENARIO.name} ({laps} car-laps, {inter} interacting, strategy {args.strategy}), "
               f"lap_model={kind:9s}: {us:6.2f} us/car-lap")
     print(f"ratio surrogate race / free-air race: {rows[1][1] / rows[0][1]:.2f}   (target: <= 40 us/car-lap)")
+    if s.two_part:
+        print(f"ratio surrogate race / follower-surrogate race: {rows[1][1] / rows[2][1]:.2f}")
 
 
 if __name__ == "__main__":

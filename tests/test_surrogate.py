@@ -223,8 +223,14 @@ def test_root_find_is_monotone_and_clamps_like_the_grid(model, which):
     for gap, lead, target in ((0.4, 0.06, -30.0), (0.4, 0.06, 30.0), (1.0, 0.05, 0.0), (0.2, 0.03, 4.0)):
         e, clamped = m.follower_energy_for(gap, lead, target)
         e_grid, clamped_grid = grid_inversion(m.gap_changes, gap, lead, target)
-        assert clamped == clamped_grid
         assert e == pytest.approx(e_grid, abs=1e-3)
+        if clamped != clamped_grid:
+            # in two parts, a target inside the jump where the follower passes that keeps the
+            # order gets the last budget before the pass, flagged (the grid interpolates across)
+            assert m.surrogate.two_part and clamped
+            assert m.lap(gap, lead, e).gap_after > 0 > m.lap(gap, lead, e + 1e-5).gap_after
+            continue
+        assert clamped == clamped_grid
 
 
 def test_training_penalty_makes_the_network_monotone(trained):
