@@ -323,8 +323,8 @@ def _root_on(lo: float, hi: float, first: int, g: float, e_l: float, gap_change:
     whose change is at or below the target closes it, evaluated from the second up (the
     smallest budget only where the second already reaches the target). Then Anderson-Björck
     steps (regula falsi that scales down an end kept twice) until the distance to the root,
-    estimated from the slope through the last two evaluations, or the bracket is at most the
-    tolerance.
+    estimated from the slope through the last two evaluations and confirmed by a row that
+    distance's tolerance away, or the bracket is at most the tolerance.
     """
     tol, max_steps = table[14], int(table[15])
     n = 2 + shifts.shape[0]
@@ -367,10 +367,17 @@ def _root_on(lo: float, hi: float, first: int, g: float, e_l: float, gap_change:
                         h, nxt, first) - gap_change
         if fe == 0.0:
             break
-        # the distance to the root, from the slope through the last two evaluations
+        # the distance to the root, from the slope through the last two evaluations; where it
+        # is within the tolerance, one more row a tolerance away on the root's side confirms
+        # it (a bent prediction can put the root further than the slope says)
         slope = (fe - f_prev) / (e - e_prev) if e != e_prev else 0.0
         if slope < 0.0 and fe < -slope * tol and -fe < -slope * tol:
-            break
+            q = min(e + tol, b) if fe > 0.0 else max(e - tol, a)
+            fq = _change_at(q, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
+                            h, nxt, first) - gap_change
+            if (fe > 0.0) != (fq > 0.0) or fq == 0.0:
+                break
+            e, fe = q, fq   # the root lies beyond q: go on from it
         e_prev, f_prev = e, fe
         # Anderson-Bjorck: an end kept twice has its value scaled down, so the next step
         # moves past the root instead of creeping up on it from one side
