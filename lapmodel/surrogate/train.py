@@ -425,11 +425,12 @@ def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, scale: 
     Each branch with at least ``gp_min_rows`` rows of its order gets a process per target at
     ``gp_points`` points of the domain (drawn with the config's seed, inside the design's band
     of free-air differences); ``scale`` is the branches' (mean, std) of their outputs. The
-    targets are the branch's outputs (scaled as the branch's),
-    except the follower's lap residual, whose place takes the gap's residual ``r_f - r_l``
-    (standardised over the branch's rows): a passed leader's residual jumps from row to row
-    with where the pass happens, and the follower's with it, while their difference is smooth,
-    so a process of each residual apart leaves their difference as rough as theirs."""
+    targets are the branch's outputs (scaled as the branch's), except the follower's lap
+    residual, whose place takes the gap's residual ``r_f - r_l`` (standardised over the
+    branch's rows): a passed leader's residual is rough (it jumps with where the pass
+    happens), and a difference of two processes would carry that into the gap. A branch's
+    targets are masked where its gap process ends on the other order's side of the leader
+    (beyond ``side_margin``)."""
     from lapmodel.surrogate.gp import fit_gp
 
     y_mean, y_std = scale
