@@ -44,11 +44,9 @@ def settings(pairs: list[str]) -> dict[str, float | int | tuple[int, ...]]:
 
 def trained_figures(path: str, given: dict) -> dict:
     """Train under ``given`` settings on the dataset at ``path``; its validation figures."""
-    import pyarrow.compute as pc
-
     from lapmodel.frontier import load_frontier
     from lapmodel.surrogate.check import validation_report
-    from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET, build_domain, race_rows
+    from lapmodel.surrogate.dataset import build_domain, extension_rows, race_rows
     from lapmodel.surrogate.store import check_rows_match_build, read_rows
     from lapmodel.surrogate.train import TrainConfig, train_two_part
 
@@ -64,7 +62,7 @@ def trained_figures(path: str, given: dict) -> dict:
            "cpu_s": round(time.process_time() - start, 1)}
     whole = validation_report(s, table)
     out.update({k: round(float(whole[k]), 4) for k in FIGURES})
-    added = validation_report(s, table.filter(pc.greater_equal(table["sample_id"], EXTENSION_ID_OFFSET)))
+    added = validation_report(s, extension_rows(table))
     if added.get("n_test"):
         out["extension"] = {k: round(float(added[k]), 4) for k in FIGURES[:2]}
     return out

@@ -256,11 +256,11 @@ def test_a_branch_is_held_to_its_own_side_of_the_leader(jump_data):
     branches' processes and the monotonicity penalty, docs/surrogate.md.)"""
     from dataclasses import replace
 
-    from lapmodel.surrogate.train import collocation_pairs
+    from lapmodel.surrogate.train import collocation_pairs, free_air_line
 
     _, table = jump_data
     x, _, _ = collocation_pairs(asdict(Design()), standin_lap_time, 2000, 2e-4, np.random.default_rng(5))
-    line = x[:, 0] + standin_lap_time(x[:, 2]) - standin_lap_time(x[:, 1])
+    line = free_air_line(x, standin_lap_time)
     beyond = {}
     for weight in (0.0, 100.0):
         s, _ = train_two_part(table, asdict(Design()), replace(CONFIG, side_weight=weight),

@@ -201,6 +201,14 @@ def extension_design(design: Design, dt_band: tuple[float, float], lap_time: Lap
                                focus_leader_energy=focus_leader)
 
 
+def extension_rows(table: pa.Table) -> pa.Table:
+    """The rows of a build's extension (:func:`extension_design`): sample ids from
+    :data:`EXTENSION_ID_OFFSET` on."""
+    import pyarrow.compute as pc
+
+    return table.filter(pc.greater_equal(table["sample_id"], EXTENSION_ID_OFFSET))
+
+
 def build_domain(build: dict[str, Any]) -> dict[str, tuple[float, float]]:
     """The domain a build's rows cover, from its metadata's ``build``: its design's ranges,
     the band of free-air differences joined with its extension's."""

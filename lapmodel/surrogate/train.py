@@ -160,6 +160,12 @@ def collocation_pairs(domain: dict, lap_time: LapTimeFn, n: int, step: float,
     return x1, x2, lap_time(x2[:, 2]) - lap_time(x1[:, 2])
 
 
+def free_air_line(x: np.ndarray, lap_time: LapTimeFn) -> np.ndarray:
+    """The gap at the next line in free air (gap + T_f - T_l) at inputs ``x`` (n, 3):
+    a branch's residuals move it to its own side of zero."""
+    return x[:, 0] + lap_time(x[:, 2]) - lap_time(x[:, 1])
+
+
 def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainConfig(),
                     meta: dict | None = None, lap_time: LapTimeFn | None = None) -> tuple[Surrogate, dict]:
     """Fit the MLP to the dataset's training rows.
@@ -347,9 +353,7 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     def pairs(rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
         assert lap_time is not None
         c1, c2, dtf = collocation_pairs(domain, lap_time, config.monotone_points, config.monotone_step, rng)
-        # the gap at the line in free air (gap + T_f - T_l): a branch's residuals move it to its side of zero
-        line = c1[:, 0] + lap_time(c1[:, 2]) - lap_time(c1[:, 1])
-        return (t(c1) - mid_t) / half_t, (t(c2) - mid_t) / half_t, t(dtf), t(line)
+        return (t(c1) - mid_t) / half_t, (t(c2) - mid_t) / half_t, t(dtf), t(free_air_line(c1, lap_time))
 
     def regressor_penalty(net: torch.nn.Module, c: tuple[torch.Tensor, ...]) -> torch.Tensor:
         o1, o2 = net(c[0]), net(c[1])
@@ -442,7 +446,7 @@ def _process_targets(xs: np.ndarray, ys: np.ndarray, passed: np.ndarray, scale: 
     # a stream of its own, so the points do not move the penalty's collocation draws
     points, _, _ = collocation_pairs(domain, lap_time, n, config.monotone_step, np.random.default_rng(config.seed + 7))
     px = (points - 0.5 * (x_hi + x_lo)) / (0.5 * (x_hi - x_lo))
-    line = points[:, 0] + lap_time(points[:, 2]) - lap_time(points[:, 1])   # the gap at the line in free air
+    line = free_air_line(points, lap_time)
     targets, mask = np.zeros((n, 8)), np.zeros((n, 8), dtype=bool)
     for k, rows in enumerate((~passed, passed)):
         if rows.sum() < config.gp_min_rows:

@@ -547,11 +547,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
     table, unsplit = race_rows(table)  # as train-surrogate takes the rows
     report: dict[str, Any] = dict(validation_report(surrogate, table))
     if "extension" in meta.get("build", {}):  # the figures over the test rows of the added band alone
-        import pyarrow.compute as pc
+        from lapmodel.surrogate.dataset import extension_rows
 
-        from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET
-
-        band = validation_report(surrogate, table.filter(pc.greater_equal(table["sample_id"], EXTENSION_ID_OFFSET)))
+        band = validation_report(surrogate, extension_rows(table))
         report["extension"] = {k: band[k] for k in ("n_test", "n_test_order_change", "order_accuracy",
                                                    "order_balanced_accuracy", "heldout_rmse_gap_given_order_s",
                                                    "heldout_mae_lap_time_s") if k in band}
