@@ -210,13 +210,13 @@ class SurrogateLapModel:
         scalars = kernels.constants(table, (self._dt_lo, self._dt_hi), np.asarray(self._lo),
                                       np.asarray(self._hi), INVERSION_TOL, _MAX_STEPS, free._flat_out)
         frontier_table = (self._t_grid, -self._t_grid, self._e_grid)
+        scratch = kernels.scratch_for(layers[1], classifier[1], points=2 + len(INVERSION_SHIFTS_S))
         self._invert_args = (scalars, np.asarray(INVERSION_SHIFTS_S, dtype=float), *frontier_table, *layers,
-                             *classifier)
+                             *classifier, scratch)
         """The compiled inversion's arguments after the target's: its scalars, the guesses'
         shifts, the frontier's table (times, negated times, budgets), the folded regressor and
-        classifier (no layers in one part)."""
-        self._lap_args = (scalars, *frontier_table, *layers, *classifier,
-                          kernels.scratch_for(layers[1], classifier[1]))
+        classifier (no layers in one part) and the scratch rows."""
+        self._lap_args = (scalars, *frontier_table, *layers, *classifier, scratch)
         """The compiled pair lap's arguments after the budgets: the same without the shifts,
         and the scratch rows."""
 

@@ -218,15 +218,16 @@ def pair_lap(gap: float, leader_energy: float, follower_energy: float, table: np
 @njit(cache=_CACHE)
 def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarray, shifts: np.ndarray,
            times: np.ndarray, neg_times: np.ndarray, energies: np.ndarray, flat: np.ndarray,
-           shapes: np.ndarray, clf: np.ndarray, clf_shapes: np.ndarray) -> tuple[float, int]:
+           shapes: np.ndarray, clf: np.ndarray, clf_shapes: np.ndarray, scratch: np.ndarray) -> tuple[float, int]:
     """The follower's budget whose predicted change is ``gap_change``, and a flag: 0 found,
     1 clamped (the target lies beyond what the budgets reach, or in the jump without needing a
     pass), 2 at an end of the domain exactly.
 
     ``table`` holds the scalars (:func:`constants`), ``times``, ``neg_times`` and ``energies``
     the free-air frontier's table, ``flat`` and ``shapes`` the regressor and ``clf`` and
-    ``clf_shapes`` the classifier (:func:`pack_layers`; no layers for a surrogate in one part).
-    The gap and the leader's budget are clamped into the domain for the residuals.
+    ``clf_shapes`` the classifier (:func:`pack_layers`; no layers for a surrogate in one part),
+    ``scratch`` three rows of work space (:func:`scratch_for`, with room for the bracket's first
+    points). The gap and the leader's budget are clamped into the domain for the residuals.
 
     In one part, the root of the smooth prediction (:func:`_root_on`) over the domain. In two
     parts the prediction jumps down where the classifier's logit turns positive (more budget,
@@ -244,20 +245,15 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
     lo, hi, tol = table[12], table[13], table[14]
     t_lead = _lap_time(max(leader_energy, table[0]), table, times)
     t_ref = _lap_time(max(e_l, table[0]), table, times)
-    width = 3
-    for k in range(shapes.shape[0]):
-        width = max(width, shapes[k, 1])
-    for k in range(clf_shapes.shape[0]):
-        width = max(width, clf_shapes[k, 1])
-    h, nxt = np.empty(width), np.empty(width)
+    h, nxt, pts = scratch[0], scratch[1], scratch[2]
     if clf_shapes.shape[0] == 0:
         return _root_on(lo, hi, 0, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
-                        energies, flat, shapes, h, nxt)
+                        energies, flat, shapes, h, nxt, pts)
     la = _logit_at(lo, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt)
     lb = _logit_at(hi, g, e_l, t_ref, table, times, neg_times, energies, clf, clf_shapes, h, nxt)
     if la > 0.0 or lb <= 0.0:  # one order across the domain
         return _root_on(lo, hi, 4 if la > 0.0 else 0, g, e_l, gap_change, t_lead, t_ref, table, shifts,
-                        times, neg_times, energies, flat, shapes, h, nxt)
+                        times, neg_times, energies, flat, shapes, h, nxt, pts)
     # the boundary first to a coarse tolerance: a target that a branch reaches beyond it needs
     # it no finer; only one between the two ends' changes has it refined
     for width in ((hi - lo) * BOUNDARY_COARSE, tol):
@@ -266,11 +262,11 @@ def invert(gap: float, leader_energy: float, gap_change: float, table: np.ndarra
         c_stay = _change_at(a, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 0)
         if gap_change >= c_stay:
             return _root_on(lo, a, 0, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
-                            energies, flat, shapes, h, nxt)
+                            energies, flat, shapes, h, nxt, pts)
         c_pass = _change_at(b, g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes, h, nxt, 4)
         if gap_change <= c_pass:
             return _root_on(b, hi, 4, g, e_l, gap_change, t_lead, t_ref, table, shifts, times, neg_times,
-                            energies, flat, shapes, h, nxt)
+                            energies, flat, shapes, h, nxt, pts)
         lo, hi = a, b  # the refinement starts from the coarse bracket
     if gap + gap_change < 0.0:
         return b, 0
@@ -314,7 +310,7 @@ def _boundary(a: float, b: float, la: float, lb: float, width: float, g: float, 
 def _root_on(lo: float, hi: float, first: int, g: float, e_l: float, gap_change: float, t_lead: float,
              t_ref: float, table: np.ndarray, shifts: np.ndarray, times: np.ndarray, neg_times: np.ndarray,
              energies: np.ndarray, flat: np.ndarray, shapes: np.ndarray, h: np.ndarray,
-             nxt: np.ndarray) -> tuple[float, int]:
+             nxt: np.ndarray, pts: np.ndarray) -> tuple[float, int]:
     """The budget in [lo, hi] whose change on the branch from output ``first`` is the target,
     and :func:`invert`'s flag (1 or 2 at an end).
 
@@ -327,18 +323,25 @@ def _root_on(lo: float, hi: float, first: int, g: float, e_l: float, gap_change:
     distance's tolerance away, or the bracket is at most the tolerance.
     """
     tol, max_steps = table[14], int(table[15])
-    n = 2 + shifts.shape[0]
-    pts = np.empty(n)
-    pts[0], pts[1] = lo, hi
-    for i in range(shifts.shape[0]):
-        e = _energy_for_time(t_lead + gap_change + shifts[i], table, times, neg_times, energies)
-        pts[2 + i] = min(max(e, lo), hi)
-    pts = np.unique(pts)  # sorted
+    # the ends and the guesses, sorted, each value once, into ``pts[:n]``
+    pts[0], n = lo, 1
+    for i in range(-1, shifts.shape[0]):
+        e = hi if i < 0 else min(max(_energy_for_time(t_lead + gap_change + shifts[i], table, times,
+                                                      neg_times, energies), lo), hi)
+        j = n
+        while j > 0 and pts[j - 1] > e:
+            j -= 1
+        if j > 0 and pts[j - 1] == e:
+            continue
+        for slot in range(n, j, -1):
+            pts[slot] = pts[slot - 1]
+        pts[j] = e
+        n += 1
     k = -1
     fa = fb = 0.0
     # from the second point up: the smallest budget matters only where the second already
     # reaches the target (the change falls with the budget)
-    for i in range(1, pts.shape[0]):
+    for i in range(1, n):
         c = _change_at(pts[i], g, e_l, t_lead, t_ref, table, times, neg_times, energies, flat, shapes,
                        h, nxt, first) - gap_change
         if c <= 0.0:
@@ -411,10 +414,11 @@ def constants(frontier_table: tuple[float, float, float, float, float, float], b
                      float(max_steps), flat_out], dtype=np.float64)
 
 
-def scratch_for(*shapes: np.ndarray) -> np.ndarray:
-    """Two scratch rows for :func:`pair_lap`, of the widest layer's width among the networks."""
-    width = max([3] + [int(s[:, 1].max()) for s in shapes if s.shape[0]])
-    return np.empty((2, width))
+def scratch_for(*shapes: np.ndarray, points: int = 0) -> np.ndarray:
+    """Scratch rows for :func:`pair_lap` and :func:`invert`, of the widest layer's width among the
+    networks and at least ``points`` (the inversion's first bracket: its two ends and guesses)."""
+    width = max([3, points] + [int(s[:, 1].max()) for s in shapes if s.shape[0]])
+    return np.empty((3, width))
 
 
 def pack_layers(layers: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
