@@ -108,10 +108,15 @@ def _table(rows: list[dict]) -> str:
 
 
 def region_main(argv: list[str] | None, description: str, solve: Callable[..., dict],
-                table: Callable[[list[dict]], str]) -> int:
+                table: Callable[[list[dict]], str],
+                options: Callable[[argparse.ArgumentParser], Callable[[argparse.Namespace], dict]] | None = None
+                ) -> int:
     """The command line of a domain gate: solve the first test-design samples (``solve(item,
-    ds=...)`` gives a sample's row) into a resumable JSON-lines file, or print its ``table``."""
+    ds=..., **more)`` gives a sample's row) into a resumable JSON-lines file, or print its
+    ``table``. ``options`` adds a gate's own arguments to the parser and returns what turns them
+    into ``more``."""
     ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    more_of = options(ap) if options is not None else None
     ap.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
     ap.add_argument("--samples", type=int, default=30, help="first test-design samples to solve")
     ap.add_argument("--ds", type=float, default=20.0, help="grid step, m")
@@ -121,6 +126,7 @@ def region_main(argv: list[str] | None, description: str, solve: Callable[..., d
     args = ap.parse_args(argv)
     from lapmodel.errors import InputError
 
+    more = more_of(args) if more_of is not None else {}
     if args.samples < 1:
         raise InputError(f"--samples: must be >= 1, got {args.samples}")
     out = Path(args.out)
@@ -139,7 +145,7 @@ def region_main(argv: list[str] | None, description: str, solve: Callable[..., d
     out.parent.mkdir(parents=True, exist_ok=True)
     todo = [item for item in items if item[0] not in done]
     with make_executor(args.workers) as ex:
-        for row in ex.map(functools.partial(solve, ds=args.ds), todo):
+        for row in ex.map(functools.partial(solve, ds=args.ds, **more), todo):
             with out.open("a", encoding="utf-8") as fh:  # one whole line per sample: a crash loses none
                 fh.write(json.dumps(row) + "\n")
             print(json.dumps(row), file=sys.stderr, flush=True)

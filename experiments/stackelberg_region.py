@@ -13,32 +13,48 @@ are appended as one JSON line to ``--out``, and a sample already there is skippe
 
 ``--table`` prints the markdown table of the file, the share solved (with a 95 % Wilson
 interval), the median CPU time and what a 400-sample dataset would cost at that rate.
+
+``--set NAME=VALUE`` (repeatable) changes a field of :class:`lapmodel.ocp_config.OCPConfig` for
+every solve (IPOPT's ``tol``, say), recorded in each row as ``ocp_settings``; a file holds
+the rows of one setting, so compare two settings in two files, run side by side (one worker
+each) so that both see the same load:
+
+    python -m experiments.stackelberg_region --samples 10 --out A.jsonl &
+    python -m experiments.stackelberg_region --samples 10 --set tol=1e-6 --out B.jsonl
 """
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import json
 import os
 import statistics
 import time
+from collections.abc import Callable
 
 from experiments.common import run
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def _solve(item: tuple[int, float, float, float], ds: float) -> dict:
+def _solve(item: tuple[int, float, float, float], ds: float, settings: dict | None = None) -> dict:
     """One sample as a Stackelberg game; a failure is a row with its reason, never dropped."""
     from lapmodel.errors import RacesimError
     from lapmodel.nash.lap_stackelberg import solve_lap_stackelberg
+    from lapmodel.ocp_config import OCPConfig
     from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
     sample_id, gap, e_l, e_f = item
     track, vehicle = load_track("zandvoort", ds), load_vehicle("inmotion")
     row: dict = {"sample_id": sample_id, "gap_s": gap, "leader_energy": e_l, "follower_energy": e_f, "ds": track.ds}
+    if settings:
+        row["ocp_settings"] = settings
+    config = OCPConfig(**settings) if settings else None
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        s = solve_lap_stackelberg(track, vehicle, gap, e_l, e_f).summary()
+        s = solve_lap_stackelberg(track, vehicle, gap, e_l, e_f, config=config).summary()
         row.update({k: s[k] for k in ("status", "leader", "rounds", "pool_size", "follower_regret_s",
                                       "leader_gain_best_s", "order_change", "gap_end_s", "lap_time_s",
                                       "energy_used", "leader_value_s", "leader_value_single_car_s",
@@ -90,10 +106,37 @@ def _table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _settings(ap: argparse.ArgumentParser) -> Callable[[argparse.Namespace], dict]:
+    """``--set NAME=VALUE``: OCPConfig fields for every solve."""
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="an OCPConfig field for every solve (repeatable), e.g. tol=1e-6")
+
+    def settings(args: argparse.Namespace) -> dict:
+        from lapmodel.errors import InputError
+        from lapmodel.ocp_config import OCPConfig
+
+        fields = {f.name: f for f in dataclasses.fields(OCPConfig)}
+        out: dict = {}
+        for item in args.set:
+            name, sep, text = item.partition("=")
+            if not sep or name not in fields:
+                raise InputError(f"--set {item}: expected NAME=VALUE with NAME one of {', '.join(fields)}")
+            try:
+                value = json.loads(text)
+            except json.JSONDecodeError as exc:
+                raise InputError(f"--set {item}: the value is not a number") from exc
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InputError(f"--set {item}: the value is not a number")
+            out[name] = type(getattr(OCPConfig(), name))(value)
+        return {"settings": out} if out else {}
+
+    return settings
+
+
 def main(argv: list[str] | None = None) -> int:
     from experiments.oracle_region import region_main
 
-    return region_main(argv, __doc__ or "", _solve, _table)
+    return region_main(argv, __doc__ or "", _solve, _table, options=_settings)
 
 
 if __name__ == "__main__":

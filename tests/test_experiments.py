@@ -214,3 +214,32 @@ def test_exploitability_trains_a_best_response_on_the_shipped_training_file_sett
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["races"] == 2 and 0.0 <= report["best_response_win_rate"] <= 1.0
+
+
+@pytest.mark.parametrize("setting", ["bogus=1", "tol=abc", "tol"])
+def test_stackelberg_region_refuses_an_unknown_or_non_numeric_setting(tmp_path, setting):
+    done = run_script("stackelberg_region.py", "--samples", "1", "--set", setting, "--out", str(tmp_path / "a.jsonl"))
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--set" in lines[0] and "Traceback" not in done.stderr
+
+
+def test_stackelberg_region_solves_every_sample_under_the_given_settings(tmp_path, monkeypatch):
+    from experiments import stackelberg_region
+    from lapmodel.nash import lap_stackelberg
+    from lapmodel.nash.stackelberg import StackelbergError
+
+    seen = []
+
+    def fake(track, vehicle, gap, e_l, e_f, config=None):
+        seen.append(config)
+        raise StackelbergError("stand-in", "no_answer", 0)
+
+    monkeypatch.setattr(lap_stackelberg, "solve_lap_stackelberg", fake)
+    out = tmp_path / "b.jsonl"
+    assert stackelberg_region.main(["--samples", "2", "--set", "tol=1e-6", "--set", "max_iter=50",
+                                    "--out", str(out)]) == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["status"] for r in rows] == ["failed", "failed"]
+    assert all(r["ocp_settings"] == {"tol": 1e-6, "max_iter": 50} for r in rows)
+    assert [(c.tol, c.max_iter) for c in seen] == [(1e-6, 50), (1e-6, 50)]

@@ -332,7 +332,8 @@ def solve_lap_stackelberg(track: Track, vehicle: VehicleParams, gap: float, ener
                           params: GameParams | None = None, slipstream: bool = True,
                           options: StackelbergOptions | None = None,
                           extra_follower_starts: dict[str, Plan] | None = None,
-                          progress: Callable[[StackelbergRound], None] | None = None) -> LapStackelbergSolution:
+                          progress: Callable[[StackelbergRound], None] | None = None,
+                          config: OCPConfig | None = None) -> LapStackelbergSolution:
     """The Stackelberg equilibrium of one flying lap of cars A and B (module docstring).
 
     Args:
@@ -345,6 +346,7 @@ def solve_lap_stackelberg(track: Track, vehicle: VehicleParams, gap: float, ener
         options: the loop's settings (tolerance from ``params`` by default).
         extra_follower_starts: more named starts of the follower (e.g. another method's answer).
         progress: called with each round's record.
+        config: the transcription's and IPOPT's settings of every solve (default OCPConfig()).
 
     Raises:
         InputError: a bad gap or budget.
@@ -352,7 +354,7 @@ def solve_lap_stackelberg(track: Track, vehicle: VehicleParams, gap: float, ener
         SolveError: a single-car lap did not converge.
     """
     params = params or load_game_params()
-    game = LapStackelberg(track, vehicle, gap, energy_a, energy_b, params, slipstream,
+    game = LapStackelberg(track, vehicle, gap, energy_a, energy_b, params, slipstream, config,
                           extra_follower_starts=extra_follower_starts)
     opts = options or StackelbergOptions(tol=params.nash_tol_s, tie_window=params.nash_tol_s)
     return LapStackelbergSolution(game, solve_stackelberg(game, opts, progress))
