@@ -123,6 +123,39 @@ def _random_surrogate(two_part: bool = False):
                      {"track": "zandvoort", "vehicle": "inmotion"}, classifier)
 
 
+def _rows_per_inversion(sur: SurrogateLapModel, cases: list[tuple[float, float, float]]) -> dict[str, float]:
+    """Network rows the root-find evaluates per call on ``cases``, by network: the order
+    classifier's logit, the staying branch (4 outputs) and the passing one (8: both branches,
+    for the hold). Counted by running the kernels' Python sources (``py_func``) with a counter
+    on the row; the module's compiled kernels are put back afterwards."""
+    from lapmodel.surrogate import kernels
+
+    names = ("_lap_time", "_energy_for_time", "_tanh", "_branch", "_branch_outputs", "_band_budget",
+             "_change_at", "_logit_at", "_boundary", "_root_on", "invert", "_forward")
+    compiled = {name: getattr(kernels, name) for name in names}
+    classifier_shapes = sur._invert_args[8]
+    counts = {"classifier": 0, "staying branch": 0, "passing branch": 0}
+    forward = compiled["_forward"].py_func
+
+    def counted(g, e_l, e_f, flat, shapes, h, nxt, first, n_last):  # type: ignore[no-untyped-def]
+        if shapes is classifier_shapes:
+            counts["classifier"] += 1
+        else:
+            counts["passing branch" if n_last == 8 else "staying branch"] += 1
+        return forward(g, e_l, e_f, flat, shapes, h, nxt, first, n_last)
+
+    try:
+        for name in names[:-1]:
+            setattr(kernels, name, compiled[name].py_func)
+        kernels._forward = counted
+        for c in cases:
+            kernels.invert(*c, *sur._invert_args)
+    finally:
+        for name, fn in compiled.items():
+            setattr(kernels, name, fn)
+    return {k: v / len(cases) for k, v in counts.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--weights", default=None,
@@ -162,6 +195,9 @@ def main() -> None:
     print(f"inversion, grid ({sur._cand.size} budgets):    {inv_grid:7.2f} us   root-find: {inv_root:6.2f} us   "
           f"ratio grid / root-find {inv_grid / inv_root:4.2f}   (target <= 15 us)")
     print(f"free-air inversion:               {inv_f:7.2f} us")
+    per_call = _rows_per_inversion(sur, cases)
+    print(f"network rows per root-find call:  {sum(per_call.values()):7.2f}   (" +
+          ", ".join(f"{k} {v:.2f}" for k, v in per_call.items()) + ")")
     base = prepare(load_scenario(SCENARIO))
     # the same prepared race with the surrogate (these weights) as its lap model
     with_sur = dataclasses.replace(base, info=dataclasses.replace(base.info, lap_model=sur))
