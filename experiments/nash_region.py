@@ -87,7 +87,8 @@ def _rounded(row: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
+    ap.add_argument("--dataset", default=None,
+                    help="dataset Parquet file of the test design (default: the shipped follower-response one)")
     ap.add_argument("--samples", type=int, default=40, help="first test-design samples to ask")
     ap.add_argument("--workers", type=int, default=2, help="parallel samples")
     args = ap.parse_args(argv)
@@ -95,13 +96,14 @@ def main(argv: list[str] | None = None) -> int:
         print("nash_region: --samples and --workers must be >= 1", file=sys.stderr)
         return 2
 
+    from experiments.oracle_region import GATE_DESIGN
     from lapmodel.errors import RacesimError
     from lapmodel.surrogate.dataset import TEST_ID_OFFSET
     from lapmodel.surrogate.store import read_rows
     from racesim.commands.lapmodel import dataset_path
     from racesim.parallel import make_executor
 
-    path = dataset_path(args.dataset)
+    path = dataset_path(args.dataset, method=GATE_DESIGN)
     try:
         table, _ = read_rows(path)
     except RacesimError as exc:

@@ -1,12 +1,13 @@
 """The domain gate of the mixed lap game: the double oracle on the lap dataset's test design.
 
-Takes the first ``--samples`` rows of the shipped lap dataset's independent test design, as
-``experiments/nash_region.py`` takes them (sorted by sample id, first repeat: gap 0.15-2.5 s,
-leader 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the leader (starts
+Takes the first ``--samples`` rows of the shipped follower-response dataset's independent test
+design (:data:`GATE_DESIGN`), as ``experiments/nash_region.py`` takes them (sorted by sample id,
+first repeat: gap 0.15-2.5 s, leader 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the leader (starts
 at t = 0), car B the follower (``gap`` behind). Each sample is solved with
 ``lapmodel.nash.lap_oracle.solve_lap_oracle`` at ``--ds`` and its status, rounds, support
 sizes, exploitability and times are appended as one JSON line to ``--out``; a sample already
-in that file is skipped, so an interrupted run resumes where it stopped.
+in that file is skipped, so an interrupted run resumes where it stopped (a row of the same
+sample at other inputs, from another dataset's design, stops the run).
 
     python -m experiments.oracle_region --samples 30 --workers 2 --out experiments/results/oracle_region.jsonl
     python -m experiments.oracle_region --samples 30 --out experiments/results/oracle_region.jsonl --table
@@ -29,6 +30,11 @@ from pathlib import Path
 from experiments.common import run
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+GATE_DESIGN = "follower"
+"""The shipped dataset whose test design the domain gates take by default (``--dataset``
+another): the follower responses', sampled over the race's domain. The gates' results in
+``experiments/results`` are of its first samples; the Stackelberg dataset's design is wider."""
 
 
 def _solve(item: tuple[int, float, float, float], ds: float) -> dict:
@@ -66,7 +72,7 @@ def _items(dataset: str | None, samples: int) -> list[tuple[int, float, float, f
     from lapmodel.surrogate.store import read_rows
     from racesim.commands.lapmodel import dataset_path
 
-    path = dataset_path(dataset)
+    path = dataset_path(dataset, method=GATE_DESIGN)
     table, _ = read_rows(path)
     cols = table.to_pydict()
     seen: dict[int, tuple[int, float, float, float]] = {}
@@ -117,7 +123,8 @@ def region_main(argv: list[str] | None, description: str, solve: Callable[..., d
     into ``more``."""
     ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     more_of = options(ap) if options is not None else None
-    ap.add_argument("--dataset", default=None, help="dataset Parquet file (default: the shipped one)")
+    ap.add_argument("--dataset", default=None,
+                    help="dataset Parquet file of the test design (default: the shipped follower-response one)")
     ap.add_argument("--samples", type=int, default=30, help="first test-design samples to solve")
     ap.add_argument("--ds", type=float, default=20.0, help="grid step, m")
     ap.add_argument("--out", required=True, help="JSON-lines file of the rows (appended; resumes)")
@@ -137,6 +144,11 @@ def region_main(argv: list[str] | None, description: str, solve: Callable[..., d
                 row = json.loads(line)
                 done[row["sample_id"]] = row
     items = _items(args.dataset, args.samples)
+    for sample_id, *inputs in items:
+        row = done.get(sample_id)
+        if row is not None and [row["gap_s"], row["leader_energy"], row["follower_energy"]] != inputs:
+            raise InputError(f"{out}: sample_id {sample_id}: solved at other inputs than this design's (another "
+                             f"dataset's); give another --out, or the --dataset of that file")
     if args.table:
         print(table([done[i[0]] for i in items if i[0] in done]))
         return 0

@@ -1,7 +1,7 @@
 """The domain gate of the Stackelberg lap: the leader-follower game on the lap dataset's test design.
 
-Takes the first ``--samples`` rows of the shipped lap dataset's independent test design as
-``experiments/oracle_region.py`` does (sorted by sample id, first repeat: gap 0.15-2.5 s, leader
+Takes the first ``--samples`` rows of the shipped follower-response dataset's independent test
+design as ``experiments/oracle_region.py`` does (sorted by sample id, first repeat: gap 0.15-2.5 s, leader
 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the car ahead (it starts at
 t = 0 and commits), car B the follower (``gap`` behind). Each sample is solved with
 ``lapmodel.nash.lap_stackelberg.solve_lap_stackelberg`` at ``--ds``; its status, leader,

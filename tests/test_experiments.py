@@ -243,3 +243,18 @@ def test_stackelberg_region_solves_every_sample_under_the_given_settings(tmp_pat
     assert [r["status"] for r in rows] == ["failed", "failed"]
     assert all(r["ocp_settings"] == {"tol": 1e-6, "max_iter": 50} for r in rows)
     assert [(c.tol, c.max_iter) for c in seen] == [(1e-6, 50), (1e-6, 50)]
+
+
+def test_a_gate_takes_the_follower_design_and_refuses_rows_of_other_inputs(tmp_path):
+    from experiments.oracle_region import _items
+
+    rows = [json.loads(line) for line in (ROOT / "experiments/results/stackelberg_region.jsonl").read_text().splitlines()]
+    design = {s: [g, e_l, e_f] for s, g, e_l, e_f in _items(None, len(rows))}
+    assert all(design[r["sample_id"]] == [r["gap_s"], r["leader_energy"], r["follower_energy"]] for r in rows)
+    moved = dict(rows[0], gap_s=rows[0]["gap_s"] + 0.1)
+    out = tmp_path / "moved.jsonl"
+    out.write_text(json.dumps(moved) + "\n")
+    done = run_script("stackelberg_region.py", "--samples", "2", "--out", str(out), "--table")
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "sample_id 1000000" in lines[0] and "Traceback" not in done.stderr
