@@ -2,8 +2,8 @@
 
 Takes the first ``--samples`` rows of the shipped follower-response dataset's independent test
 design (:data:`GATE_DESIGN`), as ``experiments/nash_region.py`` takes them (sorted by sample id,
-first repeat: gap 0.15-2.5 s, leader 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the leader (starts
-at t = 0), car B the follower (``gap`` behind). Each sample is solved with
+first repeat: gap 0.15-2.5 s, leader 3-9 %, follower within -4..+3 s a lap of it in free air).
+Car A is the leader (starts at t = 0), car B the follower (``gap`` behind). Each sample is solved with
 ``lapmodel.nash.lap_oracle.solve_lap_oracle`` at ``--ds`` and its status, rounds, support
 sizes, exploitability and times are appended as one JSON line to ``--out``; a sample already
 in that file is skipped, so an interrupted run resumes where it stopped (a row of the same
@@ -144,11 +144,15 @@ def region_main(argv: list[str] | None, description: str, solve: Callable[..., d
                 row = json.loads(line)
                 done[row["sample_id"]] = row
     items = _items(args.dataset, args.samples)
+    settings = more.get("settings") or {}
     for sample_id, *inputs in items:
         row = done.get(sample_id)
         if row is not None and [row["gap_s"], row["leader_energy"], row["follower_energy"]] != inputs:
             raise InputError(f"{out}: sample_id {sample_id}: solved at other inputs than this design's (another "
                              f"dataset's); give another --out, or the --dataset of that file")
+        if row is not None and (row.get("ocp_settings") or {}) != settings:
+            raise InputError(f"{out}: sample_id {sample_id}: solved with ocp_settings {row.get('ocp_settings') or {}}, "
+                             f"not {settings}; give another --out, or the same --set")
     if args.table:
         print(table([done[i[0]] for i in items if i[0] in done]))
         return 0

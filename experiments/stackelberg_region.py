@@ -1,8 +1,8 @@
 """The domain gate of the Stackelberg lap: the leader-follower game on the lap dataset's test design.
 
 Takes the first ``--samples`` rows of the shipped follower-response dataset's independent test
-design as ``experiments/oracle_region.py`` does (sorted by sample id, first repeat: gap 0.15-2.5 s, leader
-3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the car ahead (it starts at
+design as ``experiments/oracle_region.py`` does (sorted by sample id, first repeat: gap
+0.15-2.5 s, leader 3-9 %, follower within -4..+3 s a lap of it in free air). Car A is the car ahead (it starts at
 t = 0 and commits), car B the follower (``gap`` behind). Each sample is solved with
 ``lapmodel.nash.lap_stackelberg.solve_lap_stackelberg`` at ``--ds``; its status, leader,
 rounds, pool size, both certificate numbers, order change, times and each round's kind and CPU
@@ -16,8 +16,8 @@ interval), the median CPU time and what a 400-sample dataset would cost at that 
 
 ``--set NAME=VALUE`` (repeatable) changes a field of :class:`lapmodel.ocp_config.OCPConfig` for
 every solve (IPOPT's ``tol``, say), recorded in each row as ``ocp_settings``; a file holds
-the rows of one setting, so compare two settings in two files, run side by side (one worker
-each) so that both see the same load:
+the rows of one setting (a run with another stops), so compare two settings in two files, run
+side by side (one worker each) so that both see the same load:
 
     python -m experiments.stackelberg_region --samples 10 --out A.jsonl &
     python -m experiments.stackelberg_region --samples 10 --set tol=1e-6 --out B.jsonl

@@ -258,3 +258,14 @@ def test_a_gate_takes_the_follower_design_and_refuses_rows_of_other_inputs(tmp_p
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "sample_id 1000000" in lines[0] and "Traceback" not in done.stderr
+
+
+def test_a_gate_refuses_to_resume_a_file_of_another_setting(tmp_path):
+    rows = [json.loads(line) for line in (ROOT / "experiments/results/stackelberg_region.jsonl").read_text().splitlines()]
+    out = tmp_path / "default.jsonl"
+    out.write_text(json.dumps(rows[0]) + "\n")
+    done = run_script("stackelberg_region.py", "--samples", "2", "--set", "tol=1e-6", "--out", str(out), "--table")
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "ocp_settings" in lines[0] and "Traceback" not in done.stderr
+    assert run_script("stackelberg_region.py", "--samples", "2", "--out", str(out), "--table").returncode == 0
