@@ -398,3 +398,79 @@ def test_the_opponents_policies_answer_in_batches_and_training_sees_the_same_rac
     assert episodes >= 8
     batched_rows = rows[:]
     assert max(batched_rows) > 1   # the frozen policy answered several races at once
+
+
+def test_races_stepped_in_worker_processes_are_the_races_of_one_process(tmp_path):
+    """ProcessVecEnv (two workers) against PoolVecEnv: with the same actions, the same
+    observations, rewards, ends and episode records, also after the pool changes (an
+    admitted policy, new win rates) between two steps; VecEnv's attribute methods reach
+    the workers' races."""
+    from ppo_fixtures import constant_policy
+
+    from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+    from racesim.rl.vec_env import PoolVecEnv, ProcessVecEnv
+    from strategies.ppo.spaces import Codec
+
+    setup = setup_for(scenario_dict(laps=6, noise=(0.2, 0.1)))
+    codec = Codec.for_race(setup.info)
+    path = constant_policy(tmp_path / "frozen", (0.2, 0.0, 0.1), codec, setup.info.frontier.physics_hash, log_std=-1.0)
+    pool = OpponentPool([Member("zeta", "zeta"), Member("draft", "draft")], 0.1)
+    one = PoolVecEnv([lambda: PoolRaceEnv(RaceParallelEnv(setup, None, codec), pool.sample) for _ in range(5)])
+    split = ProcessVecEnv(setup, None, codec, pool, 5, workers=2)
+    try:
+        assert split.get_attr("_ego") == one.get_attr("_ego") and len(split.get_attr("_ego", [1, 4])) == 2
+        assert split.env_is_wrapped(PoolRaceEnv) == [False] * 5
+        one.seed(3)
+        split.seed(3)
+        assert np.array_equal(one.reset(), split.reset())
+        rng = np.random.default_rng(0)
+        episodes = 0
+        for k in range(80):
+            if k == 30:
+                pool.add(Member("pool-1", f"ppo:{path}?sample"))
+                pool.win_rates["zeta"] = 0.2
+            actions = rng.uniform(-1.0, 1.0, (5, 3)).astype(np.float32)
+            one.step_async(actions)
+            split.step_async(actions)
+            (oa, ra, da, ia), (ob, rb, db, ib) = one.step_wait(), split.step_wait()
+            assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(da, db)
+            for a, b in zip(ia, ib, strict=True):
+                assert ("episode" in a) == ("episode" in b) and a.get("opponent") == b.get("opponent")
+                if "episode" in a:
+                    episodes += 1
+                    assert (a["episode"]["r"], a["episode"]["l"]) == (b["episode"]["r"], b["episode"]["l"])
+                    assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+        assert episodes >= 10
+        assert "pool-1" in {info["opponent"] for info in split.reset_infos + ib}  # the admitted policy raced
+    finally:
+        split.close()
+    assert all(not p.is_alive() for p in split._procs)
+
+
+def test_training_with_its_races_in_two_processes_gives_the_same_policy(tmp_path):
+    """Two workers step the races and race the evaluations: the same policy bytes and the
+    same curves as one process, with evaluations (new sampling weights) mid-run."""
+    from safetensors.numpy import load_file
+
+    setup = setup_for(scenario_dict(laps=6, noise=(0.2, 0.1)))
+    cfg = train_config_from_dict({
+        "train": {"scenario": "unused.toml", "seed": 5, "total_timesteps": 512},
+        "ppo": {"n_steps": 32, "n_envs": 4, "batch_size": 64, "n_epochs": 2},
+        "pool": {"strategies": ["zeta", "draft", "early-pit"], "eval_interval": 128, "eval_seeds": 2}})
+    one = train(cfg, tmp_path / "one", setup=setup)
+    two = train(cfg, tmp_path / "two", setup=setup, workers=2)
+    fa, fb = load_file(str(one.files[0])), load_file(str(two.files[0]))
+    assert fa.keys() == fb.keys() and all(np.array_equal(fa[k], fb[k]) for k in fa)
+    ca, cb = (pq.read_table(d / "curves.parquet").to_pylist() for d in (tmp_path / "one", tmp_path / "two"))
+    assert len(ca) >= 12 and [{k: v for k, v in r.items() if k != "ep_rew_mean" or v == v} for r in ca] == \
+        [{k: v for k, v in r.items() if k != "ep_rew_mean" or v == v} for r in cb]
+    assert len({r["learner_win_rate"] for r in ca}) > 1 or len({r["opponent"] for r in ca}) == 3
+
+
+def test_cli_train_refuses_no_workers_in_one_line(tmp_path, capsys):
+    from racesim.cli import main
+
+    assert main(["train", "scenarios/train.toml", "--out", str(tmp_path / "o"), "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--workers: must be an integer >= 1, got 0" in err
+    assert not (tmp_path / "o").exists()

@@ -22,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override train.total_timesteps (the hard budget of learner decisions)")
     p.add_argument("--seed", type=int, default=None,
                    help="override train.seed (the network's initial weights, the races, the evaluation seeds)")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="processes that step the races and race the evaluations (default: 2, or 1 on "
+                        "a one-core machine); the policy is the same for any number")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_train)
 
@@ -37,6 +40,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from lapmodel.files import check_out_dir
     from racesim.rl.config import load_train_config
 
+    if args.workers < 1:
+        raise InputError(f"--workers: must be an integer >= 1, got {args.workers}")
     out = check_out_dir(args.out)
     cfg = load_train_config(args.file)
     if args.timesteps is not None:
@@ -57,7 +62,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=args.json) as progress:
         task = progress.add_task("learner decisions", total=cfg.train.total_timesteps)
-        result = train(cfg, out, on_progress=lambda n: progress.update(task, completed=n))
+        result = train(cfg, out, on_progress=lambda n: progress.update(task, completed=n),
+                       workers=args.workers)
     files = [str(f) for f in result.files]
     summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),
                "wall_time_s": round(time.monotonic() - start, 1), "time_split_s": result.time_s, "files": files}

@@ -128,23 +128,46 @@ class Matchup:
         return self.opponent_wins / self.races if self.races else 0.0
 
 
-def evaluate(setup: RaceSetup, learner: Callable[[], Strategy], member: Member,
-             seeds: Sequence[int]) -> Matchup:
-    """The learner against ``member`` on every seed from both seats.
+Duel = tuple[Member, int, int]
+"""One evaluation race: (the member, the learner's seat 0 or 1, the race seed)."""
+
+
+def evaluation_duels(member: Member, seeds: Sequence[int]) -> list[Duel]:
+    """The learner against ``member`` on every seed from both seats, first seat first."""
+    return [(member, seat, int(seed)) for seat in (0, 1) for seed in seeds]
+
+
+def race_duels(setup: RaceSetup, learner: Callable[[], Strategy], duels: Sequence[Duel]
+               ) -> list[tuple[int, float]]:
+    """(the learner's score 1/0/-1, its finishing gap or NaN) of each duel, in order.
 
     The races run side by side (:func:`racesim.batch.run_races`), so a policy's decisions
-    are asked for in batches; each race is the one it would be alone."""
-    seats = [seat for seat in (0, 1) for _ in seeds]
-    jobs = [(setup, [member.make(), learner()] if seat == 1 else [learner(), member.make()], int(seed))
-            for seat in (0, 1) for seed in seeds]
-    wins, losses, by_seat, gaps = 0, 0, [0, 0], []
-    for seat, log in zip(seats, run_races(jobs), strict=True):
+    are asked for in batches; each race is the one it would be alone, so any split of the
+    duels into calls gives the same outcomes."""
+    jobs = [(setup, [member.make(), learner()] if seat == 1 else [learner(), member.make()], seed)
+            for member, seat, seed in duels]
+    outcomes = []
+    for (_, seat, _), log in zip(duels, run_races(jobs), strict=True):
         duel = head_to_head(log.results, seat, 1 - seat)
-        result, gap = duel.score, duel.gap_s if duel.decided else float("nan")
+        outcomes.append((int(duel.score), float(duel.gap_s) if duel.decided else float("nan")))
+    return outcomes
+
+
+def matchup(member: Member, duels: Sequence[Duel], outcomes: Sequence[tuple[int, float]]) -> Matchup:
+    """The record of :func:`evaluation_duels` against ``member`` from their outcomes."""
+    wins, losses, by_seat, gaps = 0, 0, [0, 0], []
+    for (_, seat, _), (result, gap) in zip(duels, outcomes, strict=True):
         wins += result == 1
         losses += result == -1
         by_seat[seat] += result == 1
         if np.isfinite(gap):
             gaps.append(gap)
     mean_gap = float(np.mean(gaps)) if gaps else float("nan")
-    return Matchup(member.name, 2 * len(seeds), wins, losses, (by_seat[0], by_seat[1]), mean_gap)
+    return Matchup(member.name, len(duels), wins, losses, (by_seat[0], by_seat[1]), mean_gap)
+
+
+def evaluate(setup: RaceSetup, learner: Callable[[], Strategy], member: Member,
+             seeds: Sequence[int]) -> Matchup:
+    """The learner against ``member`` on every seed from both seats (:func:`race_duels`)."""
+    duels = evaluation_duels(member, seeds)
+    return matchup(member, duels, race_duels(setup, learner, duels))

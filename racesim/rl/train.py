@@ -19,8 +19,9 @@ identical to an uninterrupted run (the rollout buffer and environment state rest
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,8 +37,16 @@ from racesim.rl import checkpoint as ckpt
 from racesim.rl.config import TrainConfig
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.networks import HeadsPolicy, architecture, export_actor
-from racesim.rl.pool import Matchup, Member, OpponentPool, evaluate
-from racesim.rl.vec_env import PoolVecEnv
+from racesim.rl.pool import (
+    Duel,
+    Matchup,
+    Member,
+    OpponentPool,
+    evaluation_duels,
+    matchup,
+    race_duels,
+)
+from racesim.rl.vec_env import PoolVecEnv, ProcessVecEnv
 from racesim.scenario import load_scenario
 from strategies.ppo.policy import PolicyFile, PolicyStrategy, actor_from_arrays, save_policy
 from strategies.ppo.spaces import Codec
@@ -64,12 +73,16 @@ class TrainResult:
     time_s: dict[str, float] = field(default_factory=dict)
 
 
-def make_env(cfg: TrainConfig, setup: RaceSetup, codec: Codec, pool: OpponentPool) -> VecEnv:
-    """``n_envs`` pool environments side by side in one process (:class:`PoolVecEnv`): SB3
-    asks its policy for every environment's decision in one call, and the opponents' policies
-    are asked in batches across the environments. Each environment draws its own seats,
-    opponents and seeds (SB3 seeds environment ``i`` with ``seed + i``); the episode rewards
-    are recorded as SB3's Monitor records them."""
+def make_env(cfg: TrainConfig, setup: RaceSetup, codec: Codec, pool: OpponentPool,
+             workers: int = 1) -> PoolVecEnv | ProcessVecEnv:
+    """``n_envs`` pool environments side by side: SB3 asks its policy for every environment's
+    decision in one call, and the opponents' policies are asked in batches across the
+    environments. Each environment draws its own seats, opponents and seeds (SB3 seeds
+    environment ``i`` with ``seed + i``); the episode rewards are recorded as SB3's Monitor
+    records them. With ``workers`` above 1 the races are stepped in that many processes
+    (:class:`ProcessVecEnv`), and every race is the same as in one."""
+    if workers > 1:
+        return ProcessVecEnv(setup, cfg.reward, codec, pool, cfg.ppo.n_envs, workers)
     return PoolVecEnv([lambda: PoolRaceEnv(RaceParallelEnv(setup, cfg.reward, codec), pool.sample)
                        for _ in range(cfg.ppo.n_envs)])
 
@@ -93,12 +106,16 @@ def make_model(cfg: TrainConfig, env: PoolRaceEnv | VecEnv) -> PPO:
     return model
 
 
-def learner_strategy(model: PPO, codec: Codec, physics_hash: str) -> Callable[[], PolicyStrategy]:
-    """Fresh deterministic numpy strategies of the learner as it is now."""
+def learner_policy(model: PPO, codec: Codec, physics_hash: str) -> PolicyFile:
+    """The learner as it is now, as a deterministic numpy policy."""
     net = _heads(model)
     actor = actor_from_arrays(export_actor(net), architecture(net), "<learner>", codec.obs_dim)
-    policy = PolicyFile("<learner>", actor, codec, physics_hash, {})
-    return lambda: PolicyStrategy(policy)
+    return PolicyFile("<learner>", actor, codec, physics_hash, {})
+
+
+def learner_strategy(model: PPO, codec: Codec, physics_hash: str) -> Callable[[], PolicyStrategy]:
+    """Fresh deterministic numpy strategies of the learner as it is now."""
+    return functools.partial(PolicyStrategy, learner_policy(model, codec, physics_hash))
 
 
 def save_learner(model: PPO, codec: Codec, physics_hash: str, path: Path, meta: dict) -> Path:
@@ -193,6 +210,9 @@ class _Trainer:
 
     def __init__(self, cfg: TrainConfig, out: Path, setup: RaceSetup, codec: Codec) -> None:
         self.cfg, self.out, self.setup, self.codec = cfg, out, setup, codec
+        self.race_duels: Callable[[PolicyFile, Sequence[Duel]], list[tuple[int, float]]] = (
+            lambda policy, duels: race_duels(setup, functools.partial(PolicyStrategy, policy), duels))
+        """Races the learner's evaluation duels (the workers' own, when races run in processes)."""
         self.physics_hash = setup.info.frontier.physics_hash
         names = cfg.pool.strategies or None
         self.pool = OpponentPool.initial(cfg.pool.floor, names)
@@ -229,9 +249,11 @@ class _Trainer:
 
     def _evaluate_and_checkpoint(self, model: PPO) -> bool:
         now = int(model.num_timesteps)
-        learner = learner_strategy(model, self.codec, self.physics_hash)
-        results: list[Matchup] = [evaluate(self.setup, learner, m, self.eval_seeds)
-                                  for m in self.pool.members]
+        policy = learner_policy(model, self.codec, self.physics_hash)
+        duels = [evaluation_duels(m, self.eval_seeds) for m in self.pool.members]
+        outcomes = iter(self.race_duels(policy, [d for part in duels for d in part]))
+        results: list[Matchup] = [matchup(m, part, [next(outcomes) for _ in part])
+                                  for m, part in zip(self.pool.members, duels, strict=True)]
         for r in results:
             self.pool.win_rates[r.opponent] = r.opponent_rate
         admitted = all(r.learner_rate > self.cfg.pool.admit_rate for r in results)
@@ -265,7 +287,7 @@ def _mean_episode_reward(model: PPO) -> float:
 
 
 def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] | None = None,
-          setup: RaceSetup | None = None) -> TrainResult:
+          setup: RaceSetup | None = None, workers: int = 1) -> TrainResult:
     """Train (or resume) in ``out``; writes policy, pool, checkpoint and curves there.
 
     Args:
@@ -273,6 +295,8 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
         out: the run's directory (resumed if it holds a checkpoint).
         on_progress: called with the timesteps done, now and then.
         setup: the race's physics (default: prepared from the training file's scenario).
+        workers: processes that step the races and race the evaluations (:func:`make_env`);
+            the policy is the same for any number.
     """
     torch.set_num_threads(1)
     out = Path(out)
@@ -283,18 +307,24 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
                            pit_threshold_delta=a.pit_threshold_delta, charge_delta=a.charge_delta,
                            pace=cfg.observations.pace, finish_cap=a.finish_cap)
     trainer = _Trainer(cfg, out, setup, codec)
-    model = make_model(cfg, make_env(cfg, setup, codec, trainer.pool))
-    trainer.restore(model)
-    timing = TimingCallback(trainer)
-    callbacks: list[BaseCallback] = [timing, PoolCallback(trainer)]
-    if on_progress is not None:
-        on_progress(int(model.num_timesteps))
-        callbacks.append(ProgressCallback(on_progress))
-    left = cfg.train.total_timesteps - int(model.num_timesteps)
-    if left > 0 and trainer.stopped != "patience":
-        model.learn(total_timesteps=left, callback=CallbackList(callbacks), reset_num_timesteps=False)
-    if trainer.state.last_eval != model.num_timesteps and trainer.stopped != "patience":
-        trainer.evaluate_and_checkpoint(model)  # the final policy's standing, always recorded
+    env = make_env(cfg, setup, codec, trainer.pool, workers)
+    try:
+        if isinstance(env, ProcessVecEnv):
+            trainer.race_duels = env.race_duels
+        model = make_model(cfg, env)
+        trainer.restore(model)
+        timing = TimingCallback(trainer)
+        callbacks: list[BaseCallback] = [timing, PoolCallback(trainer)]
+        if on_progress is not None:
+            on_progress(int(model.num_timesteps))
+            callbacks.append(ProgressCallback(on_progress))
+        left = cfg.train.total_timesteps - int(model.num_timesteps)
+        if left > 0 and trainer.stopped != "patience":
+            model.learn(total_timesteps=left, callback=CallbackList(callbacks), reset_num_timesteps=False)
+        if trainer.state.last_eval != model.num_timesteps and trainer.stopped != "patience":
+            trainer.evaluate_and_checkpoint(model)  # the final policy's standing, always recorded
+    finally:
+        env.close()
     files = [save_learner(model, codec, trainer.physics_hash, out / "policy",
                           {"timesteps": int(model.num_timesteps), "scenario": str(cfg.scenario_path),
                            "stopped": trainer.stopped})]

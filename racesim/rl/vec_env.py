@@ -17,16 +17,32 @@ the races are driven through their split steps rather than ``step``.
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import multiprocessing
+import signal
 import time
+import traceback
 from collections.abc import Callable, Iterable, Sequence
 from copy import deepcopy
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
+from typing import TYPE_CHECKING, Any
 
+import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import DummyVecEnv
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from racesim.batch import answer_all
-from racesim.rl.env import PoolRaceEnv
+from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
+from racesim.rl.pool import Duel, Member, OpponentPool, race_duels
+from strategies.ppo.policy import PolicyFile, PolicyStrategy
+
+if TYPE_CHECKING:
+    from racesim.race import RaceSetup
+    from racesim.rl.reward import RewardConfig
+    from strategies.ppo.spaces import Codec
 
 
 class PoolVecEnv(DummyVecEnv):
@@ -93,3 +109,200 @@ class PoolVecEnv(DummyVecEnv):
             self._save_obs(i, obs)
             self._returns[i], self._lengths[i] = 0.0, 0
         return (self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), deepcopy(self.buf_infos))
+
+
+PoolState = tuple[tuple[Member, ...], tuple[tuple[str, float], ...]]
+"""The pool as its races see it: the members and their win rates (sampling weights)."""
+
+
+def pool_state(pool: OpponentPool) -> PoolState:
+    """What a worker's copy of ``pool`` needs to draw the same opponents."""
+    return tuple(pool.members), tuple(pool.win_rates.items())
+
+
+class ProcessVecEnv(VecEnv):
+    """``n_envs`` pool races in ``workers`` processes, each a :class:`PoolVecEnv` of its share.
+
+    Race ``i`` is the one it would be in one :class:`PoolVecEnv` of all ``n_envs`` races
+    (seeded ``seed + i``, drawing from the same pool): each race is the one it would be alone,
+    so the observations, rewards and ends are the same bytes, and so is a training on them
+    (tests/test_ppo_train.py). The pool lives in this process; a change to it (a win rate,
+    an admission) reaches the workers before their next step, where a shared pool would
+    have been read. The workers also race the trainer's evaluation duels (:meth:`race_duels`).
+
+    The workers are fresh interpreters (``spawn``): the race setup is sent to them once.
+    They ignore Ctrl-C; this process ends them (:meth:`close`).
+
+    Args:
+        setup, reward, codec: the races' physics, reward and spaces (as :class:`RaceParallelEnv`'s).
+        pool: the opponents, as the trainer updates them.
+        n_envs: races side by side.
+        workers: processes (at most ``n_envs``); each steps a contiguous share of the races.
+    """
+
+    def __init__(self, setup: RaceSetup, reward: RewardConfig | None, codec: Codec,
+                 pool: OpponentPool, n_envs: int, workers: int) -> None:
+        probe = PoolRaceEnv(RaceParallelEnv(setup, reward, codec), pool.sample)
+        self._pool = pool
+        self._sent: PoolState | None = pool_state(pool)
+        self._shares = [s for s in np.array_split(np.arange(n_envs), min(workers, n_envs)) if s.size]
+        ctx = multiprocessing.get_context("spawn")
+        self._conns: list[Connection] = []
+        self._procs: list[BaseProcess] = []
+        try:
+            for share in self._shares:
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_work, args=(child, setup, reward, codec, self._sent, share.size),
+                                   daemon=True, name="racesim-train-races")
+                # A worker is born with Ctrl-C blocked, so one pressed while it starts up is
+                # not a traceback of its imports; here it arrives once the worker has started.
+                before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+                try:
+                    proc.start()
+                finally:
+                    signal.pthread_sigmask(signal.SIG_SETMASK, before)
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
+        except BaseException:
+            self.close()
+            raise
+        super().__init__(n_envs, probe.observation_space, probe.action_space)  # asks the workers' races
+
+    def _ask(self, messages: Sequence[tuple[str, Any]]) -> list[Any]:
+        """Send one message to each worker, then gather their answers in order."""
+        for conn, message in zip(self._conns, messages, strict=True):
+            conn.send(message)
+        return self._answers()
+
+    def _answers(self) -> list[Any]:
+        """Each worker's answer to the message it was sent, in order."""
+        answers = []
+        for conn, proc in zip(self._conns, self._procs, strict=True):
+            # a worker that died before it took its end of the pipe never closes it: look
+            while not conn.poll(1.0):
+                if not proc.is_alive():
+                    raise RuntimeError(f"a race worker ended (exit code {proc.exitcode})")
+            try:
+                kind, value = conn.recv()
+            except EOFError:
+                raise RuntimeError(f"a race worker ended (exit code {proc.exitcode})") from None
+            if kind == "error":
+                raise RuntimeError(f"a race worker failed:\n{value}")
+            answers.append(value)
+        return answers
+
+    def _changed_pool(self) -> PoolState | None:
+        now = pool_state(self._pool)
+        if now == self._sent:
+            return None
+        self._sent = now
+        return now
+
+    def reset(self) -> VecEnvObs:
+        pool = self._changed_pool()
+        answers = self._ask([("reset", ([self._seeds[i] for i in share], [self._options[i] for i in share], pool))
+                             for share in self._shares])
+        self.reset_infos = [info for _, infos in answers for info in infos]
+        self._reset_seeds()
+        self._reset_options()
+        return np.concatenate([obs for obs, _ in answers])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        pool = self._changed_pool()
+        for conn, share in zip(self._conns, self._shares, strict=True):
+            conn.send(("step", (actions[share[0]:share[-1] + 1], pool)))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rews, dones, infos = zip(*self._answers(), strict=True)
+        return (np.concatenate(obs), np.concatenate(rews), np.concatenate(dones),
+                [info for part in infos for info in part])
+
+    def race_duels(self, policy: PolicyFile, duels: Sequence[Duel]) -> list[tuple[int, float]]:
+        """:func:`racesim.rl.pool.race_duels` of the learner ``policy``, the duels split
+        among the workers; the outcomes in order."""
+        parts = [list(p) for p in np.array_split(np.arange(len(duels)), len(self._conns))]
+        answers = self._ask([("duels", (policy, [duels[i] for i in part])) for part in parts])
+        return [outcome for part in answers for outcome in part]
+
+    def close(self) -> None:
+        for conn in self._conns:
+            with contextlib.suppress(OSError):
+                conn.send(("close", None))
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=5)
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+
+    def _local(self, indices: VecEnvIndices) -> list[tuple[int, list[int]]]:
+        """(worker, its local indices) of the races ``indices``, in the workers' order."""
+        wanted = set(self._get_indices(indices))
+        return [(w, [k for k, i in enumerate(share) if i in wanted]) for w, share in enumerate(self._shares)]
+
+    def _call(self, name: str, indices: VecEnvIndices, *args: Any, **kwargs: Any) -> list[Any]:
+        local = self._local(indices)
+        answers = self._ask([("call", (name, idx, args, kwargs)) for _, idx in local])
+        return [value for part in answers for value in part]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return self._call("get_attr", indices, attr_name)
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        self._call("set_attr", indices, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        return self._call("env_method", indices, method_name, *method_args, **method_kwargs)
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return self._call("env_is_wrapped", indices, wrapper_class)
+
+
+def _work(conn: Connection, setup: RaceSetup, reward: RewardConfig | None, codec: Codec,
+          state: PoolState, n_envs: int) -> None:
+    """A worker of :class:`ProcessVecEnv`: its share of the races, and evaluation duels."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C ends
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    pool = OpponentPool(list(state[0]))
+    pool.win_rates = dict(state[1])
+    vec = PoolVecEnv([lambda: PoolRaceEnv(RaceParallelEnv(setup, reward, codec), pool.sample)
+                      for _ in range(n_envs)])
+    while True:
+        try:
+            kind, value = conn.recv()
+        except EOFError:  # the parent has gone
+            return
+        if kind == "close":
+            return
+        try:
+            if kind == "step":
+                actions, new = value
+                _set_pool(pool, new)
+                vec.step_async(actions)
+                obs, rews, dones, infos = vec.step_wait()
+                answer: Any = (obs, rews, dones, infos)
+            elif kind == "reset":
+                seeds, options, new = value
+                _set_pool(pool, new)
+                vec._seeds, vec._options = list(seeds), list(options)
+                answer = (vec.reset(), list(vec.reset_infos))
+            elif kind == "duels":
+                policy, duels = value
+                answer = race_duels(setup, functools.partial(PolicyStrategy, policy), duels)
+            else:  # "call": one of VecEnv's attribute methods on local indices
+                name, indices, args, kwargs = value
+                answer = getattr(vec, name)(*args, indices=indices, **kwargs) if indices else []
+        except Exception:  # the parent raises it; this worker carries on
+            conn.send(("error", traceback.format_exc()))
+            continue
+        conn.send(("ok", answer))
+
+
+def _set_pool(pool: OpponentPool, state: PoolState | None) -> None:
+    if state is not None:
+        pool.members = list(state[0])
+        pool.win_rates = dict(state[1])
