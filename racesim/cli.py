@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from lapmodel.errors import InputError, RacesimError, SolveError
-from lapmodel.interrupts import interrupt_signal, stop_on_signals
+from lapmodel.interrupts import interrupt_signal, stop_on_signals, user_interrupted
 
 # Order is the order of `racesim --help`.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -124,10 +124,20 @@ def _run(argv: Sequence[str] | None) -> int:
             # building the parser imports every command group: a Ctrl-C there is one too
             return _call(build_parser().parse_args(argv))
         except KeyboardInterrupt:
-            signum = interrupt_signal() or signal.SIGINT
-            print(f"racesim: interrupted by {signal.Signals(signum).name}; nothing half-written was left "
-                  "behind, and a resumable command continues where it stopped", file=sys.stderr)
-            return 128 + int(signum)  # 130 for Ctrl-C, 143 for SIGTERM
+            return _interrupted()
+        except ImportError:
+            # a compiled module whose initialisation the signal interrupted reports a failed
+            # import (pybind11: "initialization failed"), not the KeyboardInterrupt
+            if not user_interrupted():
+                raise
+            return _interrupted()
+
+
+def _interrupted() -> int:
+    signum = interrupt_signal() or signal.SIGINT
+    print(f"racesim: interrupted by {signal.Signals(signum).name}; nothing half-written was left "
+          "behind, and a resumable command continues where it stopped", file=sys.stderr)
+    return 128 + int(signum)  # 130 for Ctrl-C, 143 for SIGTERM
 
 
 def _call(args: argparse.Namespace) -> int:

@@ -266,3 +266,35 @@ def _session_of(pid: int) -> int | None:
         return os.getsid(pid)
     except (ProcessLookupError, PermissionError):
         return None
+
+
+@pytest.mark.parametrize("after_s", [0.3, 4.0])
+def test_ctrl_c_during_a_training_on_two_workers_stops_it_cleanly(tmp_path, after_s):
+    # while the workers start up, and while they race: exit 130, no traceback from either
+    # process, no worker left, and no policy (only whole checkpoints) written
+    (tmp_path / "race.toml").write_text('[race]\ntrack = "zandvoort"\nlaps = 6\n\n[[cars]]\nname = "A"\n'
+                                        'strategy = "zeta"\n\n[[cars]]\nname = "B"\nstrategy = "zeta"\n'
+                                        'start_gap_s = 0.5\n')
+    (tmp_path / "train.toml").write_text('[train]\nscenario = "race.toml"\ntotal_timesteps = 1000000\n\n'
+                                         '[ppo]\nn_steps = 64\nn_envs = 4\nbatch_size = 64\nn_epochs = 1\n\n'
+                                         '[pool]\nstrategies = ["zeta"]\neval_interval = 5000\neval_seeds = 1\n')
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "racesim.cli", "train", str(tmp_path / "train.toml"),
+                             "--out", str(out), "--workers", "2", "--json"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"}, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while not out.is_dir() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(after_s)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT" in err and "Traceback" not in err
+    assert not (out / "policy.safetensors").exists()
+    # multiprocessing's resource tracker ends when it sees this process gone: give it a moment
+    deadline = time.monotonic() + 10
+    while (left := [p for p in Path("/proc").glob("[0-9]*") if _session_of(int(p.name)) == proc.pid]) \
+            and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not left, [(p / "cmdline").read_bytes() for p in left]

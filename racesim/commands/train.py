@@ -66,7 +66,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                        workers=args.workers)
     files = [str(f) for f in result.files]
     summary = {"timesteps": result.timesteps, "stopped": result.stopped, "pool": list(result.pool),
-               "wall_time_s": round(time.monotonic() - start, 1), "time_split_s": result.time_s, "files": files}
+               "wall_time_s": round(time.monotonic() - start, 1),
+               "time_split_s": {k: round(v, 1) for k, v in result.time_s.items()}, "files": files}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -331,4 +331,4 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
     files += ckpt.write_curves(out, trainer.curves, cfg.pool.admit_rate)
     time_s = {"collection": timing.collection_s, "updates": timing.updates_s, "evaluation": trainer.evaluation_s}
     return TrainResult(int(model.num_timesteps), tuple(m.name for m in trainer.pool.members),
-                       trainer.stopped, tuple(files), {k: round(v, 1) for k, v in time_s.items()})
+                       trainer.stopped, tuple(files), time_s)

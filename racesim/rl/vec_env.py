@@ -25,6 +25,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from copy import deepcopy
+from multiprocessing import resource_tracker
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import TYPE_CHECKING, Any
@@ -150,20 +151,16 @@ class ProcessVecEnv(VecEnv):
         self._conns: list[Connection] = []
         self._procs: list[BaseProcess] = []
         try:
-            for share in self._shares:
+            for _ in self._shares:
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_work, args=(child, setup, reward, codec, self._sent, share.size),
-                                   daemon=True, name="racesim-train-races")
-                # A worker is born with Ctrl-C blocked, so one pressed while it starts up is
-                # not a traceback of its imports; here it arrives once the worker has started.
-                before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-                try:
-                    proc.start()
-                finally:
-                    signal.pthread_sigmask(signal.SIG_SETMASK, before)
+                proc = ctx.Process(target=_work, args=(child,), daemon=True, name="racesim-train-races")
+                _start_ignoring_ctrl_c(proc)
                 child.close()
                 self._conns.append(parent)
                 self._procs.append(proc)
+            # once all have started: start() would wait for a worker to read them
+            for conn, share in zip(self._conns, self._shares, strict=True):
+                conn.send(("setup", (setup, reward, codec, self._sent, share.size)))
         except BaseException:
             self.close()
             raise
@@ -229,11 +226,15 @@ class ProcessVecEnv(VecEnv):
         for conn in self._conns:
             with contextlib.suppress(OSError):
                 conn.send(("close", None))
+        # an idle worker ends at once; one still starting up holds nothing worth waiting for
+        deadline = time.monotonic() + 1.0
         for proc in self._procs:
-            proc.join(timeout=5)
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+        for proc in self._procs:
             if proc.is_alive():
                 proc.terminate()
-                proc.join(timeout=5)
+        for proc in self._procs:
+            proc.join(timeout=5)
         for conn in self._conns:
             conn.close()
         self._conns, self._procs = [], []
@@ -262,11 +263,32 @@ class ProcessVecEnv(VecEnv):
         return self._call("env_is_wrapped", indices, wrapper_class)
 
 
-def _work(conn: Connection, setup: RaceSetup, reward: RewardConfig | None, codec: Codec,
-          state: PoolState, n_envs: int) -> None:
+def _start_ignoring_ctrl_c(proc: BaseProcess) -> None:
+    """Start ``proc`` with Ctrl-C ignored from its first instruction.
+
+    An interpreter that inherits SIGINT ignored never installs its KeyboardInterrupt
+    handler, so a Ctrl-C while the worker imports is not a traceback of its imports; the
+    parent decides what Ctrl-C ends. One pressed meanwhile waits, blocked, for this process.
+    """
+    resource_tracker.ensure_running()  # its start unblocks Ctrl-C: not inside this window
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        proc.start()
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
+def _work(conn: Connection) -> None:
     """A worker of :class:`ProcessVecEnv`: its share of the races, and evaluation duels."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C ends
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    try:
+        kind, value = conn.recv()
+    except EOFError:  # the parent has gone while this worker started
+        return
+    if kind != "setup":  # closed before it was set up
+        return
+    setup, reward, codec, state, n_envs = value
     pool = OpponentPool(list(state[0]))
     pool.win_rates = dict(state[1])
     vec = PoolVecEnv([lambda: PoolRaceEnv(RaceParallelEnv(setup, reward, codec), pool.sample)
@@ -297,9 +319,13 @@ def _work(conn: Connection, setup: RaceSetup, reward: RewardConfig | None, codec
                 name, indices, args, kwargs = value
                 answer = getattr(vec, name)(*args, indices=indices, **kwargs) if indices else []
         except Exception:  # the parent raises it; this worker carries on
-            conn.send(("error", traceback.format_exc()))
-            continue
-        conn.send(("ok", answer))
+            reply: tuple[str, Any] = ("error", traceback.format_exc())
+        else:
+            reply = ("ok", answer)
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, ConnectionResetError):  # the parent has gone
+            return
 
 
 def _set_pool(pool: OpponentPool, state: PoolState | None) -> None:
