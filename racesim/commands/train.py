@@ -55,6 +55,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     # the machine is shared: one BLAS thread (set before torch loads)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from racesim.rl.numerics import pin_cpu_kernels
+
+    pin_cpu_kernels()  # before the first torch operation
     from racesim.rl.train import train
 
     console = Console(stderr=True, quiet=args.json)

@@ -37,6 +37,7 @@ from racesim.rl import checkpoint as ckpt
 from racesim.rl.config import TrainConfig
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.networks import HeadsPolicy, architecture, export_actor
+from racesim.rl.numerics import pin_cpu_kernels
 from racesim.rl.pool import (
     Duel,
     Matchup,
@@ -298,6 +299,7 @@ def train(cfg: TrainConfig, out: str | Path, on_progress: Callable[[int], None] 
         workers: processes that step the races and race the evaluations (:func:`make_env`);
             the policy is the same for any number.
     """
+    pin_cpu_kernels()  # effective unless this process has run a torch operation already
     torch.set_num_threads(1)
     out = Path(out)
     if setup is None:
