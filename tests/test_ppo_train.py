@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -474,3 +477,36 @@ def test_cli_train_refuses_no_workers_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--workers: must be an integer >= 1, got 0" in err
     assert not (tmp_path / "o").exists()
+
+
+_KERNEL_PROBE = """
+import hashlib, sys
+import torch
+if sys.argv[1] == "pin":
+    from racesim.rl.numerics import pin_cpu_kernels
+    pin_cpu_kernels()  # after torch's import, before its first operation: as train() does
+torch.manual_seed(0)
+h = hashlib.sha256()
+for n in (7, 256, 2048):
+    a, b = torch.randn(n, 64), torch.randn(64, 64)
+    h.update(torch.tanh(a @ b).numpy().tobytes())
+print(torch.backends.cpu.get_cpu_capability(), h.hexdigest())
+"""
+
+
+def test_the_pin_of_torchs_cpu_paths_acts_as_the_variables_set_before_the_start():
+    # set inside the process once torch has loaded, the pin computes as a process started
+    # with the variables does (MKL and ATen read them at their first operation), and ATen
+    # runs no wider than AVX2
+    clean = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY")}
+
+    def probe(mode: str, env: dict[str, str]) -> list[str]:
+        out = subprocess.run([sys.executable, "-c", _KERNEL_PROBE, mode], env=env, cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout
+        return out.split()
+
+    from racesim.rl.numerics import PINNED
+
+    pinned = probe("pin", clean)
+    assert pinned == probe("none", {**clean, **PINNED})
+    assert pinned[0] in ("AVX2", "DEFAULT")

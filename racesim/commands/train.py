@@ -22,9 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override train.total_timesteps (the hard budget of learner decisions)")
     p.add_argument("--seed", type=int, default=None,
                    help="override train.seed (the network's initial weights, the races, the evaluation seeds)")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="processes that step the races and race the evaluations (default: 2, or 1 on "
-                        "a one-core machine); the policy is the same for any number")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes that step the races and race the evaluations (default: 1, this "
+                        "process; on 2 cores two are slower, docs/rl.md); the policy is the same for any number")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_train)
 
