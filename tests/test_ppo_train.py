@@ -387,17 +387,8 @@ def test_the_opponents_policies_answer_in_batches_and_training_sees_the_same_rac
     rng = np.random.default_rng(0)
     episodes = 0
     for _ in range(60):
-        actions = rng.uniform(-1.0, 1.0, (4, 3)).astype(np.float32)
-        batched.step_async(actions)
-        plain.step_async(actions)
-        (oa, ra, da, ia), (ob, rb, db, ib) = batched.step_wait(), plain.step_wait()
-        assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(da, db)
-        for a, b in zip(ia, ib, strict=True):
-            assert ("episode" in a) == ("episode" in b)
-            if "episode" in a:
-                episodes += 1
-                assert (a["episode"]["r"], a["episode"]["l"]) == (b["episode"]["r"], b["episode"]["l"])
-                assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+        ended, _ = _step_alike(batched, plain, rng.uniform(-1.0, 1.0, (4, 3)).astype(np.float32))
+        episodes += ended
     assert episodes >= 8
     batched_rows = rows[:]
     assert max(batched_rows) > 1   # the frozen policy answered several races at once
@@ -432,22 +423,32 @@ def test_races_stepped_in_worker_processes_are_the_races_of_one_process(tmp_path
             if k == 30:
                 pool.add(Member("pool-1", f"ppo:{path}?sample"))
                 pool.win_rates["zeta"] = 0.2
-            actions = rng.uniform(-1.0, 1.0, (5, 3)).astype(np.float32)
-            one.step_async(actions)
-            split.step_async(actions)
-            (oa, ra, da, ia), (ob, rb, db, ib) = one.step_wait(), split.step_wait()
-            assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(da, db)
-            for a, b in zip(ia, ib, strict=True):
-                assert ("episode" in a) == ("episode" in b) and a.get("opponent") == b.get("opponent")
-                if "episode" in a:
-                    episodes += 1
-                    assert (a["episode"]["r"], a["episode"]["l"]) == (b["episode"]["r"], b["episode"]["l"])
-                    assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+            ended, ib = _step_alike(one, split, rng.uniform(-1.0, 1.0, (5, 3)).astype(np.float32))
+            episodes += ended
         assert episodes >= 10
         assert "pool-1" in {info["opponent"] for info in split.reset_infos + ib}  # the admitted policy raced
     finally:
+        workers = list(split._procs)
         split.close()
-    assert all(not p.is_alive() for p in split._procs)
+    assert len(workers) == 2 and all(not p.is_alive() for p in workers)
+
+
+def _step_alike(a, b, actions: np.ndarray) -> tuple[int, list[dict]]:
+    """Step two VecEnvs with the same actions and check they answer alike: the same
+    observations, rewards, ends, opponents and episode records. Returns the episodes that
+    ended, and ``b``'s infos."""
+    a.step_async(actions)
+    b.step_async(actions)
+    (oa, ra, da, ia), (ob, rb, db, ib) = a.step_wait(), b.step_wait()
+    assert np.array_equal(oa, ob) and np.array_equal(ra, rb) and np.array_equal(da, db)
+    ended = 0
+    for x, y in zip(ia, ib, strict=True):
+        assert ("episode" in x) == ("episode" in y) and x.get("opponent") == y.get("opponent")
+        if "episode" in x:
+            ended += 1
+            assert (x["episode"]["r"], x["episode"]["l"]) == (y["episode"]["r"], y["episode"]["l"])
+            assert np.array_equal(x["terminal_observation"], y["terminal_observation"])
+    return ended, ib
 
 
 def test_training_with_its_races_in_two_processes_gives_the_same_policy(tmp_path):
