@@ -7,15 +7,16 @@ AHEAD, however, can: it slows on the main straight, lets the rival by, sits in i
 the middle of the lap and passes back before the line. Under the sourced wake the tow is worth
 up to about 4.4 s a lap (docs/nash.md), so a 3 s wait can pay.
 
-This script replays the first two rounds of ``racesim lap nash --method ibr`` (the same calls
+This script replays the first four rounds of ``racesim lap nash --method ibr`` (the same calls
 as ``NashSolver.solve_ibr``: the car behind from its offset start, each best response warm from
-the last answer and cold from the car's single-car lap), in which the leader's cold start finds
-that lap, then scores it against the follower's exact single-car lap and polishes it with a warm
+the last answer and cold from the car's single-car lap), in which a cold start of the leader
+finds that lap (in which round depends on the machine: the rival's line to the last digit
+decides which local optimum a cold start reaches, and CPUs round differently), then scores it against the follower's exact single-car lap and polishes it with a warm
 re-solve there. It prints the leader's gain over its own single-car lap (seconds of lap-time
 equivalent, ``w_pos * f``) and how the lap is driven. ``--gap`` values whose wait exceeds the
 tow's worth (-5 s) find nothing: a local search, so "nothing" is not a proof.
 
-    python -m experiments.leader_wait                 # the -3 s case, about 1 min
+    python -m experiments.leader_wait                 # the -3 s case, about 15 s
     python -m experiments.leader_wait --gap -5.0
 """
 
@@ -28,7 +29,7 @@ from typing import Any
 from experiments.common import run
 
 
-def leader_wait(gap: float, energy: float, ds: float, rounds: int = 2) -> dict[str, Any]:
+def leader_wait(gap: float, energy: float, ds: float, rounds: int = 4) -> dict[str, Any]:
     """The leader's best answer found in the first ``rounds`` ibr rounds, scored against the
     follower's single-car lap (keys: ``gain_s``, ``lap_time_s``, ``gap_end_s``, ...)."""
     import numpy as np
