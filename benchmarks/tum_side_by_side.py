@@ -28,7 +28,9 @@ the machine falls on both:
   checks it ends with. A second TUM column adds the construction of the Race object, which
   is what the racesim column contains too (its Race and fresh strategies every race).
   Car-laps are the laps actually driven: the finite lap times (lapped cars do not drive the
-  last lap(s)). Nothing is printed, plotted or written by TUM's code on this path.
+  last lap(s)). Nothing is printed, plotted or written by TUM's code on this path. The
+  2-driver race is timed beside each 2-car row, and every row shows the best of all those
+  timings, so that one disturbed batch of TUM's does not flatter one row's ratio.
 
 How TUM's code is made to run on Python 3.11 / NumPy 2 without editing its files (all done
 at import time, in memory, and reported in the output):
@@ -278,15 +280,27 @@ def main() -> None:
     width = max(len(what) for what, _ in ours_by_key.values())
     side_head = f" {'batched':>8} {'TUM/bat':>7}" if args.batch else ""
     print(f"{'configuration':<{width}} {'racesim':>8} {'TUM':>8} {'TUM/ours':>8} {'TUM+Race()':>10}{side_head}  TUM race")
-    for key, (what, scenario) in ours_by_key.items():
-        tum_what, pars = tum_by_key[TUM_FOR[key]]
+    rows = {}
+    tum_best: dict[str, tuple[float, float]] = {}
+    for key, (_, scenario) in ours_by_key.items():
+        _, pars = tum_by_key[TUM_FOR[key]]
         many = len(scenario.cars) > 2
         races = max(1, args.races // 5) if many else args.races
         batch = None if args.batch is None else (max(1, args.batch // 5) if many else args.batch)
         ours, tum_sim, tum_built, side = measure(scenario, tum, pars, races, args.repeats, batch)
+        rows[key] = (ours, side, batch)
+        # TUM's 2-driver race is timed beside several rows: one disturbed batch of it must not
+        # make one row's ratio, so every row takes its best over the run
+        sim, built = tum_best.get(TUM_FOR[key], (float("inf"), float("inf")))
+        tum_best[TUM_FOR[key]] = (min(sim, tum_sim), min(built, tum_built))
+    for key, (what, _) in ours_by_key.items():
+        ours, side, batch = rows[key]
+        tum_what = tum_by_key[TUM_FOR[key]][0]
+        tum_sim, tum_built = tum_best[TUM_FOR[key]]
         side_cols = f" {side:8.2f} {tum_sim / side:7.1f}" if batch else ""
         print(f"{what:<{width}} {ours:8.2f} {tum_sim:8.2f} {tum_sim / ours:8.1f} {tum_built:10.2f}{side_cols}  {tum_what}")
-    print("us per car-lap; TUM = simulate_race() only; TUM+Race() = with the Race object's construction"
+    print("us per car-lap; TUM = simulate_race() only, best over every row that races the same TUM race; "
+          "TUM+Race() = with the Race object's construction"
           + (f"; batched = racesim's races {args.batch} at a time side by side (20-car: {max(1, args.batch // 5)})"
              if args.batch else ""))
 
