@@ -148,20 +148,30 @@ def write_curves(out: Path, curves: list[dict], admit_rate: float = 0.7) -> list
 def curves_figure(curves: list[dict], admit_rate: float = 0.7) -> Figure:
     """The learning curves: win rate against each member over training, and the episode
     reward with the pool's size (a whole number of members)."""
+    from matplotlib import colormaps
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    fig = Figure(figsize=(7, 6.4), dpi=110, layout="constrained")
+    fig = Figure(figsize=(8, 6.4), dpi=110, layout="constrained")
     ax, bx = fig.subplots(2, 1, sharex=True)
-    for name in dict.fromkeys(r["opponent"] for r in curves):
+    names = list(dict.fromkeys(r["opponent"] for r in curves))
+    # the strategies in colours of their own; the learner's frozen copies in shades of one
+    # colour, lighter the later, so that eleven members never share a colour
+    frozen = [n for n in names if n.startswith("pool-")]
+    fixed = [n for n in names if n not in frozen]
+    shade = colormaps["viridis"]
+    style = {n: {"color": f"C{i % 10}", "marker": ".", "lw": 1.2} for i, n in enumerate(fixed)}
+    style.update({n: {"color": shade(0.15 + 0.7 * k / max(len(frozen) - 1, 1)), "marker": ".",
+                      "ms": 3, "lw": 0.9, "ls": "--"} for k, n in enumerate(frozen)})
+    for name in names:
         rows = [r for r in curves if r["opponent"] == name]
-        ax.plot([r["timesteps"] for r in rows], [_f(r["learner_win_rate"]) for r in rows], marker=".",
-                label=name)
-    ax.axhline(admit_rate, color="grey", lw=0.8, ls="--",
-               label=f"{admit_rate:g}: beat every member to join the pool")
+        ax.plot([r["timesteps"] for r in rows], [_f(r["learner_win_rate"]) for r in rows], label=name,
+                **style[name])
+    ax.axhline(admit_rate, color="grey", lw=0.8, ls=":",
+               label=f"{admit_rate:g}: beat every\nmember to join")
     ax.set_ylabel("learner win rate")
     ax.set_ylim(-0.02, 1.02)
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="against", title_fontsize=7)
     evals = {r["timesteps"]: r for r in curves}
     steps = sorted(evals)
     bx.plot(steps, [_f(evals[s]["ep_rew_mean"]) for s in steps], color="k", label="mean episode reward")
