@@ -168,7 +168,7 @@ def curves_figure(curves: list[dict], admit_rate: float = 0.7) -> Figure:
         ax.plot([r["timesteps"] for r in rows], [_f(r["learner_win_rate"]) for r in rows], label=name,
                 **style[name])
     ax.axhline(admit_rate, color="grey", lw=0.8, ls=":",
-               label=f"{admit_rate:g}: beat every\nmember to join")
+               label=f"{admit_rate:g}: beat every member\nto join the pool")
     ax.set_ylabel("learner win rate")
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="against", title_fontsize=7)
