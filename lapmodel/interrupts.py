@@ -113,6 +113,23 @@ def _unraisable_hook(previous: Callable[[Any], object]) -> Callable[[Any], None]
 
 
 @contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Within the block SIGINT and SIGTERM wait, blocked, and arrive as it ends.
+
+    For the import of a compiled library that runs Python code from C++ (torch's, through
+    pybind11): a ``KeyboardInterrupt`` raised there is not caught on the C++ side, which
+    ends the process by ``std::terminate`` instead of the command's interrupt. Threads the
+    library starts meanwhile keep the signals blocked, so they arrive in this one.
+    """
+    held = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
+@contextlib.contextmanager
 def stop_on_signals() -> Iterator[None]:
     """Within the block, SIGINT and SIGTERM record themselves and raise KeyboardInterrupt
     (again, if C code swallowed it in a callback).

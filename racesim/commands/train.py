@@ -38,6 +38,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from lapmodel.errors import InputError
     from lapmodel.files import check_out_dir
+    from lapmodel.interrupts import signals_held
     from racesim.rl.config import load_train_config
 
     if args.workers < 1:
@@ -58,7 +59,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from racesim.rl.numerics import pin_cpu_kernels
 
     pin_cpu_kernels()  # before the first torch operation
-    from racesim.rl.train import train
+    with signals_held():  # a Ctrl-C inside torch's import would abort it (lapmodel.interrupts)
+        from racesim.rl.train import train
 
     console = Console(stderr=True, quiet=args.json)
     start = time.monotonic()
