@@ -252,6 +252,30 @@ def test_cli_build_dataset_solves_one_split_first_and_then_the_rest(tmp_path, mo
     assert read_rows(out)[0].drop(["solve_time_s"]).equals(read_rows(whole)[0].drop(["solve_time_s"]))
 
 
+def test_cli_build_dataset_solves_the_repeats_alone(tmp_path, monkeypatch, capsys):
+    import json
+
+    from lap_standin import standin_frontier
+
+    import lapmodel.frontier as frontier_module
+    import lapmodel.surrogate.dataset as dataset_module
+    from racesim.cli import main
+
+    monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve())
+    monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
+    out = tmp_path / "d.parquet"
+    args = ["lapmodel", "build-dataset", "--samples", "12", "--test-samples", "4", "--repeats", "2", "--ds", "20",
+            "--out", str(out)]
+    assert main([*args, "--split", "repeats"]) == 0
+    first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    rows = read_rows(out)[0]
+    assert first["solved_now"] == 2 * (len(dataset_module.START_OFFSETS_M) - 1) == rows.num_rows
+    assert min(rows["repeat"].to_pylist()) >= 1 and set(rows["sample_id"].to_pylist()) == {0, 1}
+    assert main(args) == 0  # the rest of the build; the repeats stay as they are
+    rest = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rest["already_done"] == first["rows"] and rest["rows"] == 12 + 4 + first["rows"]
+
+
 def test_max_solves_merges_what_is_done(tmp_path):
     out = tmp_path / "d.parquet"
     tasks = _tasks(10, 2, 0)

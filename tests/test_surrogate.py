@@ -411,6 +411,24 @@ def test_cli_train_and_validate(cli_dataset, tmp_path, capsys):
     v = json.loads(capsys.readouterr().out)
     assert VALIDATE_KEYS <= set(v) and v["n_test"] == 29 and v["n_failed"] == 6  # 3 train, 2 repeats of id 0, 1 test
     assert (tmp_path / "plots" / "surrogate_vs_exact.png").stat().st_size > 10_000
+    assert v["targets"]["n_test"] == {"bound": 80.0, "sense": ">=", "met": False}  # 29 test rows
+    assert main(["lapmodel", "validate", "--dataset", str(cli_dataset), "--weights", str(stem)]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert lines["n_test"].split()[1:] == ["29", ">=", "80:", "NOT", "MET"]
+
+
+def test_the_targets_of_errors_rise_to_twice_the_spread_of_repeated_solves():
+    from lapmodel.surrogate.check import target_checks
+
+    report = {"repeat_solve_noise_s": 0.2, "heldout_mae_lap_time_s": 0.35, "heldout_rmse_gap_given_order_s": 0.5,
+              "order_accuracy": 0.96}
+    t = target_checks(report)
+    assert t["heldout_mae_lap_time_s"]["bound"] == pytest.approx(0.4) and t["heldout_mae_lap_time_s"]["met"]
+    assert t["heldout_rmse_gap_given_order_s"]["bound"] == pytest.approx(0.4)
+    assert not t["heldout_rmse_gap_given_order_s"]["met"] and t["order_accuracy"]["met"]
+    quiet = target_checks({**report, "repeat_solve_noise_s": 0.01})  # the fixed bound where solves agree
+    assert quiet["heldout_mae_lap_time_s"]["bound"] == 0.1 and not quiet["heldout_mae_lap_time_s"]["met"]
+    assert "n_test" not in t  # only what the report holds
 
 
 @pytest.mark.parametrize("args,field", [

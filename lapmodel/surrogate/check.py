@@ -194,3 +194,33 @@ def validation_report(s: Surrogate, table: pa.Table) -> dict[str, float | int | 
         **order_figures(s, test, pred["gap_after_s"]),
     })
     return out
+
+
+# (key, ">=" or "<=", the bound, whether the bound is raised to twice the re-solves' spread)
+ACCURACY_TARGETS: tuple[tuple[str, str, float, bool], ...] = (
+    ("n_test", ">=", 80, False),
+    ("order_accuracy", ">=", 0.95, False),
+    ("order_balanced_accuracy", ">=", 0.9, False),
+    ("n_test_order_change", ">=", 20, False),
+    ("heldout_rmse_gap_given_order_s", "<=", 0.15, True),
+    ("heldout_mae_lap_time_s", "<=", 0.1, True),
+    ("monotone_violations", "<=", 0, False),
+)
+"""The accuracy a surrogate of the lap is held to (docs/surrogate.md, "Status here"). An error
+cannot be asked to fall below what the exact solves themselves spread by: a bound so marked is
+max(bound, 2 x ``repeat_solve_noise_s``)."""
+
+
+def target_checks(report: dict) -> dict[str, dict[str, float | str | bool]]:
+    """Each target of :data:`ACCURACY_TARGETS` the report holds: its bound and whether it is met."""
+    noise = report.get("repeat_solve_noise_s", float("nan"))
+    out: dict[str, dict[str, float | str | bool]] = {}
+    for key, sense, bound, by_noise in ACCURACY_TARGETS:
+        value = report.get(key)
+        if not isinstance(value, int | float):
+            continue
+        if by_noise and noise == noise:  # NaN: nothing was solved twice, the bound stands
+            bound = max(bound, 2.0 * noise)
+        met = value >= bound if sense == ">=" else value <= bound
+        out[key] = {"bound": float(bound), "sense": sense, "met": bool(met)}
+    return out

@@ -94,9 +94,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "solve gives the slope), and solve again the others")
     b.add_argument("--max-solves", type=int, default=None,
                    help="stop after this many solves and merge (0: only merge what is done)")
-    b.add_argument("--split", choices=("train", "test"), default=None,
+    b.add_argument("--split", choices=("train", "test", "repeats"), default=None,
                    help="solve only this split's pending samples this run (train: the training design "
-                        "and its repeats); the design and the file are the whole build's")
+                        "and its repeats; repeats: only the repeats, the first --repeats training samples "
+                        "solved again from moved starts); the design and the file are the whole build's")
     b.add_argument("--out", required=True, help="dataset Parquet file")
     b.set_defaults(func=cmd_build)
 
@@ -246,7 +247,9 @@ def cmd_build(args: argparse.Namespace) -> int:
     if parts.exists() and not parts.is_dir():
         raise InputError(f"--out: {parts} is a file; a build keeps its chunks in a directory of that name")
     tasks, solve, meta = _build_plan(args)
-    if args.split is not None:  # the same design and meta: the other split's rows stay as they are
+    if args.split == "repeats":  # the same design and meta: the spread of its solves, measured first
+        tasks = [t for t in tasks if t.repeat > 0]
+    elif args.split is not None:  # the same design and meta: the other split's rows stay as they are
         tasks = [t for t in tasks if t.split == args.split]
     redo = None
     if args.complete_delay_parts:
@@ -527,7 +530,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Held-out figures of the surrogate on its dataset's test design."""
-    from lapmodel.surrogate.check import validation_report
+    from lapmodel.surrogate.check import target_checks, validation_report
     from lapmodel.surrogate.dataset import race_rows
     from lapmodel.surrogate.model import load_surrogate
     from lapmodel.surrogate.store import check_rows_match_build, read_rows
@@ -560,12 +563,37 @@ def cmd_validate(args: argparse.Namespace) -> int:
         from lapmodel.surrogate.plots import write_validation_plots
 
         report["plots"] = [str(p) for p in write_validation_plots(surrogate, table, plots)]
+    report["targets"] = target_checks(report)
     if args.json:
         print(json.dumps(report, indent=1))
     else:
-        for k, v in report.items():
-            print(f"{k:28s} {v}")
+        print(_validation_table(report))
     return 0
+
+
+def _validation_table(report: dict[str, Any]) -> str:
+    """The report as rows of key, value and, where the key has one, its target and whether it is met."""
+    targets = report["targets"]
+    rows: list[tuple[str, str, str]] = []
+    for key, value in report.items():
+        if key == "targets":
+            continue
+        if isinstance(value, dict):  # the extension's figures, indented under their name
+            rows.append((key, "", ""))
+            rows.extend((f"  {k}", _figure(v), "") for k, v in value.items())
+            continue
+        t = targets.get(key)
+        aim = "" if t is None else f"{t['sense']} {_figure(t['bound'])}: {'met' if t['met'] else 'NOT MET'}"
+        rows.append((key, _figure(value), aim))
+    width = max(len(k) for k, _, _ in rows)
+    vwidth = max(len(v) for _, v, _ in rows)
+    return "\n".join(f"{k:{width}s}  {v:>{vwidth}s}  {a}".rstrip() for k, v, a in rows)
+
+
+def _figure(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
+    return str(value)
 
 
 def _monotone(surrogate: Surrogate) -> int:
