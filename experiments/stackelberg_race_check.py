@@ -7,7 +7,11 @@ follower's budgets), and solves each exactly as the leader-follower lap (``lap_m
 parallel). At those inputs it compares the lap model's prediction with the exact lap: the
 order at the line, and the one-lap gap change.
 
-    python -m experiments.stackelberg_race_check --races 5 --workers 2 --out experiments/results/race_check
+    python -m experiments.stackelberg_race_check --races 5 --workers 2 --out experiments/results/race_check_constant
+
+The default race (scenarios/stackelberg-check-constant-10.toml) keeps its two cars within the
+interaction horizon on every lap; scenarios/stackelberg-check-10.toml is the same race with
+the follower on gap targets (the lap model's inversion), where the cars part.
 
 Resumable: solved laps stay in the cache (``--cache``, default the "stackelberg" lap model's
 own), so a run picks up where one stopped; ``--max-solves`` bounds the solves of one run (the
@@ -30,7 +34,7 @@ from experiments.common import run
 from lapmodel.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "scenarios" / "stackelberg-check-10.toml"
+SCENARIO = ROOT / "scenarios" / "stackelberg-check-constant-10.toml"
 MAX_RACES = 1000
 
 
@@ -76,7 +80,7 @@ def _solve(item: tuple[str, str | None, float, float, float]) -> tuple[float, fl
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="stackelberg_race_check", description=(__doc__ or "").split("\n\n")[0])
-    p.add_argument("--scenario", default=str(SCENARIO), help="the race (default scenarios/stackelberg-check-10.toml)")
+    p.add_argument("--scenario", default=str(SCENARIO), help="the race (default scenarios/stackelberg-check-constant-10.toml)")
     p.add_argument("--races", type=int, default=5, help=f"races, seeds from the scenario's on (1..{MAX_RACES})")
     p.add_argument("--workers", type=int, default=1, help="parallel exact solves")
     p.add_argument("--cache", default=None, help="cache directory of the exact laps (default: the lap model's own)")
