@@ -110,14 +110,15 @@ class QueuedStrategy:
         return request
 
 
-def run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]]) -> list[RaceLog]:
+def run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]],
+              lap_rows: bool = True) -> list[RaceLog]:
     """Run the races ``(setup, strategies, seed)`` side by side; their logs, in order.
 
     Each race is :class:`racesim.race.Race` with these strategies and seed; the logs are
-    those of ``Race(setup, strategies, seed).run()`` (see the module docstring).
+    those of ``Race(setup, strategies, seed, lap_rows).run()`` (see the module docstring).
     """
     with _fewer_collections():
-        return _run_races(jobs)
+        return _run_races(jobs, lap_rows)
 
 
 @contextlib.contextmanager
@@ -132,7 +133,7 @@ def _fewer_collections() -> Iterator[None]:
         gc.set_threshold(*before)
 
 
-def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]]) -> list[RaceLog]:
+def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]], lap_rows: bool) -> list[RaceLog]:
     from racesim.race import Race
 
     inboxes: dict[int, list[DecisionRequest]] = {}
@@ -144,7 +145,7 @@ def _run_races(jobs: Sequence[tuple[RaceSetup, Sequence[Strategy], int | None]])
         for s in strategies:
             key = batch_key(s)
             seats.append(s if key is None else QueuedStrategy(s, key, inbox))
-        race = Race(setup, seats, seed)
+        race = Race(setup, seats, seed, lap_rows)
         queued = [seat for seat in seats if isinstance(seat, QueuedStrategy)]
         if not queued:  # nothing to ask for in batches: the race runs now, on its own, at full speed
             logs[i] = race.run()

@@ -122,9 +122,12 @@ class Race:
         setup: the scenario's prepared physics and ζ.
         strategies: one per car, in starting order (fresh or reusable; each is ``reset``).
         seed: the seed of every random draw (default: the scenario's).
+        lap_rows: keep a row of laps.parquet for each car-lap; without them the log holds the
+            events and the classification only (all that a tournament's races need).
     """
 
-    def __init__(self, setup: RaceSetup, strategies: Sequence[Strategy | SteppedStrategy], seed: int | None = None) -> None:
+    def __init__(self, setup: RaceSetup, strategies: Sequence[Strategy | SteppedStrategy], seed: int | None = None,
+                 lap_rows: bool = True) -> None:
         sc = setup.scenario
         n = len(sc.cars)
         if len(strategies) != n:
@@ -134,6 +137,7 @@ class Race:
         self.env = simpy.Environment()
         self.bank = ChargerBank(self.env, sc.chargers.count)
         self.log = RaceLog([c.name for c in sc.cars], setup.capacities_kwh)
+        self._lap_rows = lap_rows
         self._horizon = sc.constants.interaction_horizon_s
         self._reserve = sc.constants.battery_reserve
         self._lo, self._hi = sc.constants.energy_min, sc.constants.energy_max
@@ -260,6 +264,16 @@ class Race:
         d = car.lap.decision
         if d is None:
             raise RuntimeError(f"{car.name} crossed the line of a lap it never decided")
+        if self._lap_rows:
+            self._log_lap(car, now, lap_time, position, gap, d)
+        self._log_overtakes(car, now)
+        if car.laps >= self.laps:
+            car.status, car.finish_time = "finished", now
+            self.log.event(now, car.index, "finished", car.laps, detail=f"position {position}",
+                           position=position)
+
+    def _log_lap(self, car: _Car, now: float, lap_time: float, position: int, gap: float | None,
+                 d: Decision) -> None:
         self.log.lap(LapRecord(
             car=car.name, lap=car.laps, start_s=car.lap.start, end_s=now, lap_time_s=lap_time,
             position=position, gap_ahead_s=gap, soc_start=car.lap.soc_start, energy_used=car.lap.used,
@@ -268,11 +282,6 @@ class Race:
             leader=None if car.lap.leader is None else self.cars[car.lap.leader].name, clamped=car.lap.clamped,
             budget_clipped=car.lap.clipped, decision_energy=d.energy, decision_gap_target=d.gap_target,
             pit_threshold_delta=d.pit_threshold_delta, charge_delta=d.charge_delta))
-        self._log_overtakes(car, now)
-        if car.laps >= self.laps:
-            car.status, car.finish_time = "finished", now
-            self.log.event(now, car.index, "finished", car.laps, detail=f"position {position}",
-                           position=position)
 
     def _log_overtakes(self, car: _Car, now: float) -> None:
         """Cars that crossed the previous line ahead of this one and have not crossed this one."""

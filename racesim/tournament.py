@@ -135,7 +135,7 @@ def play(job: RaceJob) -> list[RaceOutcome]:
     setup = _setup(job.scenario)  # the physics; the seats bring their own strategies
     out = []
     # side by side: a policy's decisions of all the job's races are asked for in batches
-    logs = run_races([(setup, [make_strategy(s) for s in job.seats], seed) for seed in job.seeds])
+    logs = run_races([(setup, [make_strategy(s) for s in job.seats], seed) for seed in job.seeds], lap_rows=False)
     for seed, log in zip(job.seeds, logs, strict=True):
         duel = head_to_head(log.results, 0, 1)
         winner = (0 if duel.ahead else 1) if duel.decided else -1

@@ -69,6 +69,16 @@ def test_a_race_is_the_same_in_batches_of_any_size(size):
         _same(logs[s], Race(setup, [make_strategy(POLICY), make_strategy(POLICY)], s).run())
 
 
+def test_a_race_without_lap_rows_is_the_same_race():
+    setup = prepare_cached(load_scenario(SCENARIOS / "four-cars.toml"))
+    for seats in (lambda: make_strategies(setup.scenario), lambda: [make_strategy(POLICY) for _ in range(4)]):
+        full = run_races([(setup, seats(), s) for s in (1, 2)])
+        bare = run_races([(setup, seats(), s) for s in (1, 2)], lap_rows=False)
+        for a, b in zip(full, bare, strict=True):
+            assert a.lap_rows and not b.lap_rows
+            assert a.events == b.events and a.results == b.results
+
+
 class Batched(Constant):
     """A constant strategy that decides in batches; counts its calls."""
 

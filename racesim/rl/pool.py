@@ -147,7 +147,7 @@ def race_duels(setup: RaceSetup, learner: Callable[[], Strategy], duels: Sequenc
     jobs = [(setup, [member.make(), learner()] if seat == 1 else [learner(), member.make()], seed)
             for member, seat, seed in duels]
     outcomes = []
-    for (_, seat, _), log in zip(duels, run_races(jobs), strict=True):
+    for (_, seat, _), log in zip(duels, run_races(jobs, lap_rows=False), strict=True):
         duel = head_to_head(log.results, seat, 1 - seat)
         outcomes.append((int(duel.score), float(duel.gap_s) if duel.decided else float("nan")))
     return outcomes
