@@ -186,6 +186,14 @@ def test_surrogate_process_alone_reports_each_part_and_refuses_a_missing_file(tm
     report = json.loads(done.stdout)
     assert report["n_train"] == 48 and report["n_test"] == 30 and report["n_test_extension"] == 6
     assert 0.0 < report["rmse_gap_given_order_all_s"] < 1.0
+    assert report["n_test_passes"] + report["n_test_stays"] == 30 and "n_test_stays_in_tow" not in report
+    split = run_script("surrogate_process_alone.py", "--dataset", str(out), "--tow-below", "0.5")
+    assert split.returncode == 0, split.stderr
+    kinds = json.loads(split.stdout)
+    assert kinds["n_test_stays"] + kinds["n_test_stays_in_tow"] == report["n_test_stays"]
+    assert kinds["n_train_stays_in_tow"] > 0
+    bad = run_script("surrogate_process_alone.py", "--dataset", str(out), "--tow-below", "-1")
+    assert bad.returncode == 2 and "--tow-below" in bad.stderr
     missing = run_script("surrogate_process_alone.py", "--dataset", str(tmp_path / "none.parquet"))
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "none.parquet" in missing.stderr
 
