@@ -484,7 +484,7 @@ _KERNEL_PROBE = """
 import hashlib, sys
 import torch
 if sys.argv[1] == "pin":
-    from racesim.rl.numerics import pin_cpu_kernels
+    from lapmodel.numerics import pin_cpu_kernels
     pin_cpu_kernels()  # after torch's import, before its first operation: as train() does
 torch.manual_seed(0)
 h = hashlib.sha256()
@@ -506,7 +506,7 @@ def test_the_pin_of_torchs_cpu_paths_acts_as_the_variables_set_before_the_start(
                              capture_output=True, text=True, check=True).stdout
         return out.split()
 
-    from racesim.rl.numerics import PINNED
+    from lapmodel.numerics import PINNED
 
     pinned = probe("pin", clean)
     assert pinned == probe("none", {**clean, **PINNED})

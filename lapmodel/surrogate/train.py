@@ -38,6 +38,7 @@ import numpy as np
 import pyarrow as pa
 
 from lapmodel.errors import ArtifactError
+from lapmodel.numerics import pin_cpu_kernels
 from lapmodel.surrogate.model import Surrogate
 
 
@@ -184,6 +185,7 @@ def train_surrogate(table: pa.Table, domain: dict, config: TrainConfig = TrainCo
     Raises:
         ArtifactError: too few solved training rows to split and fit.
     """
+    pin_cpu_kernels()  # effective unless this process has run a torch operation already
     import torch
 
     torch.set_num_threads(1)
@@ -317,6 +319,7 @@ def train_two_part(table: pa.Table, domain: dict, config: TrainConfig = TrainCon
     Raises:
         ArtifactError: too few solved training rows, or rows of one order only.
     """
+    pin_cpu_kernels()  # effective unless this process has run a torch operation already
     import torch
 
     torch.set_num_threads(1)

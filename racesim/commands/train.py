@@ -56,7 +56,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     # the machine is shared: one BLAS thread (set before torch loads)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from racesim.rl.numerics import pin_cpu_kernels
+    from lapmodel.numerics import pin_cpu_kernels
 
     pin_cpu_kernels()  # before the first torch operation
     with signals_held():  # a Ctrl-C inside torch's import would abort it (lapmodel.interrupts)

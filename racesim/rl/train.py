@@ -32,12 +32,12 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecEnv
 
+from lapmodel.numerics import pin_cpu_kernels
 from racesim.race import RaceSetup, prepare
 from racesim.rl import checkpoint as ckpt
 from racesim.rl.config import TrainConfig
 from racesim.rl.env import PoolRaceEnv, RaceParallelEnv
 from racesim.rl.networks import HeadsPolicy, architecture, export_actor
-from racesim.rl.numerics import pin_cpu_kernels
 from racesim.rl.pool import (
     Duel,
     Matchup,
