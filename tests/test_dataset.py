@@ -228,17 +228,11 @@ def test_cli_build_dataset_runs_and_resumes(tmp_path, monkeypatch, capsys):
     assert again["solved_now"] == 0 and again["already_done"] == 18
 
 
-def test_cli_build_dataset_solves_one_split_first_and_then_the_rest(tmp_path, monkeypatch, capsys):
+def test_cli_build_dataset_solves_one_split_first_and_then_the_rest(tmp_path, standin_build, capsys):
     import json
 
-    from lap_standin import standin_frontier
-
-    import lapmodel.frontier as frontier_module
-    import lapmodel.surrogate.dataset as dataset_module
     from racesim.cli import main
 
-    monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve())
-    monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
     out, whole = tmp_path / "d.parquet", tmp_path / "whole.parquet"
     args = ["lapmodel", "build-dataset", "--samples", "12", "--test-samples", "4", "--repeats", "1", "--ds", "20"]
     assert main([*args, "--out", str(out), "--split", "test"]) == 0
@@ -252,17 +246,24 @@ def test_cli_build_dataset_solves_one_split_first_and_then_the_rest(tmp_path, mo
     assert read_rows(out)[0].drop(["solve_time_s"]).equals(read_rows(whole)[0].drop(["solve_time_s"]))
 
 
-def test_cli_build_dataset_solves_the_repeats_alone(tmp_path, monkeypatch, capsys):
-    import json
-
+@pytest.fixture
+def standin_build(monkeypatch):
+    """build-dataset on stand-ins: the solve and the frontier."""
     from lap_standin import standin_frontier
 
     import lapmodel.frontier as frontier_module
     import lapmodel.surrogate.dataset as dataset_module
-    from racesim.cli import main
 
     monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve())
     monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
+
+
+def test_cli_build_dataset_solves_the_repeats_alone(tmp_path, standin_build, capsys):
+    import json
+
+    import lapmodel.surrogate.dataset as dataset_module
+    from racesim.cli import main
+
     out = tmp_path / "d.parquet"
     args = ["lapmodel", "build-dataset", "--samples", "12", "--test-samples", "4", "--repeats", "2", "--ds", "20",
             "--out", str(out)]
@@ -531,16 +532,12 @@ def test_a_build_solves_again_the_rows_it_is_told_to_redo(tmp_path):
     assert build_dataset(out, tasks, solve, map, meta=META, redo=redo).solved_now == 0
 
 
-def test_a_build_gains_an_extension_of_its_band_that_is_solved_first_and_then_fixed(tmp_path, monkeypatch, capsys):
+def test_a_build_gains_an_extension_of_its_band_that_is_solved_first_and_then_fixed(tmp_path, standin_build, capsys):
     from lap_standin import standin_frontier
 
-    import lapmodel.frontier as frontier_module
-    import lapmodel.surrogate.dataset as dataset_module
     from lapmodel.surrogate.dataset import EXTENSION_ID_OFFSET, build_domain
     from racesim.cli import main
 
-    monkeypatch.setattr(dataset_module, "NashSolve", lambda *a, **k: StandinSolve())
-    monkeypatch.setattr(frontier_module, "load_frontier", lambda *a, **k: standin_frontier())
     out = tmp_path / "d.parquet"
     args = ["lapmodel", "build-dataset", "--samples", "8", "--test-samples", "4", "--repeats", "1", "--ds", "20",
             "--out", str(out)]
