@@ -16,8 +16,10 @@ the follower on gap targets (the lap model's inversion), where the cars part.
 Resumable: solved laps stay in the cache (``--cache``, default the "stackelberg" lap model's
 own), so a run picks up where one stopped; ``--max-solves`` bounds the solves of one run (the
 laps still unsolved are counted as pending). Prints one JSON object; with ``--out``, writes it
-with every lap's row (``race_check.json``) and a plot of predicted against exact
-(``race_check.png``). A lap whose exact solve fails is counted, never compared.
+with every lap's row (``race_check.json``) and a plot of predicted against exact and of both
+against the gap, the exact laps by the kind of the leader's commitment (``race_check.png``).
+``solve_wall_s`` is this run's solving; ``exact_solve_cpu_s`` the CPU time of all the exact laps
+compared, from their cached rows. A lap whose exact solve fails is counted, never compared.
 """
 
 from __future__ import annotations
@@ -148,8 +150,20 @@ def _compare(model: Any, exact: Any, gap: float, e_l: float, e_f: float) -> dict
             row["status"] = f"failed: {exc.status}"
         else:
             row.update({"status": "solved", "exact_gap_change_s": out.gap_after - gap,
-                        "exact_pass": out.gap_after < 0})
+                        "exact_pass": out.gap_after < 0, **_cached(exact, key)})
     return row
+
+
+def _cached(exact: Any, key: tuple[float, float, float]) -> dict[str, Any]:
+    """From the exact lap's cached row: the kind of the leader's commitment ("single-car", or
+    the robust commitment's origin) and the solve's CPU time; nothing beyond the interaction
+    horizon (no solve)."""
+    path = exact.cache_path(*key)
+    if not path.is_file():
+        return {}
+    row = json.loads(path.read_text())
+    return {"exact_input": list(key), "exact_commitment": row.get("commitment"),
+            "exact_solve_cpu_s": row.get("solve_cpu_s")}
 
 
 def _summary(rows: list[dict[str, Any]], args: argparse.Namespace, unique: int, pending: int,
@@ -167,10 +181,15 @@ def _summary(rows: list[dict[str, Any]], args: argparse.Namespace, unique: int, 
             "order_agreement": float(np.mean(agree)) if done else None,
             "mean_abs_gap_change_error_s": float(np.mean(np.abs(err))) if done else None,
             "mean_gap_change_error_s": float(np.mean(err)) if done else None,
-            "solve_wall_s": wall}
+            "solve_wall_s": wall,
+            # over the distinct inputs compared, from the cache: what the exact laps cost, whichever run solved them
+            "exact_solve_cpu_s": sum({tuple(r["exact_input"]): r["exact_solve_cpu_s"] or 0.0
+                                      for r in done if "exact_input" in r}.values())}
 
 
 def _plot(rows: list[dict[str, Any]], path: Path) -> None:
+    """Predicted against exact (left); both against the gap at the line, the exact laps by the
+    kind of the leader's commitment (right)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -179,7 +198,7 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
     from lapmodel.files import write_via
 
     done = [r for r in rows if r["status"] == "solved"]
-    fig, ax = plt.subplots(figsize=(6.4, 5.2), constrained_layout=True)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.5, 4.8), constrained_layout=True)
     for agree, colour, label in ((True, "tab:blue", "order agrees"), (False, "tab:red", "order differs")):
         pts = [r for r in done if (r["predicted_pass"] == r["exact_pass"]) == agree]
         ax.scatter([r["exact_gap_change_s"] for r in pts], [r["predicted_gap_change_s"] for r in pts],
@@ -191,6 +210,19 @@ def _plot(rows: list[dict[str, Any]], path: Path) -> None:
            title=f"Interacting laps of the race, solved exactly ({len(done)} of {len(rows)})")
     ax.legend(loc="upper left", frameon=False)
     ax.grid(alpha=0.3)
+    by_gap = sorted(rows, key=lambda r: r["gap_s"])
+    bx.plot([r["gap_s"] for r in by_gap], [r["predicted_gap_change_s"] for r in by_gap], color="0.3", lw=1.5,
+            marker=".", label="surrogate")
+    single = [r for r in done if r.get("exact_commitment") == "single-car"]
+    robust = [r for r in done if r.get("exact_commitment") not in (None, "single-car")]
+    for pts, colour, label in ((single, "tab:orange", "exact: the leader commits to its single-car lap"),
+                               (robust, "tab:green", "exact: a robust commitment")):
+        bx.scatter([r["gap_s"] for r in pts], [r["exact_gap_change_s"] for r in pts], s=26, c=colour,
+                   label=f"{label} ({len(pts)})", alpha=0.85, zorder=3)
+    bx.set(xlabel="gap at the line at the lap's start (s)", ylabel="one-lap gap change (s)",
+           title="Against the gap at the line, by the leader's commitment")
+    bx.legend(loc="lower left", frameon=False, fontsize=8.5)
+    bx.grid(alpha=0.3)
     write_via(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
     plt.close(fig)
 
