@@ -116,6 +116,27 @@ def test_stackelberg_race_check_bad_input(tmp_path):
         assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
 
 
+def test_stackelberg_race_check_compares_every_lap_from_the_kept_cache(tmp_path):
+    done = run_script("stackelberg_race_check.py", "--races", "5", "--cache",
+                      "experiments/results/race_check_constant/laps", "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "race_check.json").read_text())
+    assert report["pending_inputs"] == 0 and report["compared"] == report["interacting_laps"] > 0
+    solved = [r for r in report["laps"] if r["status"] == "solved"]
+    kinds = {r["exact_commitment"] for r in solved}
+    assert "single-car" in kinds and len(kinds) > 1  # the race's laps hold both kinds of commitment
+    per_input = {tuple(r["exact_input"]): r["exact_solve_cpu_s"] for r in solved}
+    assert report["exact_solve_cpu_s"] == pytest.approx(sum(per_input.values())) and len(per_input) < len(solved)
+    assert (tmp_path / "race_check.png").stat().st_size > 0
+
+
+def test_neighbour_commitment_bad_input():
+    done = run_script("neighbour_commitment.py", "--gap", "-0.5")
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--gap" in lines[0] and "Traceback" not in done.stderr
+
+
 _SHIPPED_POLICY = "strategies/ppo/data/surrogate-zandvoort.safetensors"
 
 
