@@ -254,7 +254,9 @@ def _heatmap(result: dict[str, Any], path: Path) -> Path:
     load_plotting()
     import matplotlib.pyplot as plt
 
-    names = result["strategies"]
+    from strategies.registry import short_names
+
+    names = short_names(result["strategies"])
     data = np.array(result["win_rate"], dtype=float)
     fig, ax = plt.subplots(figsize=(1.2 * len(names) + 2.5, 1.0 * len(names) + 1.8))
     im = ax.imshow(data, vmin=0.0, vmax=1.0, cmap="RdBu")

@@ -10,8 +10,9 @@ same process can be added with :func:`register`.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
+from pathlib import PurePath
 
 from lapmodel.errors import InputError
 from strategies.base import Strategy
@@ -91,6 +92,27 @@ def _from_entry_point(ep: EntryPoint) -> Strategy:
             raise
         raise InputError(f"strategy {ep.name!r}: entry point {ep.value!r} cannot be built "
                          f"({type(exc).__name__}: {exc})") from None
+
+
+def short_names(specs: Sequence[str]) -> list[str]:
+    """How tables and plots show strategy names: ``ppo:<path>`` as ``ppo:<file stem>``, the name
+    the policy's strategy reports in a race's classification; the full name wherever two would
+    read alike.
+
+    >>> short_names(["ppo:strategies/ppo/data/surrogate-zandvoort.safetensors", "zeta", "ppo:out/a/policy?sample"])
+    ['ppo:surrogate-zandvoort', 'zeta', 'ppo:policy?sample']
+    >>> short_names(["ppo:run1/policy", "ppo:run2/policy.safetensors"])
+    ['ppo:run1/policy', 'ppo:run2/policy.safetensors']
+    """
+    def short(spec: str) -> str:
+        if not spec.startswith("ppo:"):
+            return spec
+        path, sep, option = spec[len("ppo:"):].partition("?")
+        p = PurePath(path)
+        return f"ppo:{p.stem if p.suffix in ('.safetensors', '.json') else p.name}{sep}{option}"
+
+    labels = [short(s) for s in specs]
+    return [lab if labels.count(lab) == 1 else spec for spec, lab in zip(specs, labels, strict=True)]
 
 
 def is_known(spec: str) -> bool:

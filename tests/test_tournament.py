@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -105,6 +106,26 @@ def test_cli_tournament_writes_json_parquet_and_heatmap(tmp_path, capsys):
     for name in ("tournament.parquet", "races.parquet", "heatmap.png"):
         assert (tmp_path / "o" / name).stat().st_size > 0
     assert main(["tournament", str(path), "--races", "2", "--workers", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_the_matrix_names_a_policy_by_its_file_stem(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    paper = str(Path(__file__).resolve().parents[1] / "scenarios" / "paper-eval.toml")
+    assert main(["tournament", paper, "--races", "2", "--workers", "1", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "ppo:surrogate-zandvoort" in out and "safetensors" not in out
+    assert main(["tournament", paper, "--races", "2", "--workers", "1", "--out", str(tmp_path / "o"),
+                 "--json"]) == 0
+    # the data keep the full name
+    assert json.loads(capsys.readouterr().out)["strategies"][0] == "ppo:strategies/ppo/data/surrogate-zandvoort.safetensors"
+
+
+def test_short_names_keep_two_policies_of_one_stem_apart():
+    from strategies.registry import short_names
+
+    assert short_names(["ppo:a/policy.safetensors", "ppo:b/p.v2?sample", "draft"]) == \
+        ["ppo:policy", "ppo:p.v2?sample", "draft"]
+    assert short_names(["ppo:a/policy", "ppo:b/policy.json"]) == ["ppo:a/policy", "ppo:b/policy.json"]
 
 
 def test_bad_seed_and_unwritable_output_are_one_line(tmp_path, capsys):

@@ -281,19 +281,21 @@ def _print_matrix(result: dict[str, Any]) -> None:
     from rich.console import Console
 
     from racesim.commands.tables import Column, fit_table, percent_interval
+    from strategies.registry import short_names
 
     names = result["strategies"]
+    labels = short_names(names)
     columns = [Column("", "left", text=True)]
-    columns += [Column(n, "center") for n in names]
+    columns += [Column(n, "center") for n in labels]
     columns.append(Column("2nd seat\nwins self"))
     rows = []
-    for i, a in enumerate(names):
+    for i, (a, label) in enumerate(zip(names, labels, strict=True)):
         cells = []
         for j in range(len(names)):
             r, ci = result["win_rate"][i][j], result["ci95"][i][j]
             cells.append("—" if i == j else percent_interval(r, ci, sep="\n"))
         s, ci = result["second_starter_win_rate"][a], result["second_starter_ci95"][a]
-        rows.append((a, *cells, "—" if math.isnan(s) else percent_interval(s, ci, sep="\n")))
+        rows.append((label, *cells, "—" if math.isnan(s) else percent_interval(s, ci, sep="\n")))
     console = Console()
     table, _ = fit_table(columns, rows, console, title=(
         f"win %, row beats column (Wilson 95 % interval below), {result['races_per_pair']} races per pair"))
