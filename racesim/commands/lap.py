@@ -31,8 +31,9 @@ if TYPE_CHECKING:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``lap`` group and its subcommands to the top-level parser."""
-    lap = subparsers.add_parser("lap", help="one lap of one car: the minimum-time lap and the frontier",
-                                description="Solve single-car laps (Problem 1 of the paper) in free air.")
+    lap = subparsers.add_parser("lap", help="one lap: a car's minimum-time lap, the frontier, two cars' game",
+                                description="Solve single-car laps (Problem 1 of the paper) in free air "
+                                            "(solve, frontier), or two cars on one lap as a game (nash).")
     sub = lap.add_subparsers(dest="lap_command", metavar="SUBCOMMAND", required=True)
     _register_solve(sub)
     _register_frontier(sub)

@@ -25,9 +25,11 @@ NASH_LOGGERS = ("lapmodel.nash.game", "lapmodel.nash.kkt")
 def add_nash_parser(lap_subparsers: argparse._SubParsersAction) -> None:
     """Add ``nash`` to the subcommands of ``racesim lap``."""
     p = lap_subparsers.add_parser(
-        "nash", help="two cars on one lap: the Nash equilibrium with slipstream",
-        description="Solve the two-car lap game of de Vries et al. (eq. 1-5, Problem 1 per car) "
-                    "and verify the equilibrium by best responses.")
+        "nash", help="two cars on one lap as a game: Nash equilibria, or the car ahead commits (stackelberg)",
+        description="Solve the two-car lap game of de Vries et al. (eq. 1-5, Problem 1 per car) and "
+                    "certify its answer: a pure Nash equilibrium verified by best responses (ibr, kkt), "
+                    "a mixed one over lap plans (oracle), or the Stackelberg lap, the car ahead committed "
+                    "and the car behind answering (stackelberg).")
     p.add_argument("--track", default=DEFAULT_TRACK, help=f"circuit name or path to its TOML (default {DEFAULT_TRACK})")
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"car name or path to its TOML (default {DEFAULT_VEHICLE})")
     p.add_argument("--ds", default="10", help="grid step along the track, m (default 10)")

@@ -31,12 +31,12 @@ of that method was trained on)."""
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``lapmodel`` group to the racesim command line."""
-    p = sub.add_parser("lapmodel", help="the lap-to-lap transition: Nash dataset, surrogate",
+    p = sub.add_parser("lapmodel", help="the lap-to-lap transition: two-car lap dataset, surrogate",
                        description="Build the dataset of two-car lap games, fit the surrogate "
                                    "that the race uses between laps, and check it on held-out games.")
     lsub = p.add_subparsers(dest="lapmodel_command", metavar="SUBCOMMAND", required=True)
 
-    b = lsub.add_parser("build-dataset", help="solve sampled two-car laps as Nash games (resumable)",
+    b = lsub.add_parser("build-dataset", help="solve sampled two-car laps as games (resumable)",
                         description="Sample boundary conditions (gap, both budgets), solve each "
                                     "two-car lap, and write the rows, failures included, into one "
                                     "Parquet file; an interrupted build resumes from its parts.")
