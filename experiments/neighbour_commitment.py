@@ -11,13 +11,16 @@ solves' commitments and each pool plan's leader value at ``--gap``: if the neigh
 is worth more to the leader than what the solve at ``--gap`` certifies on its own, the solve
 at ``--gap`` alone is not the leader's best commitment.
 
-    python -m experiments.neighbour_commitment --source-gap 0.441 --gap 0.456   # ~10 min CPU
+    python -m experiments.neighbour_commitment --source-gap 0.441 --gap 0.456 \
+        --out experiments/results/neighbour_commitment/from_0.441_to_0.456.json   # ~13 min CPU
+    python -m experiments.neighbour_commitment --table experiments/results/neighbour_commitment
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 from experiments.common import run
@@ -32,7 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--energy-follower", type=float, default=0.06)
     ap.add_argument("--ds", type=float, default=20.0)
     ap.add_argument("--out", default=None, help="also write the JSON here")
+    ap.add_argument("--table", default=None, metavar="DIR",
+                    help="solve nothing: print a table of the JSON files written into DIR")
     args = ap.parse_args(argv)
+    if args.table is not None:
+        return _table(Path(args.table))
     if args.source_gap < 0 or args.gap < 0:
         raise InputError("--gap, --source-gap: must be >= 0 (A's lead at the line: car A commits)")
 
@@ -75,11 +82,33 @@ def main(argv: list[str] | None = None) -> int:
     text = json.dumps(out, indent=1)
     print(text)
     if args.out:
-        from pathlib import Path
-
         from lapmodel.files import write_via
 
         write_via(Path(args.out), lambda tmp: Path(tmp).write_text(text + "\n"))
+    return 0
+
+
+def _table(folder: Path) -> int:
+    """One row per pair: the leader's values (its ``cost_s``) and the raw gap changes."""
+    files = sorted(folder.glob("*.json"))
+    if not files:
+        raise InputError(f"--table: {folder}: no results (*.json) there")
+    print("| from → to (s) | commitment at the source | at the target alone | leader's value alone (s) "
+          "| the neighbour's plan there (s) | with it | gap change alone → with it (s) | CPU of the three solves (s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for f in files:
+        try:
+            d = json.loads(f.read_text())
+            src, alone, joined = d["source"], d["alone"], d["with_neighbour"]
+            offered = next(p["leader_value_s"] for p in joined["pool"] if p["origin"] == "neighbour's commitment")
+        except (ValueError, KeyError, StopIteration) as exc:
+            raise InputError(f"{f}: not a result of this script ({type(exc).__name__}: {exc})") from None
+        kind = "single-car" if src["commitment"] == "single-car" else "robust"
+        chosen = "the neighbour's plan" if joined["commitment"] == "neighbour's commitment" else joined["commitment"]
+        print(f"| {src['gap_start_s']:.3f} → {alone['gap_start_s']:.3f} | {kind}, {src['leader_value_s']:.3f} "
+              f"| {alone['commitment']} | {alone['leader_value_s']:.3f} | {offered:.3f} | {chosen}, {joined['status']} "
+              f"| {alone['gap_end_s'] - alone['gap_start_s']:+.3f} → {joined['gap_end_s'] - joined['gap_start_s']:+.3f} "
+              f"| {src['loop_cpu_time_s']:.0f} + {alone['loop_cpu_time_s']:.0f} + {joined['loop_cpu_time_s']:.0f} |")
     return 0
 
 
