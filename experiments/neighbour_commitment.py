@@ -44,13 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         raise InputError("--gap, --source-gap: must be >= 0 (A's lead at the line: car A commits)")
 
     from lapmodel.nash.lap_game import load_game_params
-    from lapmodel.nash.lap_stackelberg import (
-        LapStackelberg,
-        LapStackelbergSolution,
-        solve_lap_stackelberg,
-    )
-    from lapmodel.nash.oracle import Candidate
-    from lapmodel.nash.stackelberg import StackelbergOptions, solve_stackelberg
+    from lapmodel.nash.lap_stackelberg import solve_lap_stackelberg
     from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
@@ -60,15 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     source = solve_lap_stackelberg(track, vehicle, args.source_gap, e_a, e_b, params=params)
     offered = source.solution.best.commitment
 
-    class WithNeighbour(LapStackelberg):
-        def initial_commitments(self) -> list[Candidate]:
-            moved = self._moved(offered, self.leader, 0.0, "neighbour's commitment")
-            return [*super().initial_commitments(), Candidate(moved, "neighbour's commitment", True)]
-
     alone = solve_lap_stackelberg(track, vehicle, args.gap, e_a, e_b, params=params)
-    game = WithNeighbour(track, vehicle, args.gap, e_a, e_b, params)
-    opts = StackelbergOptions(tol=params.nash_tol_s, tie_window=params.nash_tol_s)
-    joined = LapStackelbergSolution(game, solve_stackelberg(game, opts))
+    joined = solve_lap_stackelberg(track, vehicle, args.gap, e_a, e_b, params=params,
+                                   extra_commitments={"neighbour's commitment": offered})
 
     def brief(s: dict[str, Any]) -> dict[str, Any]:
         return {k: s[k] for k in ("status", "commitment", "leader_value_s", "leader_value_single_car_s",

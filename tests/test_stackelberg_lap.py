@@ -10,7 +10,7 @@ import pytest
 from lap_tracks import oval_track
 
 from lapmodel.errors import InputError
-from lapmodel.nash.lap_stackelberg import leader_of, solve_lap_stackelberg
+from lapmodel.nash.lap_stackelberg import LapStackelberg, leader_of, solve_lap_stackelberg
 from lapmodel.vehicle import load_vehicle
 from racesim.cli import main
 
@@ -53,6 +53,18 @@ def test_the_pairing_reproduces_the_follower_solve(far_apart) -> None:
     # battery beyond the free slack), which the pairing prices at 2 dT/dE (~2000 s per unit):
     # tens of microseconds, where a mismatch of the two accountings would show in milliseconds
     assert s["answer_nlp"]["lap_time_s"] == pytest.approx(s["lap_time_s"][follower], abs=5e-5)
+
+
+def test_extra_commitments_join_the_initial_pool_on_the_leaders_clock() -> None:
+    track, vehicle = oval_track(ds=20.0), load_vehicle("inmotion")
+    other = LapStackelberg(track, vehicle, 0.7, 0.012, 0.011)  # A leads here
+    offered = other.single[0]
+    game = LapStackelberg(track, vehicle, -0.5, 0.012, 0.011, extra_commitments={"A's lap": offered})
+    first, extra = game.initial_commitments()
+    assert first.start == "single-car" and first.plan is game.single[1]
+    assert extra.start == "A's lap" and extra.success and extra.plan.car == 1  # B leads and commits
+    assert extra.plan.t[0] == pytest.approx(game.pm.t0[1]) and (extra.plan.v == offered.v).all()
+    assert extra.plan.t - extra.plan.t[0] == pytest.approx(offered.t - offered.t[0])
 
 
 def test_bad_input_is_one_line_and_exit_2(capsys) -> None:

@@ -98,7 +98,8 @@ class LapStackelberg:
 
     def __init__(self, track: Track, vehicle: VehicleParams, gap: float, energy_a: float, energy_b: float,
                  params: GameParams | None = None, slipstream: bool = True, config: OCPConfig | None = None,
-                 extra_follower_starts: dict[str, Plan] | None = None) -> None:
+                 extra_follower_starts: dict[str, Plan] | None = None,
+                 extra_commitments: dict[str, Plan] | None = None) -> None:
         check_budgets((("energy_a", energy_a), ("energy_b", energy_b)))
         if isinstance(gap, bool) or not isinstance(gap, int | float) or not np.isfinite(gap):
             raise InputError(f"gap: must be a finite number of seconds, got {gap!r}")
@@ -116,6 +117,7 @@ class LapStackelberg:
         self.single = tuple(plan_from_solution(f, i, track, vehicle, "single-car", t0=self.pm.t0[i])
                             for i, f in enumerate(self.free))
         self.extra_follower_starts = dict(extra_follower_starts or {})
+        self.extra_commitments = dict(extra_commitments or {})
         self._follower_nlp = MixtureResponder(self.pm, self.follower, 1, self.config, self.params.max_iter,
                                               mu_strategy=COLD_MU_STRATEGY)
         self._leader_nlps: dict[int, MixtureResponder] = {}
@@ -219,8 +221,12 @@ class LapStackelberg:
         return self._leader_nlps[size]
 
     def initial_commitments(self) -> list[Candidate]:
-        """The leader's single-car lap."""
-        return [Candidate(self.single[self.leader], "single-car", True)]
+        """The leader's single-car lap, and any extra commitments given (each on the leader's
+        clock: the dynamics do not depend on absolute time, so a plan of another lap case,
+        a neighbouring gap's say, is a commitment here too)."""
+        extra = [Candidate(self._moved(plan, self.leader, 0.0, name), name, True)
+                 for name, plan in self.extra_commitments.items()]
+        return [Candidate(self.single[self.leader], "single-car", True), *extra]
 
     def leader_commitments(self, answers: list[Plan], incumbent: Plan, fresh: int) -> list[Candidate]:
         """The leader's best responses to the uniform mixture of ``answers``: from its incumbent
@@ -332,6 +338,7 @@ def solve_lap_stackelberg(track: Track, vehicle: VehicleParams, gap: float, ener
                           params: GameParams | None = None, slipstream: bool = True,
                           options: StackelbergOptions | None = None,
                           extra_follower_starts: dict[str, Plan] | None = None,
+                          extra_commitments: dict[str, Plan] | None = None,
                           progress: Callable[[StackelbergRound], None] | None = None,
                           config: OCPConfig | None = None) -> LapStackelbergSolution:
     """The Stackelberg equilibrium of one flying lap of cars A and B (module docstring).
@@ -345,6 +352,9 @@ def solve_lap_stackelberg(track: Track, vehicle: VehicleParams, gap: float, ener
         slipstream: the aerodynamic interaction (collision avoidance stays either way).
         options: the loop's settings (tolerance from ``params`` by default).
         extra_follower_starts: more named starts of the follower (e.g. another method's answer).
+        extra_commitments: more named plans in the leader's initial pool beside its single-car
+            lap, each answered with the follower's full multistart (e.g. the commitment of a
+            neighbouring lap case: experiments/neighbour_commitment.py).
         progress: called with each round's record.
         config: the transcription's and IPOPT's settings of every solve (default OCPConfig()).
 
@@ -355,7 +365,7 @@ def solve_lap_stackelberg(track: Track, vehicle: VehicleParams, gap: float, ener
     """
     params = params or load_game_params()
     game = LapStackelberg(track, vehicle, gap, energy_a, energy_b, params, slipstream, config,
-                          extra_follower_starts=extra_follower_starts)
+                          extra_follower_starts=extra_follower_starts, extra_commitments=extra_commitments)
     opts = options or StackelbergOptions(tol=params.nash_tol_s, tie_window=params.nash_tol_s)
     return LapStackelbergSolution(game, solve_stackelberg(game, opts, progress))
 
