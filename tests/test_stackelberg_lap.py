@@ -65,6 +65,8 @@ def test_extra_commitments_join_the_initial_pool_on_the_leaders_clock() -> None:
     assert extra.start == "A's lap" and extra.success and extra.plan.car == 1  # B leads and commits
     assert extra.plan.t[0] == pytest.approx(game.pm.t0[1]) and (extra.plan.v == offered.v).all()
     assert extra.plan.t - extra.plan.t[0] == pytest.approx(offered.t - offered.t[0])
+    with pytest.raises(InputError, match="single-car"):
+        LapStackelberg(track, vehicle, -0.5, 0.012, 0.011, extra_commitments={"single-car": offered})
 
 
 def test_bad_input_is_one_line_and_exit_2(capsys) -> None:

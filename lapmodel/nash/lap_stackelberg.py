@@ -103,6 +103,8 @@ class LapStackelberg:
         check_budgets((("energy_a", energy_a), ("energy_b", energy_b)))
         if isinstance(gap, bool) or not isinstance(gap, int | float) or not np.isfinite(gap):
             raise InputError(f"gap: must be a finite number of seconds, got {gap!r}")
+        if extra_commitments and "single-car" in extra_commitments:
+            raise InputError("extra_commitments: 'single-car' names the leader's own lap; give the plan another name")
         start = time.perf_counter()
         self.params = params or load_game_params()
         self.config = config or OCPConfig()
