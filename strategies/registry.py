@@ -94,6 +94,13 @@ def _from_entry_point(ep: EntryPoint) -> Strategy:
                          f"({type(exc).__name__}: {exc})") from None
 
 
+def policy_name(path: str, sample: bool = False) -> str:
+    """A policy strategy's name: ``ppo:`` and its file's stem (``NAME``, ``NAME.safetensors``
+    and ``NAME.json`` name one policy), ``?sample`` when it samples its actions."""
+    p = PurePath(path)
+    return f"ppo:{p.stem if p.suffix in ('.safetensors', '.json') else p.name}" + ("?sample" if sample else "")
+
+
 def short_names(specs: Sequence[str]) -> list[str]:
     """How tables and plots show strategy names: ``ppo:<path>`` as ``ppo:<file stem>``, the name
     the policy's strategy reports in a race's classification; the full name wherever two would
@@ -108,8 +115,7 @@ def short_names(specs: Sequence[str]) -> list[str]:
         if not spec.startswith("ppo:"):
             return spec
         path, sep, option = spec[len("ppo:"):].partition("?")
-        p = PurePath(path)
-        return f"ppo:{p.stem if p.suffix in ('.safetensors', '.json') else p.name}{sep}{option}"
+        return policy_name(path) + sep + option
 
     labels = [short(s) for s in specs]
     return [lab if labels.count(lab) == 1 else spec for spec, lab in zip(specs, labels, strict=True)]

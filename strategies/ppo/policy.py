@@ -28,6 +28,7 @@ from lapmodel.errors import ArtifactError
 from lapmodel.files import jsonable, write_text, write_via
 from strategies.base import CarInfo, Decision, Observation, RaceInfo
 from strategies.ppo.spaces import ACT_DIM, Codec
+from strategies.registry import policy_name
 
 PAD_ROWS = 4
 """Every forward pass a race asks of a policy has a multiple of this many rows (a batch is
@@ -132,7 +133,7 @@ class PolicyStrategy:
 
     def __init__(self, policy: PolicyFile, sample: bool = False) -> None:
         self.policy, self.sample = policy, bool(sample)
-        self.name = f"ppo:{Path(policy.path).stem}" + ("?sample" if sample else "")
+        self.name = policy_name(policy.path, sample)
         self._std = np.exp(policy.actor.log_std.astype(np.float64))
         self._rng: np.random.Generator | None = None  # the race's, from reset()
 
