@@ -12,7 +12,6 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
-from pathlib import PurePath
 
 from lapmodel.errors import InputError
 from strategies.base import Strategy
@@ -94,13 +93,6 @@ def _from_entry_point(ep: EntryPoint) -> Strategy:
                          f"({type(exc).__name__}: {exc})") from None
 
 
-def policy_name(path: str, sample: bool = False) -> str:
-    """A policy strategy's name: ``ppo:`` and its file's stem (``NAME``, ``NAME.safetensors``
-    and ``NAME.json`` name one policy), ``?sample`` when it samples its actions."""
-    p = PurePath(path)
-    return f"ppo:{p.stem if p.suffix in ('.safetensors', '.json') else p.name}" + ("?sample" if sample else "")
-
-
 def short_names(specs: Sequence[str]) -> list[str]:
     """How tables and plots show strategy names: ``ppo:<path>`` as ``ppo:<file stem>``, the name
     the policy's strategy reports in a race's classification; the full name wherever two would
@@ -111,6 +103,8 @@ def short_names(specs: Sequence[str]) -> list[str]:
     >>> short_names(["ppo:run1/policy", "ppo:run2/policy.safetensors"])
     ['ppo:run1/policy', 'ppo:run2/policy.safetensors']
     """
+    from strategies.ppo.policy import policy_name
+
     def short(spec: str) -> str:
         if not spec.startswith("ppo:"):
             return spec

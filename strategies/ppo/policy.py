@@ -28,7 +28,6 @@ from lapmodel.errors import ArtifactError
 from lapmodel.files import jsonable, write_text, write_via
 from strategies.base import CarInfo, Decision, Observation, RaceInfo
 from strategies.ppo.spaces import ACT_DIM, Codec
-from strategies.registry import policy_name
 
 PAD_ROWS = 4
 """Every forward pass a race asks of a policy has a multiple of this many rows (a batch is
@@ -121,6 +120,14 @@ class PolicyFile:
     codec: Codec
     physics_hash: str
     meta: dict[str, Any]
+
+
+def policy_name(path: str, sample: bool = False) -> str:
+    """A policy strategy's name: ``ppo:`` and its file's stem (``NAME``, ``NAME.safetensors``
+    and ``NAME.json`` name one policy), ``?sample`` when it samples its actions."""
+    p = Path(path)
+    return f"ppo:{p.stem if p.suffix in ('.safetensors', '.json') else p.name}" + ("?sample" if sample else "")
+
 
 
 class PolicyStrategy:
