@@ -137,6 +137,39 @@ def test_neighbour_commitment_bad_input():
     assert len(lines) == 1 and "--gap" in lines[0] and "Traceback" not in done.stderr
 
 
+@pytest.mark.parametrize(("args", "field"), [
+    (("--gaps", "-1"), "--gaps"),
+    (("--gaps", "2,x"), "--gaps"),
+    (("--fresh", "-1"), "--fresh"),
+    (("--table", "no/such/file.jsonl"), "--table"),
+])
+def test_tow_reach_bad_input(args, field):
+    done = run_script("tow_reach.py", *args)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
+def test_tow_reach_table_of_the_kept_rows():
+    done = run_script("tow_reach.py", "--table", "experiments/results/tow_reach.jsonl")
+    assert done.returncode == 0, done.stderr
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| 3.50 | 0.050 / 0.050")]
+    assert len(rows) == 1 and "| yes |" in rows[0]
+
+
+@pytest.mark.slow
+def test_tow_reach_the_follower_closes_three_seconds_at_five_percent_but_not_four(tmp_path):
+    out = tmp_path / "reach.jsonl"
+    done = run_script("tow_reach.py", "--gaps", "3,4", "--out", str(out), timeout=900)
+    assert done.returncode == 0, done.stderr
+    rows = {r["gap_s"]: r for r in map(json.loads, out.read_text().splitlines())}
+    assert rows[3.0]["status"] == rows[4.0]["status"] == "solved"
+    assert rows[3.0]["gain_s"] > 1.0 and rows[3.0]["passes"] and rows[3.0]["in_tow_from_m"] is not None
+    assert abs(rows[4.0]["gain_s"]) < 0.01 and not rows[4.0]["passes"]
+    again = run_script("tow_reach.py", "--gaps", "3,4", "--out", str(out), timeout=900)
+    assert again.returncode == 0 and "nothing to solve" in again.stdout  # resumes: nothing solved twice
+
+
 _SHIPPED_POLICY = "strategies/ppo/data/surrogate-zandvoort.safetensors"
 
 
