@@ -17,6 +17,11 @@ starts find, not a proof.
     python -m experiments.tow_reach --gaps 1,2,3,3.5,4,5 --workers 2 \\
         --out experiments/results/tow_reach.jsonl          # ~2-4 min CPU a gap
     python -m experiments.tow_reach --table experiments/results/tow_reach.jsonl
+    python -m experiments.tow_reach --races-of scenarios/paper-eval.toml --seeds 50   # ~1 min
+
+``--races-of`` solves nothing: it races every pairing of a tournament scenario ``--seeds`` times
+(its strategies, seats in the file's order) and counts the car-laps that start beyond the race's
+horizon but within the reach measured here, by the car's budget.
 """
 
 from __future__ import annotations
@@ -117,6 +122,42 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def race_share(scenario_path: str, seeds: int) -> str:
+    """How many car-laps of a tournament scenario's races start 2-3.5 s behind the car ahead
+    (beyond the 2 s horizon, within the 5 % reach), in all and on small budgets."""
+    import numpy as np
+
+    from racesim.batch import run_races
+    from racesim.scenario import load_scenario
+    from racesim.setup_cache import prepare_cached
+    from strategies.registry import make_strategy
+
+    scenario = load_scenario(scenario_path)
+    if scenario.tournament is None:
+        raise InputError(f"{scenario_path}: [tournament]: --races-of needs a tournament scenario")
+    setup = prepare_cached(scenario)
+    horizon = scenario.constants.interaction_horizon_s
+    names = scenario.tournament.strategies
+    gaps, budgets = [], []
+    for i, a in enumerate(names):
+        for b in names[i:]:
+            for log in run_races([(setup, [make_strategy(a), make_strategy(b)], k) for k in range(seeds)]):
+                laps = log.laps
+                keep = [j for j, p in enumerate(laps["pitted"]) if not p and laps["gap_ahead_s"][j] is not None]
+                gaps += [laps["gap_ahead_s"][j] for j in keep]
+                budgets += [laps["budget"][j] for j in keep]
+    g, e = np.asarray(gaps), np.asarray(budgets)
+    total = len(gaps)
+    band = (g > horizon) & (g <= 3.5)
+    lines = [f"{scenario_path}: {len(names) * (len(names) + 1) // 2} pairings x {seeds} seeds; "
+             f"{total} car-laps on track with a car ahead"]
+    for cap in (1.0, 0.06, 0.055):
+        n = int(np.sum(band & (e <= cap)))
+        what = "any budget" if cap >= 1.0 else f"budget <= {100 * cap:.1f} %"
+        lines.append(f"  {horizon:g}-3.5 s behind, {what}: {n} ({100 * n / max(total, 1):.2f} %)")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--gaps", default="2,2.5,3,3.5,4,5", help="comma-separated gaps at the line, s (> 0: A ahead)")
@@ -127,7 +168,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default=None, help="JSONL of rows (appended; rows already there are not solved again)")
     ap.add_argument("--table", default=None, metavar="FILE", help="solve nothing: print FILE's rows as a table")
+    ap.add_argument("--races-of", default=None, metavar="SCENARIO",
+                    help="solve nothing: count a tournament scenario's car-laps beyond the horizon, within the reach")
+    ap.add_argument("--seeds", type=int, default=50, help="races per pairing for --races-of")
     args = ap.parse_args(argv)
+    if args.races_of is not None:
+        if args.seeds < 1:
+            raise InputError(f"--seeds: must be >= 1, got {args.seeds}")
+        print(race_share(args.races_of, args.seeds))
+        return 0
     if args.table is not None:
         path = Path(args.table)
         if not path.exists():

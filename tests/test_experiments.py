@@ -142,6 +142,8 @@ def test_neighbour_commitment_bad_input():
     (("--gaps", "2,x"), "--gaps"),
     (("--fresh", "-1"), "--fresh"),
     (("--table", "no/such/file.jsonl"), "--table"),
+    (("--races-of", "scenarios/zandvoort-45.toml"), "[tournament]"),
+    (("--races-of", "scenarios/paper-eval.toml", "--seeds", "0"), "--seeds"),
 ])
 def test_tow_reach_bad_input(args, field):
     done = run_script("tow_reach.py", *args)
