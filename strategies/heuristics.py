@@ -15,6 +15,7 @@ reference.
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import TYPE_CHECKING
 
@@ -36,6 +37,38 @@ TABLE_POINTS = 1025
 _BUDGET_MARGIN = 1e-3  # allowance for the frontier table against the race's lap model
 
 
+def interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """``np.interp(x, xp, fp)`` of one number on lists (``xp`` ascending), to the bit: the same
+    bracket (``xp[j] <= x < xp[j + 1]``) and the same arithmetic, at a fifth of numpy's cost
+    for a single number (its per-call overhead is most of a heuristic's decision)."""
+    if x != x:
+        return x
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[-1]:
+        return fp[-1]
+    j = bisect.bisect_right(xp, x) - 1
+    if x == xp[j]:
+        return fp[j]
+    return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) * (x - xp[j]) + fp[j]
+
+
+_TABLES: dict[int, tuple[np.ndarray, list[float], list[float]]] = {}
+"""The frontier's dense table as lists, by the id of its budget array (kept with it, so the id
+stays its own): made once per frontier and process, not at every race's reset."""
+
+
+def _frontier_table(frontier: Frontier) -> tuple[list[float], list[float]]:
+    """(budgets ascending, minus lap times ascending) of :data:`TABLE_POINTS`."""
+    energies, times = frontier.lap_times_on_grid(TABLE_POINTS)
+    kept = _TABLES.get(id(energies))
+    if kept is None or kept[0] is not energies:
+        if len(_TABLES) >= 8:
+            _TABLES.clear()
+        kept = _TABLES[id(energies)] = (energies, energies.tolist(), (-times).tolist())
+    return kept[1], kept[2]
+
+
 class _RaceCraft:
     """What every heuristic shares: the race's limits and the safe-budget rule."""
 
@@ -49,17 +82,16 @@ class _RaceCraft:
         self._rng = rng
         # The frontier read both ways on a dense table: a spline and a bisection per
         # decision would cost more than the rest of the car-lap.
-        f: Frontier = race.frontier
-        self._e_table, times = f.lap_times_on_grid(TABLE_POINTS)
-        self._neg_t_table = -times  # ascending, for np.interp
+        self._e_table, self._neg_t_table = _frontier_table(race.frontier)
+        self._t_hi = self._lap_time(self._hi)
 
     def _lap_time(self, budget: float) -> float:
         """Free-air lap time at ``budget`` (table of the frontier), seconds."""
-        return -float(np.interp(budget, self._e_table, self._neg_t_table))
+        return -interp(float(budget), self._e_table, self._neg_t_table)
 
     def _budget_for_time(self, lap_time: float) -> float:
         """The free-air budget whose lap takes ``lap_time`` (clamped to the frontier)."""
-        return float(np.interp(-lap_time, self._neg_t_table, self._e_table))
+        return interp(-float(lap_time), self._neg_t_table, self._e_table)
 
     def _following(self, obs: Observation) -> bool:
         """Whether the car ahead is close enough for the lap to be a pair's lap."""
@@ -142,7 +174,7 @@ class DraftStrategy(_RaceCraft):
         """The most energy ``gap_target`` can cost this lap: in free air, behind a car ahead
         that drives the top of the leader bounds, plus a margin for table error. The tow
         only lowers it (the slipstream saves the follower energy, the paper's Sec. V-B)."""
-        return self._budget_for_time(self._lap_time(self._hi) + gap_target) + _BUDGET_MARGIN
+        return self._budget_for_time(self._t_hi + gap_target) + _BUDGET_MARGIN
 
     def decide(self, obs: Observation) -> Decision:
         """Hold the tow, attack late, catch up when out of it, else ζ."""

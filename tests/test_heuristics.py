@@ -15,7 +15,7 @@ from lapmodel.errors import InputError
 from lapmodel.frontier import Frontier
 from lapmodel.transition import FreeAirLapModel
 from strategies.base import Observation, RaceInfo, Strategy
-from strategies.heuristics import DraftStrategy, EarlyPitStrategy
+from strategies.heuristics import TABLE_POINTS, DraftStrategy, EarlyPitStrategy, interp
 from strategies.registry import available, make_strategy
 from strategies.zeta import ZetaTable
 
@@ -220,3 +220,16 @@ def test_fixed_budgets_default_to_the_middle_of_the_race_bounds():
         s.reset(None, spa, np.random.default_rng(0))
     assert constant.energy == pytest.approx(0.09) and early.threshold_delta == pytest.approx(0.09)
     assert made("constant", energy=0.05).energy == 0.05  # a budget given stays
+
+
+def test_interp_of_one_number_is_numpys_to_the_bit():
+    e, t = RACE.frontier.lap_times_on_grid(TABLE_POINTS)
+    rng = np.random.default_rng(3)
+    for xp, fp in ((e, -t), (-t, e)):
+        lo, hi = float(xp[0]), float(xp[-1])
+        xs = np.concatenate([xp, 0.5 * (xp[1:] + xp[:-1]), rng.uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), 5000),
+                             np.nextafter(xp, np.inf), np.nextafter(xp, -np.inf)])
+        xl, fl = xp.tolist(), fp.tolist()
+        got = np.array([interp(float(x), xl, fl) for x in xs])
+        assert np.array_equal(got, np.interp(xs, xp, fp))  # every bit, ends and grid points included
+    assert math.isnan(interp(math.nan, e.tolist(), t.tolist()))
