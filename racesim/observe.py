@@ -178,21 +178,23 @@ class TimingBoard:
         remaining = self.laps - laps_done
         ref = self._reference(soc, remaining)
         stops = self.pit_stops
+        # positional, in the field order (tests/test_race.py checks each field): fourteen keywords
+        # cost as much again as the record itself, at every car-lap
         return Observation(
-            lap=laps_done,
-            laps_remaining=remaining,
-            energy=soc,
-            rel_position=math.tanh(self._k_pos * signed),  # eq. 5: -1 ahead, +1 behind
-            gap_ahead=gap_ahead,
-            gap_behind=gap_behind,
-            ref_pit_threshold=ref.pit_threshold,
-            ref_charge=ref.charge,
-            ref_energy=ref.energy,
-            ref_time_remaining=ref.time_remaining,
-            pit_stops_delta=stops[car] - (stops[rival] if rival is not None else 0),
-            rival_energy_estimate=self.estimate[rival] if rival is not None else math.nan,
-            position=position,
-            pit_stops=stops[car],
+            laps_done,                                 # lap
+            remaining,                                 # laps_remaining
+            soc,                                       # energy
+            math.tanh(self._k_pos * signed),           # rel_position (eq. 5: -1 ahead, +1 behind)
+            gap_ahead,
+            gap_behind,
+            ref.pit_threshold,                         # ref_pit_threshold
+            ref.charge,                                # ref_charge
+            ref.energy,                                # ref_energy
+            ref.time_remaining,                        # ref_time_remaining
+            stops[car] - (stops[rival] if rival is not None else 0),         # pit_stops_delta
+            self.estimate[rival] if rival is not None else math.nan,         # rival_energy_estimate
+            position,
+            stops[car],                                # pit_stops
         )
 
     def _behind(self, car: int, laps_done: int) -> tuple[int | None, float | None]:

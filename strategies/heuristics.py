@@ -106,9 +106,8 @@ class _RaceCraft:
             charge = max(0.0, obs.ref_charge + charge_delta) if pits else 0.0
             usable = min(1.0, obs.energy + charge) - self._reserve - _RESERVE_GUARD
             energy = max(self._lo, min(float(energy), self._hi, usable))
-        return Decision(energy=energy, gap_target=gap_target,
-                        pit_threshold_delta=float(pit_threshold_delta),
-                        charge_delta=float(charge_delta))
+        # positional, in the field order (energy, gap_target, pit_threshold_delta, charge_delta)
+        return Decision(energy, gap_target, float(pit_threshold_delta), float(charge_delta))
 
 
 def _check(name: str, field: str, value: float, ok: bool) -> None:

@@ -370,4 +370,4 @@ class ZetaStrategy:
 
     def decide(self, obs: Observation) -> Decision:
         """ζ's budget for this lap, deltas zero."""
-        return Decision(energy=obs.ref_energy)
+        return Decision(obs.ref_energy)  # the energy, positionally (a keyword costs as much again)

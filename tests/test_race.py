@@ -194,6 +194,22 @@ def test_observation_never_reads_the_rivals_true_state():
     assert before == after
 
 
+def test_the_board_fills_each_observation_field_with_its_own_value():
+    # the board builds the record positionally: each value must land in its own field
+    setup = setup_for(scenario_dict(laps=6, socs=[0.6, 0.55]), fixed_reference(pit_threshold=0.01, charge=0.37, energy=0.061))
+    race = Race(setup, [Constant(0.06), Constant(0.07)])
+    race.env.run(until=250.0)  # two laps in
+    board = race.board
+    board.pit_stops[1] = 2  # distinct values, so a swapped field shows
+    obs = board.observation(1, 2, 0.4321, 0.5, 0, 2)
+    ref = setup.reference(0.4321, 4)
+    assert (obs.lap, obs.laps_remaining, obs.energy, obs.gap_ahead, obs.position, obs.pit_stops) == (2, 4, 0.4321, 0.5, 2, 2)
+    assert (obs.ref_pit_threshold, obs.ref_charge, obs.ref_energy, obs.ref_time_remaining) == (
+        ref.pit_threshold, ref.charge, ref.energy, ref.time_remaining)
+    assert obs.pit_stops_delta == 2 and obs.rival_energy_estimate == board.estimate[0]
+    assert obs.rel_position == math.tanh(setup.k_pos * 0.5) and obs.gap_behind is None
+
+
 def test_rival_estimate_follows_pace_and_pit_durations():
     setup = setup_for(scenario_dict(laps=5, socs=[0.5, 0.8]), fixed_reference(pit_threshold=0.45, charge=0.3))
     strategies = [Constant(0.07), Constant(0.05)]

@@ -322,13 +322,11 @@ class Codec:
         energy = np.where(last_stint, _py_min(energy, usable / remaining), energy)
         energy = _py_max(_py_min(energy, usable), 1e-6)
         gap_target = (a0 * self.gap_change_s).tolist()
-        out = []
-        for i, (e, p, c) in enumerate(zip(energy.tolist(), pit_delta.tolist(), charge_delta.tolist(), strict=True)):
-            if target[i]:
-                out.append(Decision(gap_target=gap_target[i], pit_threshold_delta=p, charge_delta=c))
-            else:
-                out.append(Decision(energy=e, pit_threshold_delta=p, charge_delta=c))
-        return out
+        # positional, in the field order (energy, gap_target, pit_threshold_delta, charge_delta):
+        # keywords would cost as much again as the records, a row at a time
+        return [Decision(None, g, p, c) if t else Decision(e, None, p, c)
+                for t, g, e, p, c in zip(target.tolist(), gap_target, energy.tolist(), pit_delta.tolist(),
+                                         charge_delta.tolist(), strict=True)]
 
     def _last_stint(self, obs: Observation) -> bool:
         """ζ stops no more (it does not pit now, and its budget is about the pace the energy
