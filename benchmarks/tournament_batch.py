@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,19 +28,26 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parents[1]
 
 
-def run(tree: Path, scenario: Path, races: int, workers: int) -> tuple[float, dict]:
-    """(wall s, the --json result) of one tournament with ``tree`` first on the path."""
+def run(tree: Path, scenario: Path, races: int, workers: int) -> tuple[float, float, dict]:
+    """(wall s, CPU s of the command and its workers, the --json result) of one tournament
+    with ``tree`` first on the path."""
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-c", "import sys; from racesim.cli import main; sys.exit(main())",
                "tournament", str(scenario), "--races", str(races), "--workers", str(workers),
                "--out", out, "--json"]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _children_cpu()
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree, check=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if proc.returncode != 0:
         raise SystemExit(f"{tree}: tournament failed ({proc.returncode}): {proc.stderr.strip()[-400:]}")
-    return wall, json.loads(proc.stdout)
+    return wall, cpu, json.loads(proc.stdout)
+
+
+def _children_cpu() -> float:
+    """User + system CPU of every finished child process (the workers' too: each is waited for)."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def outside(a: dict, b: dict) -> list[str]:
@@ -72,16 +80,20 @@ def main() -> None:
     for tree in trees.values():
         run(tree, scenario, 1, 1)  # warm-up: imports cached, the prepared race kept
     best = dict.fromkeys(trees, float("inf"))
+    best_cpu = dict.fromkeys(trees, float("inf"))
     results: dict[str, dict] = {}
     for _ in range(args.repeats):
         for name, tree in trees.items():
-            wall, results[name] = run(tree, scenario, args.races, args.workers)
+            wall, cpu, results[name] = run(tree, scenario, args.races, args.workers)
             best[name] = min(best[name], wall)
+            best_cpu[name] = min(best_cpu[name], cpu)
     print(f"racesim tournament {scenario.name} --races {args.races} --workers {args.workers}, "
-          f"wall time, best of {args.repeats}")
+          f"best of {args.repeats}: wall time, and CPU time of the command and its workers")
     for name, tree in trees.items():
-        print(f"  {name:<10} {best[name]:8.2f} s   ({tree})")
-    print(f"ratio baseline / this tree: {best['baseline'] / best['this tree']:.2f}   (target >= 1.5)")
+        print(f"  {name:<10} {best[name]:8.2f} s wall {best_cpu[name]:8.2f} s CPU   ({tree})")
+    # on a shared host the wall time moves with the neighbours' load; the CPU time much less
+    print(f"ratio baseline / this tree: {best['baseline'] / best['this tree']:.2f} wall, "
+          f"{best_cpu['baseline'] / best_cpu['this tree']:.2f} CPU   (target >= 1.5, wall)")
     bad = outside(results["this tree"], results["baseline"]) + outside(results["baseline"], results["this tree"])
     print("win rates: every cell inside the other tree's 95 % interval" if not bad
           else "win rates outside the other's 95 % interval:\n  " + "\n  ".join(bad))
