@@ -172,6 +172,17 @@ def test_tow_reach_the_follower_closes_three_seconds_at_five_percent_but_not_fou
     assert again.returncode == 0 and "nothing to solve" in again.stdout  # resumes: nothing solved twice
 
 
+def test_pairing_check_tables_the_stackelberg_runs_and_refuses_a_folder_without_them(tmp_path):
+    done = run_script("pairing_check.py", "experiments/results")
+    assert done.returncode == 0, done.stderr
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| stackelberg_")]
+    assert len(rows) >= 5 and any("paper_ds20" in r for r in rows)
+    for row in rows:  # the energies agree to well inside 1e-6 of the battery
+        assert abs(float(row.split("|")[3])) < 1e-7
+    empty = run_script("pairing_check.py", str(tmp_path))
+    assert empty.returncode == 2 and len(empty.stderr.strip().splitlines()) == 1 and "Traceback" not in empty.stderr
+
+
 _SHIPPED_POLICY = "strategies/ppo/data/surrogate-zandvoort.safetensors"
 
 
