@@ -15,9 +15,9 @@ the horizon cuts off laps where the tow still pays. A local search: "no gain" is
 starts find, not a proof.
 
     python -m experiments.tow_reach --gaps 1,2,3,3.5,4,5 --workers 2 \\
-        --out experiments/results/tow_reach.jsonl          # ~2-4 min CPU a gap
+        --out experiments/results/tow_reach.jsonl          # ~10-30 s CPU a gap
     python -m experiments.tow_reach --table experiments/results/tow_reach.jsonl
-    python -m experiments.tow_reach --races-of scenarios/paper-eval.toml --seeds 50   # ~1 min
+    python -m experiments.tow_reach --races-of scenarios/paper-eval.toml --seeds 50   # ~3 s
 
 ``--races-of`` solves nothing: it races every pairing of a tournament scenario ``--seeds`` times
 (its strategies, seats in the file's order) and counts the car-laps that start beyond the race's
@@ -161,11 +161,11 @@ def race_share(scenario_path: str, seeds: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--gaps", default="2,2.5,3,3.5,4,5", help="comma-separated gaps at the line, s (> 0: A ahead)")
-    ap.add_argument("--energy-leader", type=float, default=0.05)
-    ap.add_argument("--energy-follower", type=float, default=0.05)
-    ap.add_argument("--ds", type=float, default=20.0)
+    ap.add_argument("--energy-leader", type=float, default=0.05, help="the car ahead's budget, fraction of capacity")
+    ap.add_argument("--energy-follower", type=float, default=0.05, help="the car behind's budget")
+    ap.add_argument("--ds", type=float, default=20.0, help="grid step, m")
     ap.add_argument("--fresh", type=int, default=3, help="sets of fresh follower starts beside the recorded ones")
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=1, help="gaps solved at once, one process each")
     ap.add_argument("--out", default=None, help="JSONL of rows (appended; rows already there are not solved again)")
     ap.add_argument("--table", default=None, metavar="FILE", help="solve nothing: print FILE's rows as a table")
     ap.add_argument("--races-of", default=None, metavar="SCENARIO",
