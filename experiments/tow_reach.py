@@ -89,9 +89,19 @@ def _job(args: tuple[float, float, float, float, int]) -> dict[str, Any]:
 
 
 def _done(path: Path) -> list[dict[str, Any]]:
+    """The rows of a results file (none if it does not exist yet)."""
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    rows = []
+    for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise InputError(f"{path}: line {k}: not a JSON row (cut off by an interrupt? delete the line "
+                             "and run again: that gap is solved again)") from None
+    return rows
 
 
 def _key(r: dict[str, Any]) -> tuple[float, float, float, float, int]:

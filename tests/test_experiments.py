@@ -152,6 +152,15 @@ def test_tow_reach_bad_input(args, field):
     assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
 
 
+def test_tow_reach_names_a_broken_row_of_its_results_file(tmp_path):
+    broken = tmp_path / "reach.jsonl"
+    broken.write_text('{"gap_s": 2.0, "energy_le')
+    for args in (("--table", str(broken)), ("--gaps", "2", "--out", str(broken))):
+        done = run_script("tow_reach.py", *args)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and len(lines) == 1 and "line 1" in lines[0] and "Traceback" not in done.stderr
+
+
 def test_tow_reach_table_of_the_kept_rows():
     done = run_script("tow_reach.py", "--table", "experiments/results/tow_reach.jsonl")
     assert done.returncode == 0, done.stderr
