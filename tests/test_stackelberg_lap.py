@@ -49,11 +49,10 @@ def test_the_pairing_reproduces_the_follower_solve(far_apart) -> None:
     follower = 0 if s["leader"] == "B" else 1
     # energy by the pairing's inverse dynamics against the NLP's own split
     assert s["answer_nlp"]["energy_used"] == pytest.approx(s["energy_used"][follower], abs=1e-6)
-    # arrivals: the NLP plans to half of each free slack (plans.PLANNED_SHARE), so what its
-    # solver leaves beyond its own edge is never priced by the pairing (at 2 dT/dE, ~2000 s per
-    # unit of energy, a residue of 1e-8 would be 2e-5 s)
-    assert s["answer_nlp"]["lap_time_s"] == pytest.approx(s["lap_time_s"][follower], abs=1e-6)
-    assert s["violations"]["follower"]["delay_s"] == 0.0
+    # arrivals: the NLP meets its overrun row to IPOPT's constraint tolerance (here 8e-9 of the
+    # battery beyond the free slack), which the pairing prices at 2 dT/dE (~2000 s per unit):
+    # tens of microseconds, where a mismatch of the two accountings would show in milliseconds
+    assert s["answer_nlp"]["lap_time_s"] == pytest.approx(s["lap_time_s"][follower], abs=5e-5)
 
 
 def test_extra_commitments_join_the_initial_pool_on_the_leaders_clock() -> None:

@@ -39,9 +39,9 @@ import numpy as np
 from lapmodel.errors import InputError
 from lapmodel.interrupts import raise_if_interrupted
 from lapmodel.nash.plans import (
-    ENERGY_EDGE,
-    FORCE_EDGE,
-    MARGIN_EDGE,
+    ENERGY_SLACK,
+    FORCE_SLACK,
+    MARGIN_SLACK,
     PairingModel,
     Plan,
     arrival_delay,
@@ -138,14 +138,14 @@ class MixtureResponder:
             grip_f, grip_r, power = pm.model.limits.map(n)(X, u, trk_dm, fac)
             sig_f, sig_r, sig_m = U[3, :], U[4, :], U[5, :]
             g += [((r_j[0, :] - dvds) / _SHARED_SCALES[5]).T,
-                  (grip_f - (1 + FORCE_EDGE + sig_f) ** 2).T, (grip_r - (1 + FORCE_EDGE + sig_r) ** 2).T,
+                  (grip_f - (1 + FORCE_SLACK + sig_f) ** 2).T, (grip_r - (1 + FORCE_SLACK + sig_r) ** 2).T,
                   (U[0, :] / vp.drive_force_max - sig_m).T, (power - sig_m).T, power.T]
             lbg += [np.zeros(n), np.full(n, -np.inf), np.full(n, -np.inf), np.full(n, -np.inf),
                     np.full(n, -np.inf), np.full(n, -regen_ratio)]
-            ubg += [np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 1 + FORCE_EDGE), np.full(n, 1 + FORCE_EDGE),
+            ubg += [np.zeros(n), np.zeros(n), np.zeros(n), np.full(n, 1 + FORCE_SLACK), np.full(n, 1 + FORCE_SLACK),
                     np.full(n, np.inf)]
             energy = ca.dot(ca.DM(pm.weights), r_j[4, :].T)
-            g += [(energy - budget - ENERGY_EDGE - _OVERRUN_SCALE * over[j]) / 0.1, bounded + MARGIN_EDGE + intr[j]]
+            g += [(energy - budget - ENERGY_SLACK - _OVERRUN_SCALE * over[j]) / 0.1, bounded + MARGIN_SLACK + intr[j]]
             lbg += [[-np.inf], np.zeros(n)]
             ubg += [[0.0], np.full(n, np.inf)]
             excess_time = ca.sum2(tau * (sig_f + sig_r + sig_m))
@@ -224,10 +224,10 @@ class MixtureResponder:
         over, intr, delay = [], [], []
         for rival in rivals:
             out = self.pm.car_outcome(plan, rival)
-            split = np.vstack([out.f_em, out.f_brake_f, out.f_brake_r, np.maximum(out.excess - FORCE_EDGE, 0.0)])
+            split = np.vstack([out.f_em, out.f_brake_f, out.f_brake_r, np.maximum(out.excess - FORCE_SLACK, 0.0)])
             parts.append((split / _SPLIT_SCALES[:, None]).ravel(order="F"))
-            over.append(max(0.0, out.overrun - ENERGY_EDGE) / _OVERRUN_SCALE)
-            intr.append(max(0.0, out.intrusion - MARGIN_EDGE))
+            over.append(max(0.0, out.overrun - ENERGY_SLACK) / _OVERRUN_SCALE)
+            intr.append(max(0.0, out.intrusion - MARGIN_SLACK))
             delay.append(out.delay_s)
         x0 = np.concatenate(parts + [np.asarray(over), np.asarray(intr), np.asarray(delay)])
         return np.clip(x0, self.lbx, self.ubx)

@@ -54,21 +54,11 @@ INTRUSION_PRICE = 4.0
 VIOLATION_TOL = 1e-4
 """An outcome whose overrun, force excess or intrusion exceeds this is a violation."""
 ENERGY_SLACK = 1e-6
-FORCE_SLACK = 1e-5
+FORCE_SLACK = 1e-6
 MARGIN_SLACK = 1e-7
 """What is priced is the violation beyond these (energy as a fraction of capacity, force
 excess relative, bounded margin): an IPOPT solution meets its constraints only to about
 1e-8 in scaled units, and that is not a violation of the plan."""
-ENERGY_EDGE = 5e-7
-FORCE_EDGE = 1e-6
-MARGIN_EDGE = 5e-8
-"""The edges a response NLP plans to (``lapmodel.nash.mixture``), inside the slacks above, so
-that what a solved plan shows beyond its NLP's own edge is not priced: the pairing's inverse
-dynamics finds up to 4e-8 of the battery (the solver's residue) and, at a node here and
-there, up to 6e-6 of a force limit (its tyre force from the plan's dv/ds differs from the
-NLP's by a fraction of a newton) more than the NLP did (``experiments/pairing_check.py``).
-Priced, at 2 |dT/dE| (some 1500 s per unit of energy) and 10 times a node's time,
-they would be tens of microseconds of a delay the NLP does not have."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,8 +340,8 @@ def split_forces(f_x: np.ndarray, f_lat: np.ndarray, v: np.ndarray, fz_f: np.nda
     lat_f = f_lat * vp.front_weight_fraction           # F_lat l_r / L
     lat_r = f_lat * (1.0 - vp.front_weight_fraction)   # F_lat l_f / L
     # the circles are as large as the best-response NLP's: a cornering axle has only a few
-    # newtons of longitudinal room left, and the NLP's edge is part of it there
-    pk_f, pk_r = (1.0 + FORCE_EDGE) * _peak(fz_f, vp), (1.0 + FORCE_EDGE) * _peak(fz_r, vp)
+    # newtons of longitudinal room left, and FORCE_SLACK is part of it there
+    pk_f, pk_r = (1.0 + FORCE_SLACK) * _peak(fz_f, vp), (1.0 + FORCE_SLACK) * _peak(fz_r, vp)
     room_f2, room_r2 = pk_f**2 - lat_f**2, pk_r**2 - lat_r**2
     room_f, room_r = np.sqrt(np.maximum(room_f2, 0.0)), np.sqrt(np.maximum(room_r2, 0.0))
     braking = f_x < 0.0
