@@ -10,9 +10,10 @@ the Stackelberg lap's follower problem (``lapmodel.nash.lap_stackelberg``: Probl
 plan held fixed, eq. 3 its own) from its recorded starts and ``--fresh`` sets of fresh ones.
 Only answers within the follower's limits (largest violation <= 1e-4) count. A row gives the
 best answer's lap time against the follower's single-car lap, how close it came to the leader
-and where, and the start that found it: a gain well above zero beyond the race's horizon means
-the horizon cuts off laps where the tow still pays. A local search: "no gain" is what these
-starts find, not a proof.
+and where, the start that found it and how many of the answers reach it (within 0.01 s): a
+gain well above zero beyond the race's horizon means the horizon cuts off laps where the tow
+still pays. A local search: "no gain" is what these starts find, not a proof, and a gain found
+by one answer of fourteen is one a slightly different problem may miss.
 
     python -m experiments.tow_reach --gaps 1,2,3,3.5,4,5 --workers 2 \\
         --out experiments/results/tow_reach.jsonl          # ~10-30 s CPU a gap
@@ -37,6 +38,10 @@ from lapmodel.errors import InputError
 
 VIOLATION_TOL = 1e-4
 """The Stackelberg certificate's gate on the follower's largest violation."""
+
+AGREE_S = 0.01
+"""Answers within this of the best (the follower's cost, s) count as finding it: the
+Stackelberg lap's tie window."""
 
 TOW_GAP_S = 0.5
 """A follower this close (time gap) rides the wake: drag factor 0.87 at 50 m/s (docs/nash.md)."""
@@ -67,14 +72,16 @@ def reach_row(gap: float, energy_leader: float, energy_follower: float, ds: floa
     }
     if not scored:
         return row | {"status": "no answer within the limits", "cpu_s": time.process_time() - cpu0}
-    _, best = min(scored, key=lambda sc: sc[0])
+    best_cost, best = min(scored, key=lambda sc: sc[0])
+    # how many starts reach the best answer: one of fourteen is a fragile find (docs/nash.md)
+    found_by = sum(cost - best_cost <= AGREE_S for cost, _ in scored)
     pair = game.pairing(plan, best.plan)
     out = pair.cars[follow]
     behind = best.plan.t - plan.t          # > 0 while the follower is behind
     closest = int(np.argmin(behind))
     close = np.flatnonzero(behind[:-1] < TOW_GAP_S)   # where it first rides the wake
     return row | {
-        "status": "solved", "start": best.start,
+        "status": "solved", "start": best.start, "found_by": found_by,
         "lap_time_s": float(out.lap_time_s), "gain_s": float(game.free[follow].lap_time_s - out.lap_time_s),
         "energy_used": float(out.energy_used), "passes": bool(out.delta_p_line < 0.0),
         "closest_gap_s": float(behind[closest]), "closest_at_m": float(track.s[closest]),
@@ -108,6 +115,11 @@ def _key(r: dict[str, Any]) -> tuple[float, float, float, float, int]:
     return (r["gap_s"], r["energy_leader"], r["energy_follower"], r["ds"], r["fresh"])
 
 
+def _found_by(r: dict[str, Any]) -> str:
+    """``"k of n"``: the answers within the limits that reach the best (a row without the count: —)."""
+    return "—" if "found_by" not in r else f"{r['found_by']} of {r['answers']}"
+
+
 def _metres(s: float | None) -> str:
     return "—" if s is None else f"{s:.0f}"
 
@@ -115,20 +127,20 @@ def _metres(s: float | None) -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     """The rows as a markdown table, by budgets then gap."""
     head = ("| gap (s) | budgets L / F | status | follower's lap (s) | free air (s) | gain (s) | passes "
-            "| in the tow from (m) | closest (s) | min drag factor | start | CPU (s) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "| in the tow from (m) | closest (s) | min drag factor | start | found by | CPU (s) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in sorted(rows, key=lambda r: (r["energy_leader"], r["energy_follower"], r["gap_s"])):
         budgets = f"{r['energy_leader']:.3f} / {r['energy_follower']:.3f}"
         if r["status"] != "solved":
             lines.append(f"| {r['gap_s']:.2f} | {budgets} | {r['status']} | | {r['free_air_lap_s']:.3f} "
-                         f"| | | | | | | {r['cpu_s']:.0f} |")
+                         f"| | | | | | | | {r['cpu_s']:.0f} |")
             continue
         lines.append(f"| {r['gap_s']:.2f} | {budgets} | solved | {r['lap_time_s']:.3f} | {r['free_air_lap_s']:.3f} "
                      f"| {r['gain_s']:+.3f} | {'yes' if r['passes'] else 'no'} "
                      f"| {_metres(r['in_tow_from_m'])} "
                      f"| {r['closest_gap_s']:+.2f} | {r['min_drag_factor']:.2f} "
-                     f"| {r['start']} | {r['cpu_s']:.0f} |")
+                     f"| {r['start']} | {_found_by(r)} | {r['cpu_s']:.0f} |")
     return "\n".join(lines)
 
 

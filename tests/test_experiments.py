@@ -166,6 +166,8 @@ def test_tow_reach_table_of_the_kept_rows():
     assert done.returncode == 0, done.stderr
     rows = [line for line in done.stdout.splitlines() if line.startswith("| 3.50 | 0.050 / 0.050")]
     assert len(rows) == 1 and "| yes |" in rows[0]
+    found, answers = rows[0].split("|")[12].split(" of ")  # how many answers reach the best
+    assert 1 <= int(found) <= int(answers)
 
 
 @pytest.mark.slow
@@ -177,6 +179,7 @@ def test_tow_reach_the_follower_closes_three_seconds_at_five_percent_but_not_fou
     assert rows[3.0]["status"] == rows[4.0]["status"] == "solved"
     assert rows[3.0]["gain_s"] > 1.0 and rows[3.0]["passes"] and rows[3.0]["in_tow_from_m"] is not None
     assert abs(rows[4.0]["gain_s"]) < 0.01 and not rows[4.0]["passes"]
+    assert all(1 <= r["found_by"] <= r["answers"] for r in rows.values())
     again = run_script("tow_reach.py", "--gaps", "3,4", "--out", str(out), timeout=900)
     assert again.returncode == 0 and "nothing to solve" in again.stdout  # resumes: nothing solved twice
 
