@@ -37,6 +37,7 @@ def test_far_apart_both_cars_drive_their_single_car_laps(far_apart) -> None:
     assert len(s["certificate"]["fresh_commitments"]) >= 3
     assert s["pool_size"] == len(s["pool"]) and s["rounds"] == len(s["history"])
     assert s["follower_violation"] <= 1e-4
+    assert 1 <= s["follower_answers_at_best"] <= s["follower_answers"]
     assert s["leader_value_optimistic_s"] <= s["leader_value_s"]
     for role in ("leader", "follower"):  # each lap time in its parts: the plan's own and the priced delay
         v, car = s["violations"][role], "AB".index(s["violations"][role]["car"])

@@ -148,11 +148,21 @@ class Entry:
         """Whether some answer keeps the follower's constraints (to ``violation_tol``)."""
         return any(a.violation <= self.violation_tol for a in self.answers)
 
-    def _ties(self) -> list[Scored]:
+    def _counted(self) -> list[Scored]:
         # the feasible answers, or all of them when none is: then the entry's answer is infeasible
-        pool = [a for a in self.answers if a.violation <= self.violation_tol] or list(self.answers)
+        return [a for a in self.answers if a.violation <= self.violation_tol] or list(self.answers)
+
+    def _ties(self) -> list[Scored]:
+        pool = self._counted()
         best = min(a.follower_cost for a in pool)
         return [a for a in pool if a.follower_cost <= best + self.tie_window]
+
+    @property
+    def reached_by(self) -> tuple[int, int]:
+        """(answers within the tie window of the follower's best, answers): those keeping its
+        constraints, or all when none does. One of many is a best a slightly different start
+        or problem may miss (docs/nash.md)."""
+        return len(self._ties()), len(self._counted())
 
     @property
     def answer(self) -> Scored:

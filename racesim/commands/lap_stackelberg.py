@@ -101,7 +101,9 @@ def _print_summary(s: dict) -> None:
                   f"(its single-car lap {s['leader_value_single_car_s']:.3f} s)")
     console.print(f"certificate: follower regret {s['follower_regret_s']:.4f} s, best fresh leader gain "
                   f"{s['leader_gain_best_s']:.4f} s (each must be <= 0.01), follower violation "
-                  f"{s['follower_violation']:.1e}; {s['rounds']} rounds, pool {s['pool_size']}, {s['solve_time_s']:.0f} s")
+                  f"{s['follower_violation']:.1e}; the follower's best answer reached from "
+                  f"{s['follower_answers_at_best']} of {s['follower_answers']} starts; "
+                  f"{s['rounds']} rounds, pool {s['pool_size']}, {s['solve_time_s']:.0f} s")
     for path in [*s.get("outputs", []), *([s["rrd"]] if "rrd" in s else [])]:
         console.print(f"wrote {path}")
 
