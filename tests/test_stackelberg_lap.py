@@ -45,6 +45,16 @@ def test_far_apart_both_cars_drive_their_single_car_laps(far_apart) -> None:
         assert v["excess_time_s"] >= 0.0 and v["dT_dE_s"] > 0.0
 
 
+def test_the_summary_prints_the_certificate_and_how_often_the_best_answer_was_reached(far_apart, capsys) -> None:
+    from racesim.commands.lap_stackelberg import _print_summary
+
+    s = far_apart.summary() | {"track": "oval"}
+    _print_summary(s)
+    out = " ".join(capsys.readouterr().out.split())
+    assert "certificate: follower regret" in out
+    assert f"best answer reached from {s['follower_answers_at_best']} of {s['follower_answers']} starts" in out
+
+
 def test_the_pairing_reproduces_the_follower_solve(far_apart) -> None:
     s = far_apart.summary()
     follower = 0 if s["leader"] == "B" else 1
