@@ -293,6 +293,7 @@ class LapStackelbergSolution:
         pair, cert = self.pairing, sol.certificate
         single = next(e for e in sol.pool if e.origin == "single-car")
         nlp = g.nlp_figures(best.answer.answer)
+        reached, counted = best.reached_by
         names = "AB"
         violations = {}
         plans = self.plans()
@@ -314,7 +315,7 @@ class LapStackelbergSolution:
             "leader_value_s": best.value, "leader_value_optimistic_s": best.value_optimistic,
             "leader_value_single_car_s": single.value, "follower_cost_s": best.answer.follower_cost,
             "follower_answer_start": best.answer.start, "commitment": best.origin,
-            "follower_answers_at_best": best.reached_by[0], "follower_answers": best.reached_by[1],
+            "follower_answers_at_best": reached, "follower_answers": counted,
             "tie_window_s": sol.options.tie_window, "violations": violations,
             "follower_violation": cert.violation,
             "answer_nlp": {"lap_time_s": nlp[0], "energy_used": nlp[1]} if nlp else None,
