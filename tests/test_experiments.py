@@ -20,6 +20,13 @@ def run_script(name: str, *args: str, timeout: float = 120) -> subprocess.Comple
                           capture_output=True, text=True, timeout=timeout)
 
 
+def assert_one_line_error(done: subprocess.CompletedProcess, field: str) -> None:
+    """Bad input: exit 2 and one line on stderr that names ``field``, no traceback."""
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+
+
 @pytest.mark.parametrize(("args", "field"), [
     (("--gap", "5"), "--gap"),
     (("--leader-energy", "0.2"), "--leader-energy"),
@@ -28,9 +35,7 @@ def run_script(name: str, *args: str, timeout: float = 120) -> subprocess.Comple
 ])
 def test_follower_slice_bad_input(args, field):
     done = run_script("follower_slice.py", *args)
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 @pytest.mark.parametrize(("args", "field"), [
@@ -40,9 +45,7 @@ def test_follower_slice_bad_input(args, field):
 ])
 def test_learning_curve_bad_input(args, field):
     done = run_script("surrogate_learning_curve.py", *args)
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 def test_learning_curve_falls_on_a_smooth_function(tmp_path):
@@ -78,9 +81,7 @@ def test_learning_curve_falls_on_a_smooth_function(tmp_path):
 def test_case_arguments_bad_input(script, args, field):
     """The lap-case arguments the scripts share reject a bad constant before any solve."""
     done = run_script(script, *args)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 def test_oracle_trace_draws_the_regret_of_a_trace_file(tmp_path, capsys):
@@ -102,18 +103,14 @@ def test_oracle_trace_draws_the_regret_of_a_trace_file(tmp_path, capsys):
 ])
 def test_stackelberg_solve_counts_bad_input(args, field):
     done = run_script("stackelberg_solve_counts.py", *args)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 def test_stackelberg_race_check_bad_input(tmp_path):
     (tmp_path / "physics.json").write_text('{"physics_hash": "' + "0" * 64 + '"}\n')
     for args, field in ((("--races", "0"), "--races"), (("--cache", str(tmp_path), "--max-solves", "0"), "physics_hash")):
         done = run_script("stackelberg_race_check.py", *args)
-        assert done.returncode == 2, done.stderr
-        lines = done.stderr.strip().splitlines()
-        assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+        assert_one_line_error(done, field)
 
 
 def test_stackelberg_race_check_compares_every_lap_from_the_kept_cache(tmp_path):
@@ -132,9 +129,7 @@ def test_stackelberg_race_check_compares_every_lap_from_the_kept_cache(tmp_path)
 
 def test_neighbour_commitment_bad_input():
     done = run_script("neighbour_commitment.py", "--gap", "-0.5")
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--gap" in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, "--gap")
 
 
 @pytest.mark.parametrize(("args", "field"), [
@@ -147,9 +142,7 @@ def test_neighbour_commitment_bad_input():
 ])
 def test_tow_reach_bad_input(args, field):
     done = run_script("tow_reach.py", *args)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 def test_tow_reach_names_a_broken_row_of_its_results_file(tmp_path):
@@ -157,8 +150,7 @@ def test_tow_reach_names_a_broken_row_of_its_results_file(tmp_path):
     broken.write_text('{"gap_s": 2.0, "energy_le')
     for args in (("--table", str(broken)), ("--gaps", "2", "--out", str(broken))):
         done = run_script("tow_reach.py", *args)
-        lines = done.stderr.strip().splitlines()
-        assert done.returncode == 2 and len(lines) == 1 and "line 1" in lines[0] and "Traceback" not in done.stderr
+        assert_one_line_error(done, "line 1")
 
 
 def test_tow_reach_table_of_the_kept_rows():
@@ -192,7 +184,7 @@ def test_pairing_check_tables_the_stackelberg_runs_and_refuses_a_folder_without_
     for row in rows:  # the energies agree to well inside 1e-6 of the battery
         assert abs(float(row.split("|")[3])) < 1e-7
     empty = run_script("pairing_check.py", str(tmp_path))
-    assert empty.returncode == 2 and len(empty.stderr.strip().splitlines()) == 1 and "Traceback" not in empty.stderr
+    assert_one_line_error(empty, "")
 
 
 _SHIPPED_POLICY = "strategies/ppo/data/surrogate-zandvoort.safetensors"
@@ -206,9 +198,7 @@ _SHIPPED_POLICY = "strategies/ppo/data/surrogate-zandvoort.safetensors"
 ] + [("endgame.splash", ("--policy", _SHIPPED_POLICY, "--splash", "1.5"), "--splash")])
 def test_endgame_scripts_bad_input(script, args, field):
     done = run_script(script, *args)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 def test_endgame_splash_races_the_policy_against_zeta_and_counts_the_stops():
@@ -228,9 +218,7 @@ def test_endgame_splash_races_the_policy_against_zeta_and_counts_the_stops():
 ])
 def test_stackelberg_leader_delay_bad_input(dataset, field):
     done = run_script("stackelberg_leader_delay.py", "--dataset", dataset)
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and field in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, field)
 
 
 def _extended_standin(tmp_path: Path) -> Path:
@@ -306,9 +294,7 @@ def test_exploitability_trains_a_best_response_on_the_shipped_training_file_sett
 @pytest.mark.parametrize("setting", ["bogus=1", "tol=abc", "tol"])
 def test_stackelberg_region_refuses_an_unknown_or_non_numeric_setting(tmp_path, setting):
     done = run_script("stackelberg_region.py", "--samples", "1", "--set", setting, "--out", str(tmp_path / "a.jsonl"))
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--set" in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, "--set")
 
 
 def test_stackelberg_region_solves_every_sample_under_the_given_settings(tmp_path, monkeypatch):
@@ -342,9 +328,7 @@ def test_a_gate_takes_the_follower_design_and_refuses_rows_of_other_inputs(tmp_p
     out = tmp_path / "moved.jsonl"
     out.write_text(json.dumps(moved) + "\n")
     done = run_script("stackelberg_region.py", "--samples", "2", "--out", str(out), "--table")
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "sample_id 1000000" in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, "sample_id 1000000")
 
 
 def test_a_gate_refuses_to_resume_a_file_of_another_setting(tmp_path):
@@ -352,7 +336,5 @@ def test_a_gate_refuses_to_resume_a_file_of_another_setting(tmp_path):
     out = tmp_path / "default.jsonl"
     out.write_text(json.dumps(rows[0]) + "\n")
     done = run_script("stackelberg_region.py", "--samples", "2", "--set", "tol=1e-6", "--out", str(out), "--table")
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "ocp_settings" in lines[0] and "Traceback" not in done.stderr
+    assert_one_line_error(done, "ocp_settings")
     assert run_script("stackelberg_region.py", "--samples", "2", "--out", str(out), "--table").returncode == 0
