@@ -1,4 +1,5 @@
-"""What the research scripts of experiments/ share: the lap-case arguments and one error rule.
+"""What the research scripts of experiments/ share: the lap-case arguments, one error rule and
+the reading of their resumable JSON-lines results.
 
 Run a script from the repository root as a module, e.g. ``python -m experiments.nash_sweep
 --help``. :func:`run` gives every script the command line's rule: bad input is one line
@@ -9,10 +10,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import sys
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, NoReturn
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from lapmodel.errors import InputError, RacesimError, SolveError
 
@@ -102,3 +105,23 @@ def case_physics(args: argparse.Namespace) -> tuple[dict[str, object], dict[str,
     vehicle = load_vehicle("inmotion")
     vehicle = dataclasses.replace(vehicle, aero_interaction={**vehicle.aero_interaction, **aero_over})
     return game_over, aero_over, params, vehicle
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a results file (none if it does not exist yet).
+
+    Raises:
+        InputError: a line that is not a JSON row (one cut off by an interrupt, say), by file and line.
+    """
+    if not path.exists():
+        return []
+    rows = []
+    for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            raise InputError(f"{path}: line {k}: not a JSON row (cut off by an interrupt? delete the line "
+                             "and run again: that row is solved again)") from None
+    return rows

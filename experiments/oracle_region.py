@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from experiments.common import run
+from experiments.common import read_rows, run
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -137,12 +137,7 @@ def region_main(argv: list[str] | None, description: str, solve: Callable[..., d
     if args.samples < 1:
         raise InputError(f"--samples: must be >= 1, got {args.samples}")
     out = Path(args.out)
-    done: dict[int, dict] = {}
-    if out.exists():
-        for line in out.read_text(encoding="utf-8").splitlines():
-            if line.strip():
-                row = json.loads(line)
-                done[row["sample_id"]] = row
+    done: dict[int, dict] = {row["sample_id"]: row for row in read_rows(out)}
     items = _items(args.dataset, args.samples)
     settings = more.get("settings") or {}
     for sample_id, *inputs in items:

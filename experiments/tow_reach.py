@@ -33,11 +33,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from experiments.common import run
+from experiments.common import read_rows, run
 from lapmodel.errors import InputError
-
-VIOLATION_TOL = 1e-4
-"""The Stackelberg certificate's gate on the follower's largest violation."""
 
 AGREE_S = 0.01
 """Answers within this of the best (the follower's cost, s) count as finding it: the
@@ -52,6 +49,7 @@ def reach_row(gap: float, energy_leader: float, energy_follower: float, ds: floa
     import numpy as np
 
     from lapmodel.nash.lap_stackelberg import LapStackelberg
+    from lapmodel.nash.stackelberg import StackelbergOptions
     from lapmodel.track.circuit import load_track
     from lapmodel.vehicle import load_vehicle
 
@@ -60,10 +58,11 @@ def reach_row(gap: float, energy_leader: float, energy_follower: float, ds: floa
     game = LapStackelberg(track, vehicle, gap, energy_leader, energy_follower)
     lead, follow = game.leader, game.follower
     plan = game.single[lead]
+    tol = StackelbergOptions().violation_tol  # the certificate's gate on the follower's largest violation
     cands = [c for k in range(fresh + 1) for c in game.follower_answers(plan, k)]
     scored = []
     for c in cands:
-        if c.success and game.violation(plan, c.plan) <= VIOLATION_TOL:
+        if c.success and game.violation(plan, c.plan) <= tol:
             scored.append((game.costs(plan, c.plan)[1], c))
     row: dict[str, Any] = {
         "gap_s": gap, "energy_leader": energy_leader, "energy_follower": energy_follower, "ds": ds,
@@ -93,22 +92,6 @@ def reach_row(gap: float, energy_leader: float, energy_follower: float, ds: floa
 
 def _job(args: tuple[float, float, float, float, int]) -> dict[str, Any]:
     return reach_row(*args)
-
-
-def _done(path: Path) -> list[dict[str, Any]]:
-    """The rows of a results file (none if it does not exist yet)."""
-    if not path.exists():
-        return []
-    rows = []
-    for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            raise InputError(f"{path}: line {k}: not a JSON row (cut off by an interrupt? delete the line "
-                             "and run again: that gap is solved again)") from None
-    return rows
 
 
 def _key(r: dict[str, Any]) -> tuple[float, float, float, float, int]:
@@ -203,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         path = Path(args.table)
         if not path.exists():
             raise InputError(f"--table: {path}: no such file")
-        print(table(_done(path)))
+        print(table(read_rows(path)))
         return 0
     try:
         gaps = [float(g) for g in args.gaps.split(",")]
@@ -216,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out) if args.out else None
     if out:
         out.parent.mkdir(parents=True, exist_ok=True)
-    have = {_key(r) for r in _done(out)} if out else set()
+    have = {_key(r) for r in read_rows(out)} if out else set()
     jobs = [(g, args.energy_leader, args.energy_follower, args.ds, args.fresh) for g in gaps]
     jobs = [j for j in jobs if j not in have]
 
@@ -230,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             if out:
                 with out.open("a") as f:  # one whole line a row: an interrupt loses at most the running ones
                     f.write(json.dumps(row) + "\n")
-    print(table(rows + (_done(out) if out and not rows else [])) if rows else "nothing to solve")
+    print(table(rows + (read_rows(out) if out and not rows else [])) if rows else "nothing to solve")
     return 0
 
 

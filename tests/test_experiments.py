@@ -331,6 +331,13 @@ def test_a_gate_takes_the_follower_design_and_refuses_rows_of_other_inputs(tmp_p
     assert_one_line_error(done, "sample_id 1000000")
 
 
+def test_a_gate_names_a_broken_row_of_its_results_file(tmp_path):
+    broken = tmp_path / "gate.jsonl"
+    broken.write_text('{"sample_id": 1000000, "gap_s"')
+    assert_one_line_error(run_script("stackelberg_region.py", "--samples", "2", "--out", str(broken), "--table"),
+                          "line 1")
+
+
 def test_a_gate_refuses_to_resume_a_file_of_another_setting(tmp_path):
     rows = [json.loads(line) for line in (ROOT / "experiments/results/stackelberg_region.jsonl").read_text().splitlines()]
     out = tmp_path / "default.jsonl"
